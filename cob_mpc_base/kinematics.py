@@ -1,0 +1,210 @@
+"""Wheel kinematics in the (rho, phi, theta) representation (spec §1, §2).
+
+Inverse: ICM state -> steer angles, analytic steer rates and coupling-compensated drive
+rates. Forward: steer angles and drive rates -> least-squares twist and its residual.
+Everything is vectorised over leading dimensions where it says so.
+"""
+
+from dataclasses import dataclass
+from typing import Optional, Tuple
+
+import numpy as np
+
+from .params import Geometry
+from .twist_space import from_sph, wrap, TWO_PI
+
+SINGULAR_EPS = 1e-9     # a^2 + b^2 below this: the wheel's heading is undefined
+
+
+def wheel_ab(geom: Geometry, phi, theta):
+    """a_i, b_i of spec §2 (velocity of steering axis i per unit rho); shape (..., n)."""
+    phi = np.asarray(phi, dtype=float)[..., None]
+    theta = np.asarray(theta, dtype=float)[..., None]
+    x, y, d = geom.axes[:, 0], geom.axes[:, 1], geom.d_max
+    c, s = np.cos(theta), np.sin(theta)
+    return c * np.cos(phi) - s * y / d, c * np.sin(phi) + s * x / d
+
+
+def wheel_ab_jacobian(geom: Geometry, phi, theta):
+    """Partial derivatives (da/dphi, da/dtheta, db/dphi, db/dtheta), each (..., n)."""
+    phi = np.asarray(phi, dtype=float)[..., None]
+    theta = np.asarray(theta, dtype=float)[..., None]
+    x, y, d = geom.axes[:, 0], geom.axes[:, 1], geom.d_max
+    c, s = np.cos(theta), np.sin(theta)
+    cp, sp = np.cos(phi), np.sin(phi)
+    ones = np.ones_like(x)
+    return (-c * sp * ones, -s * cp - c * y / d, c * cp * ones, -s * sp + c * x / d)
+
+
+def steer_angles(geom: Geometry, phi, theta, prev: Optional[np.ndarray] = None):
+    """Headings beta_i = atan2(b_i, a_i), unwrapped to the 2 pi copy nearest ``prev``.
+
+    Where a wheel is singular (a = b = 0) its heading is undefined and ``prev`` is kept.
+    """
+    a, b = wheel_ab(geom, phi, theta)
+    beta = np.arctan2(b, a)
+    if prev is not None:
+        prev = np.asarray(prev, dtype=float)
+        beta = prev + wrap(beta - prev)
+        beta = np.where(a * a + b * b < SINGULAR_EPS, prev, beta)
+    return beta
+
+
+def steer_rates(geom: Geometry, phi, theta, dphi, dtheta):
+    """Analytic steer rates (a*db - b*da) / (a^2 + b^2); 0 where a wheel is singular."""
+    a, b = wheel_ab(geom, phi, theta)
+    dadp, dadt, dbdp, dbdt = wheel_ab_jacobian(geom, phi, theta)
+    dphi = np.asarray(dphi, dtype=float)[..., None]
+    dtheta = np.asarray(dtheta, dtype=float)[..., None]
+    da = dadp * dphi + dadt * dtheta
+    db = dbdp * dphi + dbdt * dtheta
+    n2 = a * a + b * b
+    safe = np.where(n2 < SINGULAR_EPS, 1.0, n2)
+    return np.where(n2 < SINGULAR_EPS, 0.0, (a * db - b * da) / safe)
+
+
+def steer_rate_gradient(geom: Geometry, phi, theta):
+    """d beta_i / d(phi, theta): two arrays (..., n), the Jacobian of the headings."""
+    a, b = wheel_ab(geom, phi, theta)
+    dadp, dadt, dbdp, dbdt = wheel_ab_jacobian(geom, phi, theta)
+    n2 = a * a + b * b
+    safe = np.where(n2 < SINGULAR_EPS, 1.0, n2)
+    gp = np.where(n2 < SINGULAR_EPS, 0.0, (a * dbdp - b * dadp) / safe)
+    gt = np.where(n2 < SINGULAR_EPS, 0.0, (a * dbdt - b * dadt) / safe)
+    return gp, gt
+
+
+@dataclass
+class WheelCommand:
+    """Setpoints of all wheel modules (arrays of length n)."""
+
+    steer: np.ndarray        # steer angle targets [rad], continuous (unwrapped)
+    steer_rate: np.ndarray   # [rad/s]
+    drive_rate: np.ndarray   # drive joint rates, coupling compensated [rad/s]
+
+    def rates(self) -> np.ndarray:
+        """All joint rates, steer joints first."""
+        return np.r_[self.steer_rate, self.drive_rate]
+
+
+def contact_speed(geom: Geometry, phi, theta, rho, beta):
+    """Base velocity at each contact point along its heading (v_c of spec §1) [m/s]."""
+    vx, vy, w = from_sph(rho, phi, theta, geom.d_max)
+    vx, vy, w = (np.asarray(q)[..., None] for q in (vx, vy, w))
+    x, y = geom.axes[:, 0], geom.axes[:, 1]
+    # velocity of the steering axis along the heading, plus w*e (the offset moves sideways)
+    return (vx - w * y) * np.cos(beta) + (vy + w * x) * np.sin(beta) + w * geom.offset
+
+
+def drive_rates(geom: Geometry, v_c, steer_rate):
+    """Drive joint rates from contact speeds and steer rates: v_c / R + f * steer_rate."""
+    return np.asarray(v_c) / geom.radius + geom.f * np.asarray(steer_rate)
+
+
+def inverse(geom: Geometry, phi: float, theta: float, rho: float, dphi: float, dtheta: float,
+            prev_steer: Optional[np.ndarray] = None) -> WheelCommand:
+    """(rho, phi, theta, phi_dot, theta_dot) -> steer angles, steer rates, drive rates."""
+    beta = steer_angles(geom, phi, theta, prev_steer)
+    sr = steer_rates(geom, phi, theta, dphi, dtheta)
+    vc = contact_speed(geom, phi, theta, rho, beta)
+    return WheelCommand(np.asarray(beta, float), np.asarray(sr, float),
+                        np.asarray(drive_rates(geom, vc, sr), float))
+
+
+def inverse_twist(geom: Geometry, vx: float, vy: float, w: float,
+                  prev_steer: Optional[np.ndarray] = None) -> WheelCommand:
+    """Plain swerve inverse kinematics of a twist (no ICM dynamics: steer rates 0)."""
+    from .twist_space import to_sph
+    rho, phi, theta = to_sph(vx, vy, w, geom.d_max)
+    return inverse(geom, phi, theta, rho, 0.0, 0.0, prev_steer)
+
+
+def contact_points(geom: Geometry, beta):
+    """Contact points c_i = p_i + e (sin b, -cos b); shape (..., n, 2)."""
+    beta = np.asarray(beta, dtype=float)
+    cx = geom.axes[:, 0] + geom.offset * np.sin(beta)
+    cy = geom.axes[:, 1] - geom.offset * np.cos(beta)
+    return np.stack([cx, cy], axis=-1)
+
+
+def rigid_fit(geom: Geometry, beta, v_c) -> Tuple[np.ndarray, np.ndarray]:
+    """Least-squares twist of the contact velocities v_c,i along the headings.
+
+    beta, v_c: (..., n). Returns (twist (..., 3), residual (...,)) with the residual the
+    RMS over the wheels of the velocity mismatch [m/s]: the slip the wheels fight with,
+    zero when all wheels agree on one ICM.
+    """
+    beta = np.asarray(beta, dtype=float)
+    v_c = np.asarray(v_c, dtype=float)
+    c = contact_points(geom, beta)
+    n = beta.shape[-1]
+    A = np.zeros(beta.shape[:-1] + (2 * n, 3))
+    A[..., 0::2, 0] = 1.0
+    A[..., 0::2, 2] = -c[..., 1]
+    A[..., 1::2, 1] = 1.0
+    A[..., 1::2, 2] = c[..., 0]
+    rhs = np.zeros(beta.shape[:-1] + (2 * n,))
+    rhs[..., 0::2] = v_c * np.cos(beta)
+    rhs[..., 1::2] = v_c * np.sin(beta)
+    AtA = np.einsum('...ki,...kj->...ij', A, A)
+    Atb = np.einsum('...ki,...k->...i', A, rhs)
+    tw = np.linalg.solve(AtA, Atb[..., None])[..., 0]
+    res = rhs - np.einsum('...ki,...i->...k', A, tw)
+    return tw, np.sqrt((res ** 2).sum(axis=-1) / n)
+
+
+def forward(geom: Geometry, steer, steer_rate, drive_rate) -> Tuple[np.ndarray, float]:
+    """Measured joints -> (least-squares twist (vx, vy, w), residual [m/s])."""
+    steer = np.asarray(steer, dtype=float)
+    v_c = geom.radius * (np.asarray(drive_rate, float) - geom.f * np.asarray(steer_rate, float))
+    tw, res = rigid_fit(geom, steer, v_c)
+    return tw, float(res)
+
+
+def icm_from_steer(geom: Geometry, steer) -> Tuple[float, float, float]:
+    """The (phi, theta) whose headings best match measured steer angles.
+
+    Returns (phi, theta, misalignment) with misalignment the largest heading error [rad]
+    of any wheel (mod 2 pi: all wheels share one rho, so a wheel turned by pi against the
+    others is misaligned). Used at start-up: the state begins at the ICM the wheels show.
+    """
+    steer = np.asarray(steer, dtype=float)
+    # coarse grid, then local refinement; the cost is the sum of sin^2 of heading errors
+    phis = np.linspace(-np.pi, np.pi, 73)
+    ths = np.linspace(-np.pi / 2, np.pi / 2, 37)
+    P, T = np.meshgrid(phis, ths, indexing='ij')
+
+    def cost(p, t):
+        beta = steer_angles(geom, p, t)
+        return (1.0 - np.cos(beta - steer)).sum(axis=-1)
+    C = cost(P, T)
+    i, j = np.unravel_index(np.argmin(C), C.shape)
+    p, t, step = phis[i], ths[j], np.pi / 36
+    for _ in range(30):
+        cand = [(p + dp, np.clip(t + dt, -np.pi / 2, np.pi / 2))
+                for dp in (-step, 0.0, step) for dt in (-step, 0.0, step)]
+        vals = [cost(cp, ct) for cp, ct in cand]
+        p, t = cand[int(np.argmin(vals))]
+        step *= 0.6
+    beta = steer_angles(geom, p, t)
+    err = np.abs(wrap(beta - steer))
+    return float(wrap(p)), float(t), float(err.max())
+
+
+def steering_cost(geom: Geometry, phi0, theta0, phi1, theta1, samples: int = 16) -> float:
+    """Largest total heading change of any wheel along the straight (phi, theta) segment."""
+    s = np.linspace(0.0, 1.0, samples + 1)
+    beta = steer_angles(geom, phi0 + s * (phi1 - phi0), theta0 + s * (theta1 - theta0))
+    return float(np.abs(wrap(np.diff(beta, axis=0))).sum(axis=0).max())
+
+
+def unwrap_near(angle, ref):
+    """The 2 pi copy of ``angle`` nearest ``ref``."""
+    ref = np.asarray(ref, dtype=float)
+    return ref + wrap(np.asarray(angle, dtype=float) - ref)
+
+
+__all__ = ['wheel_ab', 'wheel_ab_jacobian', 'steer_angles', 'steer_rates',
+           'steer_rate_gradient', 'WheelCommand', 'contact_speed', 'drive_rates', 'inverse',
+           'inverse_twist', 'contact_points', 'rigid_fit', 'forward', 'icm_from_steer',
+           'steering_cost', 'unwrap_near', 'TWO_PI']

@@ -1,0 +1,286 @@
+"""From a commanded twist to the wheel setpoints, one control period at a time.
+
+    command -> limiter -> equivalent target -> ICM controller -> rho filter
+            -> coordinated desaturation (time scaling with lookahead) -> inverse kinematics
+
+``BaseController`` is what the ROS node, the bag replay and the comparison all call. It
+keeps the ICM state (phi, theta, phi_dot, theta_dot), rho and its rate, the last setpoints
+and the start-up alignment, and guarantees that every setpoint it returns is finite and
+within the rate and acceleration limits, with all wheels on one ICM.
+"""
+
+from dataclasses import dataclass, field
+import math
+import time
+from typing import Dict, Optional, Sequence
+
+import numpy as np
+
+from . import kinematics as kin
+from .icm import IcmController, make_icm_controller
+from .params import Config
+from .potentials import clearance
+from .twist_space import equivalents, from_sph, to_sph, wrap
+
+ALIGN_TOL = 0.05          # rad: wheels further than this from one ICM are aligned first
+ALIGN_RATE = 3.0          # rad/s: steer rate used while aligning at rest
+SCALE_STEPS = 41          # candidate time scales evaluated by the desaturation
+RATE_MARGIN = 0.995       # fraction of each rate limit the setpoints may use
+ACC_MARGIN = 0.98         # fraction of each acceleration limit per period
+SPEED_MARGIN = 0.9        # fraction of the drive rate limit a commanded speed may use
+
+
+@dataclass
+class Output:
+    """Setpoints and what the controller knows about them."""
+
+    command: kin.WheelCommand
+    phi: float
+    theta: float
+    rho: float
+    target: np.ndarray                 # (phi_d, theta_d, rho_d) chosen representation
+    scale: float = 1.0                 # time scale applied by the desaturation (1 = none)
+    clearance: float = math.inf        # normalised distance of the ICM to a singular point
+    solve_ms: float = 0.0
+    iterations: int = 0
+    cost: float = 0.0
+    aligning: bool = False
+    limited: bool = False              # the command was scaled down to what the base can do
+    info: Dict[str, float] = field(default_factory=dict)
+
+
+def speed_limit(cfg: Config, phi: float, theta: float) -> float:
+    """Largest |rho| at (phi, theta) for which every drive stays within SPEED_MARGIN."""
+    g = cfg.geometry
+    a, b = kin.wheel_ab(g, phi, theta)
+    per_rho = np.hypot(a, b) + abs(math.sin(theta)) * abs(g.offset) / g.d_max
+    return float(SPEED_MARGIN * cfg.limits.drive_rate * g.radius / max(per_rho.max(), 1e-9))
+
+
+def limit_twist(cfg: Config, twist: Sequence[float]):
+    """Scale a twist down, keeping its direction, until the drives can follow it.
+
+    Returns (twist, limited): limited is True when it had to be scaled.
+    """
+    vx, vy, w = (float(v) for v in twist)
+    rho, phi, theta = to_sph(vx, vy, w, cfg.geometry.d_max)
+    rmax = speed_limit(cfg, phi, theta)
+    if rho <= rmax:
+        return (vx, vy, w), False
+    s = rmax / rho
+    return (vx * s, vy * s, w * s), True
+
+
+class BaseController:
+    """The whole base controller of one robot; pure numpy, no ROS."""
+
+    def __init__(self, cfg: Config, steer: Optional[Sequence[float]] = None):
+        self.cfg = cfg
+        self.icm: IcmController = make_icm_controller(cfg)
+        self.reset(steer)
+
+    # ------------------------------------------------------------ state
+    def reset(self, steer: Optional[Sequence[float]] = None) -> None:
+        """Start at rest from measured steer angles (default: all zero)."""
+        g = self.cfg.geometry
+        steer = np.zeros(g.n) if steer is None else np.asarray(steer, float)
+        phi, theta, mis = kin.icm_from_steer(g, steer)
+        self.x = np.array([phi, theta, 0.0, 0.0])
+        self.rho, self.rho_dot = 0.0, 0.0
+        self.target = np.array([phi, theta, 0.0])
+        self._branch = None
+        self.last = kin.WheelCommand(steer.copy(), np.zeros(g.n), np.zeros(g.n))
+        goal = kin.steer_angles(g, phi, theta, steer)
+        self.align_goal = goal if mis > ALIGN_TOL else None
+        self.icm.reset()
+
+    def set_config(self, cfg: Config) -> None:
+        """Change tuning at run time; the state is kept, the ICM controller renewed."""
+        changed = cfg.controller != self.cfg.controller or cfg.mpc != self.cfg.mpc \
+            or cfg.pf != self.cfg.pf
+        self.cfg = cfg
+        if changed:
+            self.icm = make_icm_controller(cfg)
+
+    @property
+    def at_rest(self) -> bool:
+        """True when the setpoints are all zero rates."""
+        return bool(np.all(self.last.rates() == 0.0))
+
+    # ------------------------------------------------------------ target choice
+    def choose_target(self, twist: Sequence[float]) -> np.ndarray:
+        """(phi_d, theta_d, rho_d): the cheapest equivalent form of the command.
+
+        Zero twist keeps the current (phi, theta). Among (phi + pi, -theta, -rho) and the
+        2 pi copies, the one whose straight path steers the wheels least (plus a small
+        term for rho having to change sign) is taken for all wheels together; a new choice
+        must save ``target_hysteresis`` rad of steering before it replaces the old one.
+        """
+        cfg = self.cfg
+        rho, phi, theta = to_sph(*twist, cfg.geometry.d_max)
+        if rho < cfg.rho_epsilon:
+            self._branch = None
+            return np.array([self.x[0], self.x[1], 0.0])
+        cands = equivalents(rho, phi, theta, self.x[0])
+        costs = np.array([self.path_cost(p, t) + abs(r - self.rho) for r, p, t in cands])
+        best = int(np.argmin(costs))
+        if self._branch is not None and self._branch != best:
+            if costs[best] > costs[self._branch] - cfg.target_hysteresis:
+                best = self._branch
+        self._branch = best
+        return np.array([cands[best][1], cands[best][2], cands[best][0]])
+
+    def path_cost(self, phi: float, theta: float) -> float:
+        """Steering cost of moving the ICM from the state to (phi, theta)."""
+        route = getattr(self.icm, 'route_cost', None)
+        if route is not None:
+            return route(self.x[:2], np.array([phi, theta]))
+        return kin.steering_cost(self.cfg.geometry, self.x[0], self.x[1], phi, theta) + \
+            0.05 * math.hypot(phi - self.x[0], theta - self.x[1])
+
+    # ------------------------------------------------------------ one period
+    def update(self, twist: Optional[Sequence[float]], feedback_ok: bool = True) -> Output:
+        """One control period. ``twist`` None means: no valid command (stop).
+
+        With ``feedback_ok`` False (joint states missing or bad) the base is brought to rest
+        and held there, steering where it is.
+        """
+        cfg, g = self.cfg, self.cfg.geometry
+        limited = False
+        if twist is None or not feedback_ok or not np.all(np.isfinite(twist)):
+            twist = (0.0, 0.0, 0.0)
+        else:
+            twist, limited = limit_twist(cfg, twist)
+        if self.align_goal is not None:
+            return self._align(limited)
+        t0 = time.perf_counter()
+        self.target = self.choose_target(twist)
+        res = self.icm.step(self.x, self.target[:2])
+        x1 = np.asarray(res.x_next, dtype=float)
+        if not np.all(np.isfinite(x1)):          # a controller must never break the loop
+            x1 = np.r_[self.x[:2], 0.0, 0.0]
+        rho_goal = self._rho_goal(res.horizon)
+        r1, rd1 = self._rho_step(rho_goal)
+        s, cmd = self._desaturate(x1, r1, rd1, res.horizon)
+        self.x = np.r_[self.x[:2] + s * (x1[:2] - self.x[:2]), s * x1[2:]]
+        self.rho = self.rho + s * (r1 - self.rho)
+        self.rho_dot = s * rd1
+        self._settle()
+        if not self._finite(cmd):                # cannot happen with finite state; be safe
+            cmd = kin.WheelCommand(self.last.steer.copy(), np.zeros(g.n), np.zeros(g.n))
+            self.x[2:], self.rho_dot = 0.0, 0.0
+        self.last = cmd
+        solve_ms = 1e3 * (time.perf_counter() - t0)
+        pts = self.icm.points_near(self.x[0], self.x[0])
+        clr = float(clearance(self.x[0], self.x[1], pts[:, :2], cfg.mpc.a, cfg.mpc.b)) \
+            if abs(self.rho) > cfg.rho_epsilon else math.inf
+        return Output(cmd, float(self.x[0]), float(self.x[1]), float(self.rho),
+                      self.target.copy(), float(s), clr, solve_ms, res.iterations,
+                      float(res.cost), False, limited)
+
+    # ------------------------------------------------------------ pieces
+    def _rho_goal(self, horizon: Optional[np.ndarray]) -> float:
+        """rho target, capped so the drives stay within limits along the predicted path."""
+        goal = float(self.target[2])
+        pts = [self.x[:2]] if horizon is None else horizon[:, :2]
+        cap = min(speed_limit(self.cfg, p, t) for p, t in pts[::4])
+        cap = min(cap, speed_limit(self.cfg, *self.target[:2]))
+        return float(np.clip(goal, -cap, cap))
+
+    def _rho_step(self, goal: float):
+        """One step of the second-order rho filter (semi-implicit Euler)."""
+        f, dt = self.cfg.rho_filter, self.cfg.period
+        acc = (f.stiffness * (goal - self.rho) - f.damping * self.rho_dot) / f.mass
+        rd = self.rho_dot + dt * acc
+        return self.rho + dt * rd, rd
+
+    def _fold(self, steer: np.ndarray) -> np.ndarray:
+        """Shift steer targets by 2 pi into the joint ranges where they left them."""
+        g = self.cfg.geometry
+        steer = np.where(steer > g.steer_upper, steer - 2 * np.pi, steer)
+        steer = np.where(steer < g.steer_lower, steer + 2 * np.pi, steer)
+        return np.clip(steer, g.steer_lower, g.steer_upper)
+
+    @staticmethod
+    def _finite(cmd: kin.WheelCommand) -> bool:
+        return bool(np.all(np.isfinite(cmd.steer)) and np.all(np.isfinite(cmd.rates())))
+
+    def _desaturate(self, x1, r1, rd1, horizon):
+        """Largest time scale s in [0, 1] for which the step keeps every limit.
+
+        The ICM step and the rho step are scaled together (the motion is slowed in time,
+        the wheels stay on one ICM). Lookahead: if the predicted horizon needs s_k < 1 at
+        step k, the scale now is capped by s_k plus what the acceleration limits let it
+        recover in k steps, so the base brakes early instead of too late.
+        """
+        cfg, g = self.cfg, self.cfg.geometry
+        lim, dt = cfg.limits, cfg.period
+        s_cap = 1.0
+        if horizon is not None and len(horizon) > 1:
+            h = horizon[1:]
+            sr = np.abs(kin.steer_rates(g, h[:, 0], h[:, 1], h[:, 2], h[:, 3])).max(axis=1)
+            sr = np.maximum(sr, 1e-9)
+            s_k = RATE_MARGIN * lim.steer_rate / sr
+            ds_k = ACC_MARGIN * lim.steer_acc * dt / sr
+            k = np.arange(1, len(h) + 1)
+            s_cap = float(min(1.0, np.min(s_k + (k - 1) * ds_k)))
+        S = np.linspace(1.0, 0.0, SCALE_STEPS)
+        S = np.unique(np.r_[S, s_cap])[::-1]
+        S = S[S <= s_cap + 1e-12]
+        pos = self.x[:2] + S[:, None] * (x1[:2] - self.x[:2])
+        vel = S[:, None] * x1[2:]
+        rho = self.rho + S * (r1 - self.rho)
+        beta = kin.steer_angles(g, pos[:, 0], pos[:, 1], self.last.steer)
+        srs = kin.steer_rates(g, pos[:, 0], pos[:, 1], vel[:, 0], vel[:, 1])
+        vc = kin.contact_speed(g, pos[:, 0], pos[:, 1], rho, beta)
+        drs = kin.drive_rates(g, vc, srs)
+        rates = np.concatenate([srs, drs], axis=1)
+        rl, al = lim.rate_vector(g.n), lim.acc_vector(g.n)
+        over = np.maximum(np.abs(rates) / (RATE_MARGIN * rl),
+                          np.abs(rates - self.last.rates()) / (ACC_MARGIN * al * dt)).max(axis=1)
+        over = np.where(np.isfinite(over), over, np.inf)
+        ok = np.flatnonzero(over <= 1.0)
+        i = int(ok[0]) if len(ok) else int(np.argmin(over))
+        cmd = kin.WheelCommand(beta[i], srs[i], drs[i])
+        if g.has_steer_limits:
+            cmd.steer = self._fold(cmd.steer)
+        return float(S[i]), cmd
+
+    def _settle(self) -> None:
+        """Snap tiny residual motion to exact rest, so a stopped base commands exact zeros."""
+        if abs(self.target[2]) < self.cfg.rho_epsilon and abs(self.rho) < 1e-4 \
+                and abs(self.rho_dot) < 1e-3:
+            self.rho, self.rho_dot = 0.0, 0.0
+            if np.hypot(*self.x[2:]) < 1e-3:
+                self.x[2:] = 0.0
+
+    def _align(self, limited: bool) -> Output:
+        """At start-up: turn each wheel to the common ICM, no drive motion."""
+        g, lim, dt = self.cfg.geometry, self.cfg.limits, self.cfg.period
+        err = self.align_goal - self.last.steer
+        rate_cap = min(ALIGN_RATE, lim.steer_rate)
+        want = np.clip(4.0 * err, -rate_cap, rate_cap)
+        acc = ACC_MARGIN * lim.steer_acc * dt
+        sr = self.last.steer_rate + np.clip(want - self.last.steer_rate, -acc, acc)
+        steer = self.last.steer + sr * dt
+        done = np.abs(err).max() < 2e-3 and np.abs(sr).max() < 0.05
+        if done:
+            steer, sr = self.align_goal.copy(), np.zeros(g.n)
+            self.align_goal = None
+        drive = kin.drive_rates(g, np.zeros(g.n), sr)     # v_c = 0: the wheels do not roll
+        drive_acc = ACC_MARGIN * lim.drive_acc * dt
+        drive = self.last.drive_rate + np.clip(drive - self.last.drive_rate, -drive_acc,
+                                               drive_acc)
+        self.last = kin.WheelCommand(steer, sr, drive)
+        return Output(self.last, float(self.x[0]), float(self.x[1]), 0.0, self.target.copy(),
+                      0.0, math.inf, 0.0, 0, 0.0, True, limited)
+
+    # ------------------------------------------------------------ convenience
+    def twist(self) -> np.ndarray:
+        """The twist the setpoints stand for."""
+        return np.array(from_sph(self.rho, self.x[0], self.x[1], self.cfg.geometry.d_max))
+
+    def wrap_state(self) -> None:
+        """Keep phi within (-pi, pi] when at rest (it is unbounded while turning)."""
+        if self.at_rest:
+            self.x[0] = float(wrap(self.x[0]))
