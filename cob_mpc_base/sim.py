@@ -1,0 +1,134 @@
+"""Deterministic closed loop without DDS: BaseController at 50 Hz driving the Plant at 100 Hz.
+
+Commands are events (t, twist), as in a bag: each holds until the next one, and a command
+older than ``cmd_vel_timeout`` is no command (the controller stops the base), exactly as
+the ROS node treats ``cmd_vel``. Used by the comparison, the bag replay and the tests.
+"""
+
+from dataclasses import dataclass, field
+from typing import Callable, Dict, List, Optional, Sequence, Tuple
+
+import numpy as np
+
+from .params import Config
+from .pipeline import BaseController
+from .plant import Plant
+
+Command = Tuple[float, Sequence[float]]
+
+
+@dataclass
+class RunLog:
+    """Everything a closed-loop run produced, as arrays (n = wheel count)."""
+
+    cfg: Config
+    t: np.ndarray                 # (K,) controller tick times [s]
+    cmd: np.ndarray               # (K, 3) command in force (NaN where none / timed out)
+    steer: np.ndarray             # (K, n) steer angle setpoints
+    steer_rate: np.ndarray        # (K, n)
+    drive_rate: np.ndarray        # (K, n)
+    icm: np.ndarray               # (K, 5) phi, theta, phi_dot, theta_dot, rho (state after tick)
+    target: np.ndarray            # (K, 3) phi_d, theta_d, rho_d chosen
+    scale: np.ndarray             # (K,) desaturation time scale
+    clearance: np.ndarray         # (K,)
+    solve_ms: np.ndarray          # (K,)
+    iterations: np.ndarray        # (K,)
+    aligning: np.ndarray          # (K,) bool
+    limited: np.ndarray           # (K,) bool
+    plant_t: np.ndarray           # (P,) plant sample times (100 Hz)
+    plant_steer: np.ndarray       # (P, n)
+    plant_steer_rate: np.ndarray  # (P, n)
+    plant_drive_pos: np.ndarray   # (P, n)
+    plant_drive_rate: np.ndarray  # (P, n)
+    pose: np.ndarray              # (P, 3) true pose x, y, yaw
+    twist: np.ndarray             # (P, 3) true body twist
+    residual: np.ndarray          # (P,) slip of the least-squares fit [m/s]
+    events: List[Command] = field(default_factory=list)
+
+    @property
+    def rates(self) -> np.ndarray:
+        """(K, 2n) commanded joint rates, steer joints first."""
+        return np.concatenate([self.steer_rate, self.drive_rate], axis=1)
+
+
+def command_at(events: Sequence[Command], times: np.ndarray, timeout: float) -> np.ndarray:
+    """The command in force at each time (NaN rows where none or older than timeout)."""
+    out = np.full((len(times), 3), np.nan)
+    if not events:
+        return out
+    te = np.array([e[0] for e in events], dtype=float)
+    tw = np.array([list(e[1]) for e in events], dtype=float).reshape(-1, 3)
+    idx = np.searchsorted(te, times, side='right') - 1
+    ok = (idx >= 0)
+    ok[ok] &= (times[ok] - te[idx[ok]]) <= timeout + 1e-9
+    out[ok] = tw[idx[ok]]
+    return out
+
+
+def hold_schedule(targets: Sequence[Tuple[Sequence[float], float]], rate: float = 50.0
+                  ) -> List[Command]:
+    """Command events for targets held in turn: [(twist, seconds), ...] at ``rate`` Hz."""
+    events, t = [], 0.0
+    for twist, dur in targets:
+        n = int(round(dur * rate))
+        events += [(t + k / rate, tuple(float(v) for v in twist)) for k in range(n)]
+        t += n / rate
+    return events
+
+
+def simulate(cfg: Config, events: Sequence[Command], duration: Optional[float] = None,
+             controller: Optional[str] = None, plant_steer: Optional[Sequence[float]] = None,
+             progress: Optional[Callable[[float, float], None]] = None,
+             plant_kwargs: Optional[Dict] = None) -> RunLog:
+    """Run the closed loop over ``events`` and return the log.
+
+    ``duration`` defaults to the last event plus one second (so the base comes to rest);
+    ``controller`` overrides cfg.controller; ``progress(t, duration)`` is called about
+    once per simulated second.
+    """
+    if controller is not None and controller != cfg.controller:
+        cfg = cfg.replace(controller=controller)
+    events = sorted(((float(t), tuple(float(v) for v in tw)) for t, tw in events),
+                    key=lambda e: e[0])
+    if duration is None:
+        duration = (events[-1][0] if events else 0.0) + 1.0
+    g, dt = cfg.geometry, cfg.period
+    plant = Plant(g, cfg.limits, dt=dt / 2, steer=plant_steer, **(plant_kwargs or {}))
+    bc = BaseController(cfg, plant.state().steer)
+    k_total = int(round(duration / dt))
+    times = np.arange(k_total) * dt
+    cmds = command_at(events, times, cfg.cmd_vel_timeout)
+    n = g.n
+    rec = {k: np.zeros((k_total,) + s) for k, s in (
+        ('steer', (n,)), ('steer_rate', (n,)), ('drive_rate', (n,)), ('icm', (5,)),
+        ('target', (3,)), ('scale', ()), ('clearance', ()), ('solve_ms', ()),
+        ('iterations', ()), ('aligning', ()), ('limited', ()))}
+    ps = {k: np.zeros((2 * k_total,) + s) for k, s in (
+        ('plant_t', ()), ('plant_steer', (n,)), ('plant_steer_rate', (n,)),
+        ('plant_drive_pos', (n,)), ('plant_drive_rate', (n,)), ('pose', (3,)),
+        ('twist', (3,)), ('residual', ()))}
+    next_report = 1.0
+    for k in range(k_total):
+        c = cmds[k]
+        out = bc.update(None if np.isnan(c).any() else c)
+        w = out.command
+        plant.command(w.steer, w.steer_rate, w.drive_rate)
+        rec['steer'][k], rec['steer_rate'][k], rec['drive_rate'][k] = \
+            w.steer, w.steer_rate, w.drive_rate
+        rec['icm'][k] = (bc.x[0], bc.x[1], bc.x[2], bc.x[3], bc.rho)
+        rec['target'][k] = out.target
+        rec['scale'][k], rec['clearance'][k] = out.scale, out.clearance
+        rec['solve_ms'][k], rec['iterations'][k] = out.solve_ms, out.iterations
+        rec['aligning'][k], rec['limited'][k] = out.aligning, out.limited
+        for j in (2 * k, 2 * k + 1):
+            st = plant.step()
+            ps['plant_t'][j] = st.t
+            ps['plant_steer'][j], ps['plant_steer_rate'][j] = st.steer, st.steer_rate
+            ps['plant_drive_pos'][j], ps['plant_drive_rate'][j] = st.drive_pos, st.drive_rate
+            ps['pose'][j], ps['twist'][j], ps['residual'][j] = st.pose, st.twist, st.residual
+        if progress is not None and times[k] >= next_report:
+            progress(float(times[k]), float(duration))
+            next_report += 1.0
+    rec['aligning'] = rec['aligning'].astype(bool)
+    rec['limited'] = rec['limited'].astype(bool)
+    return RunLog(cfg=cfg, t=times, cmd=cmds, events=list(events), **rec, **ps)
