@@ -1,4 +1,5 @@
-"""cob_mpc_base: ICM-space model-predictive base controller for swerve robots.
+"""
+cob_mpc_base: ICM-space model-predictive base controller for swerve robots.
 
 The control core (every module except ``nodes`` and ``tools``) is plain numpy and imports
 no ROS package, so it can be used and tested without rclpy.

@@ -1,4 +1,5 @@
-"""The interface every ICM controller implements (MPC, PF, route-following MPC).
+"""
+The interface every ICM controller implements (MPC, PF, route-following MPC).
 
 An ICM controller moves the state x = (phi, theta, phi_dot, theta_dot) towards a target
 (phi_d, theta_d) over one control period and predicts where it is heading. It knows
@@ -53,7 +54,7 @@ class IcmController:
 
 
 def make_icm_controller(cfg: Config, name: Optional[str] = None) -> IcmController:
-    """The ICM controller named by ``name`` (default cfg.controller)."""
+    """Return the ICM controller named by ``name`` (default cfg.controller)."""
     name = name or cfg.controller
     if name == 'pf':
         from .pf import PotentialField

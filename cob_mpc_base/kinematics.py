@@ -1,4 +1,5 @@
-"""Wheel kinematics in the (rho, phi, theta) representation (spec §1, §2).
+"""
+Wheel kinematics in the (rho, phi, theta) representation (spec §1, §2).
 
 Inverse: ICM state -> steer angles, analytic steer rates and coupling-compensated drive
 rates. Forward: steer angles and drive rates -> least-squares twist and its residual.
@@ -11,7 +12,7 @@ from typing import Optional, Tuple
 import numpy as np
 
 from .params import Geometry
-from .twist_space import from_sph, wrap, TWO_PI
+from .twist_space import from_sph, TWO_PI, wrap
 
 SINGULAR_EPS = 1e-9     # a^2 + b^2 below this: the wheel's heading is undefined
 
@@ -37,7 +38,8 @@ def wheel_ab_jacobian(geom: Geometry, phi, theta):
 
 
 def steer_angles(geom: Geometry, phi, theta, prev: Optional[np.ndarray] = None):
-    """Headings beta_i = atan2(b_i, a_i), unwrapped to the 2 pi copy nearest ``prev``.
+    """
+    Headings beta_i = atan2(b_i, a_i), unwrapped to the 2 pi copy nearest ``prev``.
 
     Where a wheel is singular (a = b = 0) its heading is undefined and ``prev`` is kept.
     """
@@ -64,7 +66,7 @@ def steer_rates(geom: Geometry, phi, theta, dphi, dtheta):
 
 
 def steer_rate_gradient(geom: Geometry, phi, theta):
-    """d beta_i / d(phi, theta): two arrays (..., n), the Jacobian of the headings."""
+    """Return d beta_i / d(phi, theta): two arrays (..., n), the heading Jacobian."""
     a, b = wheel_ab(geom, phi, theta)
     dadp, dadt, dbdp, dbdt = wheel_ab_jacobian(geom, phi, theta)
     n2 = a * a + b * b
@@ -88,7 +90,7 @@ class WheelCommand:
 
 
 def contact_speed(geom: Geometry, phi, theta, rho, beta):
-    """Base velocity at each contact point along its heading (v_c of spec §1) [m/s]."""
+    """Return the base velocity at each contact point along its heading (v_c) [m/s]."""
     vx, vy, w = from_sph(rho, phi, theta, geom.d_max)
     vx, vy, w = (np.asarray(q)[..., None] for q in (vx, vy, w))
     x, y = geom.axes[:, 0], geom.axes[:, 1]
@@ -128,7 +130,8 @@ def contact_points(geom: Geometry, beta):
 
 
 def rigid_fit(geom: Geometry, beta, v_c) -> Tuple[np.ndarray, np.ndarray]:
-    """Least-squares twist of the contact velocities v_c,i along the headings.
+    """
+    Least-squares twist of the contact velocities v_c,i along the headings.
 
     beta, v_c: (..., n). Returns (twist (..., 3), residual (...,)) with the residual the
     RMS over the wheels of the velocity mismatch [m/s]: the slip the wheels fight with,
@@ -162,7 +165,8 @@ def forward(geom: Geometry, steer, steer_rate, drive_rate) -> Tuple[np.ndarray, 
 
 
 def icm_from_steer(geom: Geometry, steer) -> Tuple[float, float, float]:
-    """The (phi, theta) whose headings best match measured steer angles.
+    """
+    Find the (phi, theta) whose headings best match measured steer angles.
 
     Returns (phi, theta, misalignment) with misalignment the largest heading error [rad]
     of any wheel (mod 2 pi: all wheels share one rho, so a wheel turned by pi against the
@@ -199,7 +203,7 @@ def steering_cost(geom: Geometry, phi0, theta0, phi1, theta1, samples: int = 16)
 
 
 def unwrap_near(angle, ref):
-    """The 2 pi copy of ``angle`` nearest ``ref``."""
+    """Return the 2 pi copy of ``angle`` nearest ``ref``."""
     ref = np.asarray(ref, dtype=float)
     return ref + wrap(np.asarray(angle, dtype=float) - ref)
 

@@ -1,4 +1,5 @@
-"""Parameters: one table of every parameter, typed settings objects built from it.
+"""
+Parameters: one table of every parameter, typed settings objects built from it.
 
 The same table serves the core (validation of a YAML file or a dict) and the ROS nodes
 (which declare every entry as a ROS parameter with its description and range). A YAML
@@ -71,7 +72,7 @@ PARAMS: Tuple[ParamSpec, ...] = (
     ParamSpec('wheel_radius', 0.075, 'Wheel radius R [m].', 0.0, 2.0, read_only=True,
               lo_open=True),
     ParamSpec('caster_offset', 0.022,
-              'Offset e from steering axis to wheel centre, sideways to the rolling direction [m].',
+              'Offset e from steering axis to wheel centre, sideways to the heading [m].',
               -0.5, 0.5, read_only=True),
     ParamSpec('coupling', 0.5,
               'Gearbox steer/drive coupling: wheel turns by -coupling per steer radian.',
@@ -224,7 +225,7 @@ class Geometry:
 
     @property
     def n(self) -> int:
-        """Number of wheel modules."""
+        """Return the number of wheel modules."""
         return len(self.names)
 
     @property
@@ -239,7 +240,7 @@ class Geometry:
 
     @property
     def has_steer_limits(self) -> bool:
-        """True when any steer joint has a finite limit."""
+        """Tell whether any steer joint has a finite limit."""
         return bool(np.any(self.steer_lower > -1e8) or np.any(self.steer_upper < 1e8))
 
 
@@ -323,7 +324,7 @@ class Config:
     values: Mapping[str, Any] = field(default_factory=dict)
 
     def replace(self, **overrides: Any) -> 'Config':
-        """A new validated Config with some flat (dotted) parameter values changed."""
+        """Return a new validated Config with some flat (dotted) values changed."""
         merged = dict(self.values)
         merged.update(overrides)
         return config_from_dict(merged)
@@ -334,7 +335,8 @@ def _sub(values: Mapping[str, Any], prefix: str) -> Dict[str, Any]:
 
 
 def config_from_dict(values: Optional[Mapping[str, Any]] = None, strict: bool = True) -> Config:
-    """Build a validated Config from flat (dotted) parameter values; missing ones default.
+    """
+    Build a validated Config from flat (dotted) parameter values; missing ones default.
 
     Unknown keys raise ParamError when ``strict`` (a typo in a YAML file should not pass
     silently); nodes pass strict=False for keys that belong to them (topics, frames).
@@ -369,7 +371,8 @@ def config_from_dict(values: Optional[Mapping[str, Any]] = None, strict: bool = 
         raise ParamError('wheel_x', 'steering axes must be distinct', axes.tolist())
     lower, upper = np.asarray(v['steer_lower'], float), np.asarray(v['steer_upper'], float)
     if np.any(upper - lower < 2 * math.pi - 1e-9):
-        raise ParamError('steer_upper', 'each steer range must span at least 2*pi', v['steer_upper'])
+        raise ParamError('steer_upper', 'each steer range must span at least 2*pi',
+                         v['steer_upper'])
     d_max = v['d_max'] if v['d_max'] > 0 else float(dist.max())
     geometry = Geometry(tuple(v['wheel_names']), tuple(v['steer_joints']),
                         tuple(v['drive_joints']), axes, v['wheel_radius'], v['caster_offset'],
@@ -431,10 +434,10 @@ def default_config_path() -> str:
 
 
 def default_config() -> Config:
-    """The Care-O-bot 3 configuration (the defaults of the parameter table)."""
+    """Return the Care-O-bot 3 configuration (the defaults of the table)."""
     return config_from_dict({})
 
 
 def as_array(x: Sequence[float]) -> np.ndarray:
-    """A float numpy array (helper for callers passing lists)."""
+    """Return a float numpy array (helper for callers passing lists)."""
     return np.asarray(x, dtype=float)

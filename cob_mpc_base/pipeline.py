@@ -1,4 +1,5 @@
-"""From a commanded twist to the wheel setpoints, one control period at a time.
+"""
+From a commanded twist to the wheel setpoints, one control period at a time.
 
     command -> limiter -> equivalent target -> ICM controller -> rho filter
             -> coordinated desaturation (time scaling with lookahead) -> inverse kinematics
@@ -58,7 +59,8 @@ def speed_limit(cfg: Config, phi: float, theta: float) -> float:
 
 
 def limit_twist(cfg: Config, twist: Sequence[float]):
-    """Scale a twist down, keeping its direction, until the drives can follow it.
+    """
+    Scale a twist down, keeping its direction, until the drives can follow it.
 
     Returns (twist, limited): limited is True when it had to be scaled.
     """
@@ -104,12 +106,13 @@ class BaseController:
 
     @property
     def at_rest(self) -> bool:
-        """True when the setpoints are all zero rates."""
+        """Tell whether the setpoints are all zero rates."""
         return bool(np.all(self.last.rates() == 0.0))
 
     # ------------------------------------------------------------ target choice
     def choose_target(self, twist: Sequence[float]) -> np.ndarray:
-        """(phi_d, theta_d, rho_d): the cheapest equivalent form of the command.
+        """
+        (phi_d, theta_d, rho_d): the cheapest equivalent form of the command.
 
         Zero twist keeps the current (phi, theta). Among (phi + pi, -theta, -rho) and the
         2 pi copies, the one whose straight path steers the wheels least (plus a small
@@ -140,7 +143,8 @@ class BaseController:
 
     # ------------------------------------------------------------ one period
     def update(self, twist: Optional[Sequence[float]], feedback_ok: bool = True) -> Output:
-        """One control period. ``twist`` None means: no valid command (stop).
+        """
+        One control period. ``twist`` None means: no valid command (stop).
 
         With ``feedback_ok`` False (joint states missing or bad) the base is brought to rest
         and held there, steering where it is.
@@ -180,7 +184,7 @@ class BaseController:
 
     # ------------------------------------------------------------ pieces
     def _rho_goal(self, horizon: Optional[np.ndarray]) -> float:
-        """rho target, capped so the drives stay within limits along the predicted path."""
+        """Cap the rho target so the drives stay within limits along the predicted path."""
         goal = float(self.target[2])
         pts = [self.x[:2]] if horizon is None else horizon[:, :2]
         cap = min(speed_limit(self.cfg, p, t) for p, t in pts[::4])
@@ -206,7 +210,8 @@ class BaseController:
         return bool(np.all(np.isfinite(cmd.steer)) and np.all(np.isfinite(cmd.rates())))
 
     def _desaturate(self, x1, r1, rd1, horizon):
-        """Largest time scale s in [0, 1] for which the step keeps every limit.
+        """
+        Largest time scale s in [0, 1] for which the step keeps every limit.
 
         The ICM step and the rho step are scaled together (the motion is slowed in time,
         the wheels stay on one ICM). Lookahead: if the predicted horizon needs s_k < 1 at
@@ -277,7 +282,7 @@ class BaseController:
 
     # ------------------------------------------------------------ convenience
     def twist(self) -> np.ndarray:
-        """The twist the setpoints stand for."""
+        """Return the twist the setpoints stand for."""
         return np.array(from_sph(self.rho, self.x[0], self.x[1], self.cfg.geometry.d_max))
 
     def wrap_state(self) -> None:

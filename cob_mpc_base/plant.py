@@ -1,4 +1,5 @@
-"""Kinematic plant model: 8 actuators with limits, transport delay, coupling, base motion.
+"""
+Kinematic plant model: 8 actuators with limits, transport delay, coupling, base motion.
 
 Steer actuators follow the commanded rate plus a position correction towards the commanded
 angle, drive actuators follow the commanded rate; both are clipped to the rate limit and
@@ -61,8 +62,8 @@ class Plant:
         """Queue a setpoint (sent at time t, default now). Malformed input is refused."""
         n = self.g.n
         try:
-            s, sr, dr = (np.asarray(v, dtype=float).reshape(n) for v in (steer, steer_rate,
-                                                                          drive_rate))
+            s, sr, dr = (np.asarray(v, dtype=float).reshape(n)
+                         for v in (steer, steer_rate, drive_rate))
         except (ValueError, TypeError):
             return False
         ok = np.isfinite(sr).all() and np.isfinite(dr).all()
@@ -96,7 +97,7 @@ class Plant:
         return self.state()
 
     def state(self, noisy: bool = True) -> PlantState:
-        """The current state; measurement noise is added when configured."""
+        """Return the current state; measurement noise is added when configured."""
         steer, sr, dr = self.steer.copy(), self.steer_rate.copy(), self.drive_rate.copy()
         if noisy and self.noise_steer > 0:
             steer += self.rng.normal(0.0, self.noise_steer, steer.shape)

@@ -1,4 +1,5 @@
-"""Repulsive potentials around the singular points (spec §3, §4), with gradients.
+"""
+Repulsive potentials around the singular points (spec §3, §4), with gradients.
 
 J_i = k * (1/r_i - 1/r0)^2 for r_i <= r0, else 0, with the normalised elliptic distance
 r_i = sqrt(((phi - phi_i)/a)^2 + ((theta - theta_i)/b)^2). Written as the square of a
@@ -31,7 +32,8 @@ def clearance(phi, theta, points: np.ndarray, a: float, b: float):
 
 def residuals(phi, theta, points: np.ndarray, k, r0, a: float, b: float
               ) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Residuals e (..., M) with J = sum e^2, and their partials de/dphi, de/dtheta.
+    """
+    Residuals e (..., M) with J = sum e^2, and their partials de/dphi, de/dtheta.
 
     ``k`` and ``r0`` may be scalars or per-point arrays (M,).
     """

@@ -1,4 +1,5 @@
-"""Deterministic closed loop without DDS: BaseController at 50 Hz driving the Plant at 100 Hz.
+"""
+Deterministic closed loop without DDS: BaseController at 50 Hz driving the Plant at 100 Hz.
 
 Commands are events (t, twist), as in a bag: each holds until the next one, and a command
 older than ``cmd_vel_timeout`` is no command (the controller stops the base), exactly as
@@ -52,7 +53,7 @@ class RunLog:
 
 
 def command_at(events: Sequence[Command], times: np.ndarray, timeout: float) -> np.ndarray:
-    """The command in force at each time (NaN rows where none or older than timeout)."""
+    """Return the command in force at each time (NaN where none or timed out)."""
     out = np.full((len(times), 3), np.nan)
     if not events:
         return out
@@ -80,7 +81,8 @@ def simulate(cfg: Config, events: Sequence[Command], duration: Optional[float] =
              controller: Optional[str] = None, plant_steer: Optional[Sequence[float]] = None,
              progress: Optional[Callable[[float, float], None]] = None,
              plant_kwargs: Optional[Dict] = None) -> RunLog:
-    """Run the closed loop over ``events`` and return the log.
+    """
+    Run the closed loop over ``events`` and return the log.
 
     ``duration`` defaults to the last event plus one second (so the base comes to rest);
     ``controller`` overrides cfg.controller; ``progress(t, duration)`` is called about

@@ -1,4 +1,5 @@
-"""Twist space in spherical coordinates (spec §2): (vx, vy, w) <-> (rho, phi, theta).
+"""
+Twist space in spherical coordinates (spec §2): (vx, vy, w) <-> (rho, phi, theta).
 
 (phi, theta) fix the instantaneous centre of motion (ICM), rho scales the speed. The
 singular points of wheel i are the (phi, theta) where the ICM lies on its steering axis.
@@ -43,7 +44,8 @@ def icm(phi: float, theta: float, d_max: float) -> np.ndarray:
 
 
 def singular_points(geom: Geometry) -> np.ndarray:
-    """(2n, 3) rows (phi_i, theta_i, wheel index): each wheel's point and its antipode.
+    """
+    (2n, 3) rows (phi_i, theta_i, wheel index): each wheel's point and its antipode.
 
     Wheel i is singular where a_i = b_i = 0: phi_i = atan2(-x_i, y_i),
     theta_i = atan(d_max / |p_i|), and at (phi_i + pi, -theta_i). phi is periodic, so
@@ -70,7 +72,8 @@ def singular_copies(geom: Geometry, phi_lo: float, phi_hi: float) -> np.ndarray:
 
 
 def equivalents(rho: float, phi: float, theta: float, phi_ref: float):
-    """The equivalent representations of a twist near ``phi_ref``.
+    """
+    List the equivalent representations of a twist near ``phi_ref``.
 
     Returns a list of (rho, phi, theta): the direct form and the flipped form
     (phi + pi, -theta, -rho), each at the 2 pi copies of phi within pi of ``phi_ref``
