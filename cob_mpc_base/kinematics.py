@@ -65,6 +65,30 @@ def steer_rates(geom: Geometry, phi, theta, dphi, dtheta):
     return np.where(n2 < SINGULAR_EPS, 0.0, (a * db - b * da) / safe)
 
 
+def ab_and_rates(geom: Geometry, phi, theta, dphi, dtheta):
+    """
+    Compute a_i, b_i and the steer rates in one pass (the hot path of the pipeline).
+
+    Same results as ``wheel_ab`` and ``steer_rates`` together, with the trigonometry
+    evaluated once; all inputs broadcast, outputs (..., n).
+    """
+    phi = np.asarray(phi, dtype=float)[..., None]
+    theta = np.asarray(theta, dtype=float)[..., None]
+    dphi = np.asarray(dphi, dtype=float)[..., None]
+    dtheta = np.asarray(dtheta, dtype=float)[..., None]
+    x, y, d = geom.axes[:, 0], geom.axes[:, 1], geom.d_max
+    c, s = np.cos(theta), np.sin(theta)
+    cp, sp = np.cos(phi), np.sin(phi)
+    a = c * cp - s * y / d
+    b = c * sp + s * x / d
+    da = -c * sp * dphi - (s * cp + c * y / d) * dtheta
+    db = c * cp * dphi + (c * x / d - s * sp) * dtheta
+    n2 = a * a + b * b
+    sing = n2 < SINGULAR_EPS
+    rate = np.where(sing, 0.0, (a * db - b * da) / np.where(sing, 1.0, n2))
+    return a, b, rate
+
+
 def steer_rate_gradient(geom: Geometry, phi, theta):
     """Return d beta_i / d(phi, theta): two arrays (..., n), the heading Jacobian."""
     a, b = wheel_ab(geom, phi, theta)
@@ -131,29 +155,34 @@ def contact_points(geom: Geometry, beta):
 
 def rigid_fit(geom: Geometry, beta, v_c) -> Tuple[np.ndarray, np.ndarray]:
     """
-    Least-squares twist of the contact velocities v_c,i along the headings.
+    Fit the least-squares twist of the contact velocities v_c,i along the headings.
 
     beta, v_c: (..., n). Returns (twist (..., 3), residual (...,)) with the residual the
     RMS over the wheels of the velocity mismatch [m/s]: the slip the wheels fight with,
-    zero when all wheels agree on one ICM.
+    zero when all wheels agree on one ICM. The 3x3 normal equations are formed in closed
+    form (rows (1, 0, -c_y) and (0, 1, c_x) per wheel), which keeps this cheap enough for
+    the 100 Hz plant.
     """
     beta = np.asarray(beta, dtype=float)
     v_c = np.asarray(v_c, dtype=float)
-    c = contact_points(geom, beta)
     n = beta.shape[-1]
-    A = np.zeros(beta.shape[:-1] + (2 * n, 3))
-    A[..., 0::2, 0] = 1.0
-    A[..., 0::2, 2] = -c[..., 1]
-    A[..., 1::2, 1] = 1.0
-    A[..., 1::2, 2] = c[..., 0]
-    rhs = np.zeros(beta.shape[:-1] + (2 * n,))
-    rhs[..., 0::2] = v_c * np.cos(beta)
-    rhs[..., 1::2] = v_c * np.sin(beta)
-    AtA = np.einsum('...ki,...kj->...ij', A, A)
-    Atb = np.einsum('...ki,...k->...i', A, rhs)
-    tw = np.linalg.solve(AtA, Atb[..., None])[..., 0]
-    res = rhs - np.einsum('...ki,...i->...k', A, tw)
-    return tw, np.sqrt((res ** 2).sum(axis=-1) / n)
+    cb, sb = np.cos(beta), np.sin(beta)
+    cx = geom.axes[:, 0] + geom.offset * sb
+    cy = geom.axes[:, 1] - geom.offset * cb
+    bx, by = v_c * cb, v_c * sb
+    scx, scy = cx.sum(axis=-1), cy.sum(axis=-1)
+    srr = (cx * cx + cy * cy).sum(axis=-1)
+    sbx, sby = bx.sum(axis=-1), by.sum(axis=-1)
+    sm = (cx * by - cy * bx).sum(axis=-1)
+    # [[n, 0, -scy], [0, n, scx], [-scy, scx, srr]] t = [sbx, sby, sm]; eliminate vx, vy
+    det = srr - (scx * scx + scy * scy) / n
+    w = (sm - (scx * sby - scy * sbx) / n) / det
+    vx = (sbx + scy * w) / n
+    vy = (sby - scx * w) / n
+    ex = vx[..., None] - w[..., None] * cy - bx
+    ey = vy[..., None] + w[..., None] * cx - by
+    res = np.sqrt((ex * ex + ey * ey).sum(axis=-1) / n)
+    return np.stack([vx, vy, w], axis=-1), res
 
 
 def forward(geom: Geometry, steer, steer_rate, drive_rate) -> Tuple[np.ndarray, float]:

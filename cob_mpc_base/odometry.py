@@ -1,6 +1,7 @@
 """Odometry: the base pose integrated from measured joints (midpoint rule)."""
 
 from dataclasses import dataclass, field
+import math
 from typing import Sequence, Tuple
 
 import numpy as np
@@ -11,10 +12,10 @@ from .params import Geometry
 
 def integrate_pose(pose: Sequence[float], twist: Sequence[float], dt: float) -> np.ndarray:
     """Advance (x, y, yaw) by a body-frame twist (vx, vy, w) over dt, heading at midpoint."""
-    x, y, yaw = (float(v) for v in pose)
-    vx, vy, w = (float(v) for v in twist)
+    x, y, yaw = pose
+    vx, vy, w = twist
     mid = yaw + 0.5 * w * dt
-    c, s = np.cos(mid), np.sin(mid)
+    c, s = math.cos(mid), math.sin(mid)
     return np.array([x + (c * vx - s * vy) * dt, y + (s * vx + c * vy) * dt, yaw + w * dt])
 
 

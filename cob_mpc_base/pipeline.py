@@ -50,12 +50,13 @@ class Output:
     info: Dict[str, float] = field(default_factory=dict)
 
 
-def speed_limit(cfg: Config, phi: float, theta: float) -> float:
-    """Largest |rho| at (phi, theta) for which every drive stays within SPEED_MARGIN."""
+def speed_limit(cfg: Config, phi, theta):
+    """Return the largest |rho| at (phi, theta) keeping every drive within SPEED_MARGIN."""
     g = cfg.geometry
     a, b = kin.wheel_ab(g, phi, theta)
-    per_rho = np.hypot(a, b) + abs(math.sin(theta)) * abs(g.offset) / g.d_max
-    return float(SPEED_MARGIN * cfg.limits.drive_rate * g.radius / max(per_rho.max(), 1e-9))
+    per_rho = np.sqrt(a * a + b * b).max(axis=-1) + \
+        np.abs(np.sin(theta)) * abs(g.offset) / g.d_max
+    return SPEED_MARGIN * cfg.limits.drive_rate * g.radius / np.maximum(per_rho, 1e-9)
 
 
 def limit_twist(cfg: Config, twist: Sequence[float]):
@@ -66,7 +67,7 @@ def limit_twist(cfg: Config, twist: Sequence[float]):
     """
     vx, vy, w = (float(v) for v in twist)
     rho, phi, theta = to_sph(vx, vy, w, cfg.geometry.d_max)
-    rmax = speed_limit(cfg, phi, theta)
+    rmax = float(speed_limit(cfg, phi, theta))
     if rho <= rmax:
         return (vx, vy, w), False
     s = rmax / rho
@@ -79,6 +80,7 @@ class BaseController:
     def __init__(self, cfg: Config, steer: Optional[Sequence[float]] = None):
         self.cfg = cfg
         self.icm: IcmController = make_icm_controller(cfg)
+        self._limits_changed()
         self.reset(steer)
 
     # ------------------------------------------------------------ state
@@ -91,6 +93,7 @@ class BaseController:
         self.rho, self.rho_dot = 0.0, 0.0
         self.target = np.array([phi, theta, 0.0])
         self._branch = None
+        self._target_key = None
         self.last = kin.WheelCommand(steer.copy(), np.zeros(g.n), np.zeros(g.n))
         goal = kin.steer_angles(g, phi, theta, steer)
         self.align_goal = goal if mis > ALIGN_TOL else None
@@ -101,8 +104,21 @@ class BaseController:
         changed = cfg.controller != self.cfg.controller or cfg.mpc != self.cfg.mpc \
             or cfg.pf != self.cfg.pf
         self.cfg = cfg
+        self._limits_changed()
         if changed:
             self.icm = make_icm_controller(cfg)
+
+    def _limits_changed(self) -> None:
+        g, lim = self.cfg.geometry, self.cfg.limits
+        self._inv_rate = 1.0 / (RATE_MARGIN * lim.rate_vector(g.n))
+        self._inv_acc = 1.0 / (ACC_MARGIN * lim.acc_vector(g.n) * self.cfg.period)
+        self._k_steps = np.arange(self.cfg.mpc.horizon + 200, dtype=float)
+        self._steer_limits = g.has_steer_limits
+        self._axes = [tuple(p) for p in g.axes.tolist()]
+        self._limit_key = None
+        # the speed limit is never below this anywhere on the sphere (grid, 2 % margin)
+        p, t = np.meshgrid(np.linspace(-np.pi, np.pi, 91), np.linspace(-1.57, 1.57, 61))
+        self._speed_floor = 0.98 * float(speed_limit(self.cfg, p.ravel(), t.ravel()).min())
 
     @property
     def at_rest(self) -> bool:
@@ -112,20 +128,25 @@ class BaseController:
     # ------------------------------------------------------------ target choice
     def choose_target(self, twist: Sequence[float]) -> np.ndarray:
         """
-        (phi_d, theta_d, rho_d): the cheapest equivalent form of the command.
+        Return (phi_d, theta_d, rho_d): the cheapest equivalent form of the command.
 
         Zero twist keeps the current (phi, theta). Among (phi + pi, -theta, -rho) and the
-        2 pi copies, the one whose straight path steers the wheels least (plus a small
-        term for rho having to change sign) is taken for all wheels together; a new choice
-        must save ``target_hysteresis`` rad of steering before it replaces the old one.
+        2 pi copies, the one whose path steers the wheels least (plus a small term for
+        rho having to change) is taken for all wheels together; a new choice must save
+        ``target_hysteresis`` rad of steering before it replaces the old one. The choice
+        is made again only when the command changes.
         """
         cfg = self.cfg
+        key = tuple(float(v) for v in twist)
+        if key == self._target_key:
+            return self.target
+        self._target_key = key
         rho, phi, theta = to_sph(*twist, cfg.geometry.d_max)
         if rho < cfg.rho_epsilon:
             self._branch = None
             return np.array([self.x[0], self.x[1], 0.0])
-        cands = equivalents(rho, phi, theta, self.x[0])
-        costs = np.array([self.path_cost(p, t) + abs(r - self.rho) for r, p, t in cands])
+        cands = np.array(equivalents(rho, phi, theta, self.x[0]))
+        costs = self.path_costs(cands[:, 1:]) + np.abs(cands[:, 0] - self.rho)
         best = int(np.argmin(costs))
         if self._branch is not None and self._branch != best:
             if costs[best] > costs[self._branch] - cfg.target_hysteresis:
@@ -133,13 +154,16 @@ class BaseController:
         self._branch = best
         return np.array([cands[best][1], cands[best][2], cands[best][0]])
 
-    def path_cost(self, phi: float, theta: float) -> float:
-        """Steering cost of moving the ICM from the state to (phi, theta)."""
+    def path_costs(self, goals: np.ndarray) -> np.ndarray:
+        """Steering cost of moving the ICM from the state to each (phi, theta) of goals."""
         route = getattr(self.icm, 'route_cost', None)
         if route is not None:
-            return route(self.x[:2], np.array([phi, theta]))
-        return kin.steering_cost(self.cfg.geometry, self.x[0], self.x[1], phi, theta) + \
-            0.05 * math.hypot(phi - self.x[0], theta - self.x[1])
+            return np.array([route(self.x[:2], gl) for gl in goals])
+        s = np.linspace(0.0, 1.0, 17)[:, None, None]
+        path = self.x[:2] + s * (goals - self.x[:2])          # (17, C, 2)
+        beta = kin.steer_angles(self.cfg.geometry, path[..., 0], path[..., 1])
+        steer = np.abs(wrap(np.diff(beta, axis=0))).sum(axis=0).max(axis=-1)
+        return steer + 0.05 * np.hypot(*(goals - self.x[:2]).T)
 
     # ------------------------------------------------------------ one period
     def update(self, twist: Optional[Sequence[float]], feedback_ok: bool = True) -> Output:
@@ -151,22 +175,25 @@ class BaseController:
         """
         cfg, g = self.cfg, self.cfg.geometry
         limited = False
-        if twist is None or not feedback_ok or not np.all(np.isfinite(twist)):
+        if twist is None or not feedback_ok or not all(map(math.isfinite, twist)):
             twist = (0.0, 0.0, 0.0)
         else:
-            twist, limited = limit_twist(cfg, twist)
+            key = tuple(twist)
+            if key != self._limit_key:
+                self._limit_key, self._limited = key, limit_twist(cfg, twist)
+            twist, limited = self._limited
         if self.align_goal is not None:
             return self._align(limited)
         t0 = time.perf_counter()
         self.target = self.choose_target(twist)
         res = self.icm.step(self.x, self.target[:2])
         x1 = np.asarray(res.x_next, dtype=float)
-        if not np.all(np.isfinite(x1)):          # a controller must never break the loop
-            x1 = np.r_[self.x[:2], 0.0, 0.0]
+        if not math.isfinite(x1.sum()):          # a controller must never break the loop
+            x1 = np.array([self.x[0], self.x[1], 0.0, 0.0])
         rho_goal = self._rho_goal(res.horizon)
         r1, rd1 = self._rho_step(rho_goal)
         s, cmd = self._desaturate(x1, r1, rd1, res.horizon)
-        self.x = np.r_[self.x[:2] + s * (x1[:2] - self.x[:2]), s * x1[2:]]
+        self.x = np.concatenate([self.x[:2] + s * (x1[:2] - self.x[:2]), s * x1[2:]])
         self.rho = self.rho + s * (r1 - self.rho)
         self.rho_dot = s * rd1
         self._settle()
@@ -186,10 +213,12 @@ class BaseController:
     def _rho_goal(self, horizon: Optional[np.ndarray]) -> float:
         """Cap the rho target so the drives stay within limits along the predicted path."""
         goal = float(self.target[2])
-        pts = [self.x[:2]] if horizon is None else horizon[:, :2]
-        cap = min(speed_limit(self.cfg, p, t) for p, t in pts[::4])
-        cap = min(cap, speed_limit(self.cfg, *self.target[:2]))
-        return float(np.clip(goal, -cap, cap))
+        if abs(goal) <= self._speed_floor:
+            return goal
+        pts = self.x[None, :2] if horizon is None else horizon[::4, :2]
+        pts = np.vstack([pts, self.target[None, :2]])
+        cap = float(speed_limit(self.cfg, pts[:, 0], pts[:, 1]).min())
+        return min(max(goal, -cap), cap)
 
     def _rho_step(self, goal: float):
         """One step of the second-order rho filter (semi-implicit Euler)."""
@@ -207,49 +236,107 @@ class BaseController:
 
     @staticmethod
     def _finite(cmd: kin.WheelCommand) -> bool:
-        return bool(np.all(np.isfinite(cmd.steer)) and np.all(np.isfinite(cmd.rates())))
+        return math.isfinite(float(cmd.steer.sum() + cmd.steer_rate.sum() + cmd.drive_rate.sum()))
 
     def _desaturate(self, x1, r1, rd1, horizon):
         """
-        Largest time scale s in [0, 1] for which the step keeps every limit.
+        Find the largest time scale s in [0, 1] for which the step keeps every limit.
 
         The ICM step and the rho step are scaled together (the motion is slowed in time,
         the wheels stay on one ICM). Lookahead: if the predicted horizon needs s_k < 1 at
         step k, the scale now is capped by s_k plus what the acceleration limits let it
-        recover in k steps, so the base brakes early instead of too late.
+        recover in k steps, so the base brakes early instead of too late. The cap is
+        tried first (almost always feasible); otherwise a grid of smaller scales is
+        searched and the feasible one closest to the cap (or the least overloaded) taken.
         """
         cfg, g = self.cfg, self.cfg.geometry
         lim, dt = cfg.limits, cfg.period
         s_cap = 1.0
         if horizon is not None and len(horizon) > 1:
             h = horizon[1:]
-            sr = np.abs(kin.steer_rates(g, h[:, 0], h[:, 1], h[:, 2], h[:, 3])).max(axis=1)
-            sr = np.maximum(sr, 1e-9)
-            s_k = RATE_MARGIN * lim.steer_rate / sr
-            ds_k = ACC_MARGIN * lim.steer_acc * dt / sr
-            k = np.arange(1, len(h) + 1)
-            s_cap = float(min(1.0, np.min(s_k + (k - 1) * ds_k)))
-        S = np.linspace(1.0, 0.0, SCALE_STEPS)
-        S = np.unique(np.r_[S, s_cap])[::-1]
-        S = S[S <= s_cap + 1e-12]
-        pos = self.x[:2] + S[:, None] * (x1[:2] - self.x[:2])
-        vel = S[:, None] * x1[2:]
-        rho = self.rho + S * (r1 - self.rho)
-        beta = kin.steer_angles(g, pos[:, 0], pos[:, 1], self.last.steer)
-        srs = kin.steer_rates(g, pos[:, 0], pos[:, 1], vel[:, 0], vel[:, 1])
-        vc = kin.contact_speed(g, pos[:, 0], pos[:, 1], rho, beta)
-        drs = kin.drive_rates(g, vc, srs)
-        rates = np.concatenate([srs, drs], axis=1)
-        rl, al = lim.rate_vector(g.n), lim.acc_vector(g.n)
-        over = np.maximum(np.abs(rates) / (RATE_MARGIN * rl),
-                          np.abs(rates - self.last.rates()) / (ACC_MARGIN * al * dt)).max(axis=1)
-        over = np.where(np.isfinite(over), over, np.inf)
+            sr = np.abs(kin.ab_and_rates(g, h[:, 0], h[:, 1], h[:, 2], h[:, 3])[2])
+            sr = np.maximum(sr.max(axis=1), 1e-9)
+            k = self._k_steps[:len(h)]
+            s_k = (RATE_MARGIN * lim.steer_rate + k * ACC_MARGIN * lim.steer_acc * dt) / sr
+            s_cap = min(1.0, float(s_k.min()))
+        fast = self._evaluate_scale(s_cap, x1, r1)
+        if fast is not None:
+            return s_cap, fast
+        S = np.linspace(s_cap, 0.0, SCALE_STEPS)
+        over, beta, srs, drs = self._evaluate_scales(S, x1, r1)
         ok = np.flatnonzero(over <= 1.0)
         i = int(ok[0]) if len(ok) else int(np.argmin(over))
         cmd = kin.WheelCommand(beta[i], srs[i], drs[i])
-        if g.has_steer_limits:
+        if self._steer_limits:
             cmd.steer = self._fold(cmd.steer)
         return float(S[i]), cmd
+
+    def _evaluate_scale(self, s, x1, r1) -> Optional[kin.WheelCommand]:
+        """
+        Return the setpoints at time scale s if they keep every limit, else None.
+
+        Scalar math per wheel (the same formulas as ``_evaluate_scales``): the common case
+        costs a few microseconds instead of a few dozen numpy calls.
+        """
+        g, lim = self.cfg.geometry, self.cfg.limits
+        x0, x1 = self.x.tolist(), x1.tolist()
+        s, r0, r1 = float(s), float(self.rho), float(r1)
+        phi = x0[0] + s * (x1[0] - x0[0])
+        th = x0[1] + s * (x1[1] - x0[1])
+        dphi, dth = s * x1[2], s * x1[3]
+        rho = r0 + s * (r1 - r0)
+        f, radius, offset = g.f, g.radius, g.offset
+        c, sn, cp, sp = math.cos(th), math.sin(th), math.cos(phi), math.sin(phi)
+        d = g.d_max
+        vx, vy, w = rho * c * cp, rho * c * sp, rho * sn / d
+        prev = self.last.steer.tolist()
+        last = self.last.rates().tolist()
+        n = g.n
+        rmax_s = RATE_MARGIN * lim.steer_rate
+        rmax_d = RATE_MARGIN * lim.drive_rate
+        amax_s = ACC_MARGIN * lim.steer_acc * self.cfg.period
+        amax_d = ACC_MARGIN * lim.drive_acc * self.cfg.period
+        beta, srs, drs = [0.0] * n, [0.0] * n, [0.0] * n
+        for i, (x, y) in enumerate(self._axes):
+            a = c * cp - sn * y / d
+            b = c * sp + sn * x / d
+            n2 = a * a + b * b
+            if n2 < kin.SINGULAR_EPS:
+                return None
+            da = -c * sp * dphi - (sn * cp + c * y / d) * dth
+            db = c * cp * dphi + (c * x / d - sn * sp) * dth
+            sr = (a * db - b * da) / n2
+            bt = math.atan2(b, a)
+            bt = prev[i] + (bt - prev[i] + math.pi) % (2 * math.pi) - math.pi
+            vc = (vx - w * y) * math.cos(bt) + (vy + w * x) * math.sin(bt) + w * offset
+            dr = vc / radius + f * sr
+            if abs(sr) > rmax_s or abs(dr) > rmax_d or abs(sr - last[i]) > amax_s \
+                    or abs(dr - last[n + i]) > amax_d:
+                return None
+            beta[i], srs[i], drs[i] = bt, sr, dr
+        cmd = kin.WheelCommand(np.array(beta), np.array(srs), np.array(drs))
+        if self._steer_limits:
+            cmd.steer = self._fold(cmd.steer)
+        return cmd
+
+    def _evaluate_scales(self, S, x1, r1):
+        """Setpoints and their overload (max of rate/limit ratios, 1 = at a limit) per s."""
+        g = self.cfg.geometry
+        Sc = S[:, None]
+        pos = self.x[:2] + Sc * (x1[:2] - self.x[:2])
+        vel = Sc * x1[2:]
+        rho = self.rho + S * (r1 - self.rho)
+        a, b, srs = kin.ab_and_rates(g, pos[:, 0], pos[:, 1], vel[:, 0], vel[:, 1])
+        prev = self.last.steer
+        raw = np.arctan2(b, a)
+        beta = prev + (raw - prev + np.pi) % (2 * np.pi) - np.pi
+        beta = np.where(a * a + b * b < kin.SINGULAR_EPS, prev, beta)
+        vc = kin.contact_speed(g, pos[:, 0], pos[:, 1], rho, beta)
+        drs = vc / g.radius + g.f * srs
+        rates = np.concatenate([srs, drs], axis=1)
+        over = np.maximum(np.abs(rates) * self._inv_rate,
+                          np.abs(rates - self.last.rates()) * self._inv_acc).max(axis=1)
+        return np.where(np.isfinite(over), over, np.inf), beta, srs, drs
 
     def _settle(self) -> None:
         """Snap tiny residual motion to exact rest, so a stopped base commands exact zeros."""

@@ -11,14 +11,13 @@ fight with.
 
 from collections import deque
 from dataclasses import dataclass
+import math
 from typing import Optional, Sequence
 
 import numpy as np
 
-from .kinematics import rigid_fit
 from .odometry import integrate_pose
 from .params import Geometry, Limits
-from .twist_space import wrap
 
 
 @dataclass
@@ -43,6 +42,7 @@ class Plant:
                  position_gain: float = 10.0, noise_steer: float = 0.0, noise_rate: float = 0.0,
                  seed: int = 0):
         self.g, self.lim, self.dt, self.delay = geometry, limits, float(dt), float(delay)
+        self._ax, self._ay = geometry.axes[:, 0].tolist(), geometry.axes[:, 1].tolist()
         n = geometry.n
         self.t = 0.0
         self.steer = np.zeros(n) if steer is None else np.asarray(steer, float).copy()
@@ -75,26 +75,61 @@ class Plant:
 
     def step(self) -> PlantState:
         """Advance one plant period."""
+        self.advance()
+        return self.state()
+
+    def advance(self) -> None:
+        """
+        Advance one plant period without building a PlantState.
+
+        Written with scalar math per wheel: for four wheels this is several times faster
+        than numpy's per-call overhead, which matters for replays far faster than real time.
+        """
         while self._queue and self._queue[0][0] <= self.t:
             self._active = self._queue.popleft()[1:]
-        s_cmd, sr_cmd, dr_cmd = self._active
-        dt, lim = self.dt, self.lim
-        pos_err = np.where(np.isfinite(s_cmd), wrap(np.nan_to_num(s_cmd) - self.steer), 0.0)
-        want_s = np.clip(sr_cmd + self.kp * pos_err, -lim.steer_rate, lim.steer_rate)
-        want_d = np.clip(dr_cmd, -lim.drive_rate, lim.drive_rate)
-        sr = self.steer_rate + np.clip(want_s - self.steer_rate, -lim.steer_acc * dt,
-                                       lim.steer_acc * dt)
-        dr = self.drive_rate + np.clip(want_d - self.drive_rate, -lim.drive_acc * dt,
-                                       lim.drive_acc * dt)
-        self.steer = self.steer + 0.5 * (self.steer_rate + sr) * dt
-        self.drive_pos = self.drive_pos + 0.5 * (self.drive_rate + dr) * dt
-        self.steer_rate, self.drive_rate = sr, dr
-        v_c = self.g.radius * (dr - self.g.f * sr)
-        tw, res = rigid_fit(self.g, self.steer, v_c)
-        self.twist, self.residual = np.asarray(tw, float), float(res)
-        self.pose = integrate_pose(self.pose, self.twist, dt)
+        s_cmd, sr_cmd, dr_cmd = (v.tolist() for v in self._active)
+        dt, lim, g = self.dt, self.lim, self.g
+        kp, two_pi, pi = self.kp, 2.0 * math.pi, math.pi
+        smax, dmax = lim.steer_rate, lim.drive_rate
+        ds, dd = lim.steer_acc * dt, lim.drive_acc * dt
+        steer, srate = self.steer.tolist(), self.steer_rate.tolist()
+        dpos, drate = self.drive_pos.tolist(), self.drive_rate.tolist()
+        f, radius, e = g.f, g.radius, g.offset
+        n = g.n
+        scx = scy = srr = sbx = sby = sm = 0.0
+        cx, cy, bx, by = [0.0] * n, [0.0] * n, [0.0] * n, [0.0] * n
+        for i in range(n):
+            err = s_cmd[i] - steer[i]
+            err = 0.0 if err != err else (err + pi) % two_pi - pi
+            want = min(max(sr_cmd[i] + kp * err, -smax), smax)
+            sr = srate[i] + min(max(want - srate[i], -ds), ds)
+            want = min(max(dr_cmd[i], -dmax), dmax)
+            dr = drate[i] + min(max(want - drate[i], -dd), dd)
+            steer[i] += 0.5 * dt * (srate[i] + sr)
+            dpos[i] += 0.5 * dt * (drate[i] + dr)
+            srate[i], drate[i] = sr, dr
+            cb, sb = math.cos(steer[i]), math.sin(steer[i])
+            vc = radius * (dr - f * sr)
+            cx[i] = self._ax[i] + e * sb
+            cy[i] = self._ay[i] - e * cb
+            bx[i], by[i] = vc * cb, vc * sb
+            scx += cx[i]
+            scy += cy[i]
+            srr += cx[i] * cx[i] + cy[i] * cy[i]
+            sbx += bx[i]
+            sby += by[i]
+            sm += cx[i] * by[i] - cy[i] * bx[i]
+        # least-squares twist, as kinematics.rigid_fit
+        w = (sm - (scx * sby - scy * sbx) / n) / (srr - (scx * scx + scy * scy) / n)
+        vx = (sbx + scy * w) / n
+        vy = (sby - scx * w) / n
+        res = sum((vx - w * cy[i] - bx[i]) ** 2 + (vy + w * cx[i] - by[i]) ** 2
+                  for i in range(n))
+        self.steer, self.steer_rate = np.array(steer), np.array(srate)
+        self.drive_pos, self.drive_rate = np.array(dpos), np.array(drate)
+        self.twist, self.residual = np.array([vx, vy, w]), math.sqrt(res / n)
+        self.pose = integrate_pose(self.pose.tolist(), (vx, vy, w), dt)
         self.t += dt
-        return self.state()
 
     def state(self, noisy: bool = True) -> PlantState:
         """Return the current state; measurement noise is added when configured."""
