@@ -213,11 +213,13 @@ def icm_from_steer(geom: Geometry, steer) -> Tuple[float, float, float]:
     C = cost(P, T)
     i, j = np.unravel_index(np.argmin(C), C.shape)
     p, t, step = phis[i], ths[j], np.pi / 36
+    offs = np.array([-1.0, 0.0, 1.0])
+    dp, dt = (v.ravel() for v in np.meshgrid(offs, offs))
     for _ in range(30):
-        cand = [(p + dp, np.clip(t + dt, -np.pi / 2, np.pi / 2))
-                for dp in (-step, 0.0, step) for dt in (-step, 0.0, step)]
-        vals = [cost(cp, ct) for cp, ct in cand]
-        p, t = cand[int(np.argmin(vals))]
+        cp = p + step * dp
+        ct = np.clip(t + step * dt, -np.pi / 2, np.pi / 2)
+        k = int(np.argmin(cost(cp, ct)))
+        p, t = float(cp[k]), float(ct[k])
         step *= 0.6
     beta = steer_angles(geom, p, t)
     err = np.abs(wrap(beta - steer))

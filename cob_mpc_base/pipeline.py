@@ -320,7 +320,7 @@ class BaseController:
         return cmd
 
     def _evaluate_scales(self, S, x1, r1):
-        """Setpoints and their overload (max of rate/limit ratios, 1 = at a limit) per s."""
+        """Compute setpoints and their overload (max rate/limit ratio, 1 = at a limit) per s."""
         g = self.cfg.geometry
         Sc = S[:, None]
         pos = self.x[:2] + Sc * (x1[:2] - self.x[:2])
