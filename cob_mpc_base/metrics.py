@@ -39,13 +39,28 @@ def reversals(rate: np.ndarray, threshold: float = REVERSAL_THRESHOLD) -> int:
     return count
 
 
+def elapsed_periods(log: RunLog) -> np.ndarray:
+    """
+    Return the time since each setpoint's predecessor, in whole control periods [s].
+
+    A live run can skip a tick; its rate change then spreads over two periods. The first
+    setpoint counts from rest one period earlier.
+    """
+    p = log.cfg.period
+    if len(log.t) == 0:
+        return np.zeros(0)
+    steps = np.maximum(1.0, np.round(np.diff(log.t) / p))
+    return np.r_[1.0, steps] * p
+
+
 def limit_violations(log: RunLog) -> int:
     """Setpoints over a rate limit, or changing faster than an acceleration limit."""
     g, lim = log.cfg.geometry, log.cfg.limits
     r = log.rates
     rl, al = lim.rate_vector(g.n), lim.acc_vector(g.n)
     rate_v = (np.abs(r) > rl * (1 + 1e-9)).sum()
-    acc = np.abs(np.diff(np.vstack([np.zeros((1, r.shape[1])), r]), axis=0)) / log.cfg.period
+    acc = np.abs(np.diff(np.vstack([np.zeros((1, r.shape[1])), r]), axis=0)) / \
+        elapsed_periods(log)[:, None]
     acc_v = (acc > al * (1 + 1e-6)).sum()
     return int(rate_v + acc_v)
 
@@ -110,7 +125,7 @@ def figures(log: RunLog, switches: Optional[Sequence[float]] = None,
     """All figures of one run; time_to_targets only when switches and targets are given."""
     sr = np.abs(log.steer_rate[np.isfinite(log.steer_rate)])
     dr = np.abs(log.drive_rate[np.isfinite(log.drive_rate)])
-    acc = np.abs(np.diff(log.rates, axis=0)) / log.cfg.period
+    acc = np.abs(np.diff(log.rates, axis=0)) / elapsed_periods(log)[1:, None]
     n = log.cfg.geometry.n
     fig: Dict[str, object] = {
         'time_to_targets': reach_times(log, switches, targets) if targets else [],

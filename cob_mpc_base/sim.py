@@ -134,3 +134,58 @@ def simulate(cfg: Config, events: Sequence[Command], duration: Optional[float] =
     rec['aligning'] = rec['aligning'].astype(bool)
     rec['limited'] = rec['limited'].astype(bool)
     return RunLog(cfg=cfg, t=times, cmd=cmds, events=list(events), **rec, **ps)
+
+
+def runlog_from_topics(cfg: Config, events: Sequence[Command], jc_t, jc_steer, jc_steer_rate,
+                       jc_drive_rate, js_t, js_steer, js_steer_rate, js_drive_pos,
+                       js_drive_rate, gt_t, gt_pose, gt_twist) -> RunLog:
+    """
+    Build a RunLog from recorded topics (a live run over DDS, or a bag).
+
+    ``jc_*``: joint_command (times, steer targets, steer rates, drive rates, columns in the
+    geometry's wheel order); ``js_*``: measured joint_states; ``gt_*``: ground_truth/odom
+    (pose x, y, yaw and body twist). The ICM state is recovered from the commanded wheels
+    (least-squares twist, unwrapped phi, finite-difference rates), the slip from the
+    measured joints, so metrics.figures applies to live runs exactly as to simulated ones.
+    """
+    from .kinematics import rigid_fit
+    from .twist_space import to_sph
+    g = cfg.geometry
+    jc_t = np.asarray(jc_t, float)
+    steer, sr, dr = (np.asarray(a, float).reshape(-1, g.n)
+                     for a in (jc_steer, jc_steer_rate, jc_drive_rate))
+    tw, _ = rigid_fit(g, steer, g.radius * (dr - g.f * sr))
+    sph = np.array([to_sph(*v, g.d_max) for v in tw]).reshape(-1, 3)
+    rho, phi, theta = sph[:, 0], np.unwrap(sph[:, 1]) if len(sph) else sph[:, 1], sph[:, 2]
+    dts = np.gradient(jc_t) if len(jc_t) > 1 else np.ones_like(jc_t)
+    dphi = np.gradient(phi) / dts if len(phi) > 1 else np.zeros_like(phi)
+    dtheta = np.gradient(theta) / dts if len(theta) > 1 else np.zeros_like(theta)
+    icm = np.column_stack([phi, theta, dphi, dtheta, rho])
+    gt_t = np.asarray(gt_t, float)
+    js_t = np.asarray(js_t, float)
+
+    def at_gt(a):
+        a = np.asarray(a, float).reshape(len(js_t), -1)
+        if len(js_t) == 0:
+            return np.zeros((len(gt_t), g.n))
+        return np.column_stack([np.interp(gt_t, js_t, a[:, i]) for i in range(a.shape[1])])
+    p_steer, p_sr = at_gt(js_steer), at_gt(js_steer_rate)
+    p_dpos, p_dr = at_gt(js_drive_pos), at_gt(js_drive_rate)
+    _, res = rigid_fit(g, p_steer, g.radius * (p_dr - g.f * p_sr))
+    k = len(jc_t)
+    from .potentials import clearance as _clearance
+    from .twist_space import singular_copies
+    if k:
+        pts = singular_copies(g, float(phi.min()), float(phi.max()))
+        clr = _clearance(phi, theta, pts[:, :2], cfg.mpc.a, cfg.mpc.b)
+    else:
+        clr = np.zeros(0)
+    return RunLog(cfg=cfg, t=jc_t, cmd=command_at(list(events), jc_t, cfg.cmd_vel_timeout),
+                  steer=steer, steer_rate=sr, drive_rate=dr, icm=icm,
+                  target=np.full((k, 3), np.nan), scale=np.ones(k), clearance=clr,
+                  solve_ms=np.zeros(k), iterations=np.zeros(k), aligning=np.zeros(k, bool),
+                  limited=np.zeros(k, bool), plant_t=gt_t, plant_steer=p_steer,
+                  plant_steer_rate=p_sr, plant_drive_pos=p_dpos, plant_drive_rate=p_dr,
+                  pose=np.asarray(gt_pose, float).reshape(-1, 3),
+                  twist=np.asarray(gt_twist, float).reshape(-1, 3), residual=res,
+                  events=list(events))
