@@ -1,0 +1,352 @@
+"""
+The demo: mock_plant, mpc_controller and a scripted cmd_vel sequence over real DDS.
+
+Three processes talk over DDS exactly as on the robot: ``mock_plant`` (the wheel modules),
+``mpc_controller`` and a small publisher of a scripted ``cmd_vel`` sequence (this module
+started with ``--publish-script``). This process records every topic from raw
+subscriptions, shows progress while the base drives, then prints a table of figures and
+writes ``OUT/demo.png``, ``OUT/figures.json`` and a rosbag2 ``OUT/bag`` of the run.
+
+    cob_mpc_demo [--out DIR] [--controller mpc|mpc_route|mpc_paper|pf] [--params-file F]
+"""
+
+import argparse
+import json
+import math
+import os
+from pathlib import Path
+import random
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from typing import Dict, List, Optional, Sequence, Tuple
+
+import numpy as np
+
+# The scripted drive: (twist vx, vy, w; seconds held). A tour of what a base does: drive
+# straight, curve, the comparison's targets near singular points, rotate on the spot,
+# sideways, reverse, stop.
+SCRIPT: List[Tuple[Tuple[float, float, float], float]] = [
+    ((0.3, 0.0, 0.0), 2.5),
+    ((0.25, 0.0, 0.4), 2.0),
+    ((0.06, 0.145, 0.855), 2.5),
+    ((0.01, -0.226, 0.657), 2.5),
+    ((0.074, -0.065, -0.947), 2.5),
+    ((0.0, 0.0, 0.6), 2.0),
+    ((0.0, 0.25, 0.0), 2.0),
+    ((-0.3, 0.0, 0.0), 2.0),
+    ((0.0, 0.0, 0.0), 1.5),
+]
+RATE_HZ = 50.0
+TOPICS = ('cmd_vel', 'joint_command', 'joint_states', 'ground_truth/odom', 'odom')
+
+
+def parse_args(argv: Optional[Sequence[str]] = None) -> argparse.Namespace:
+    """Parse the command line."""
+    ap = argparse.ArgumentParser(prog='cob_mpc_demo', description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument('--out', default='demo_out', help='output directory (default demo_out)')
+    ap.add_argument('--controller', default=None,
+                    help="ICM controller (default: the parameter file's, i.e. mpc)")
+    ap.add_argument('--params-file', default=None,
+                    help="ROS parameter file (default: the package's config/cob3.yaml)")
+    ap.add_argument('--ready-timeout', type=float, default=20.0,
+                    help='seconds to wait for the nodes to come up')
+    ap.add_argument('--publish-script', action='store_true', help=argparse.SUPPRESS)
+    return ap.parse_args(argv)
+
+
+def _exe(name: str) -> str:
+    """Find a console script beside this interpreter, else on PATH."""
+    here = Path(sys.executable).parent / name
+    if here.exists():
+        return str(here)
+    found = shutil.which(name)
+    if not found:
+        raise SystemExit(f'cob_mpc_demo: executable {name} not found (is the package '
+                         'installed in this environment?)')
+    return found
+
+
+def publish_script() -> int:
+    """Run as the scripted cmd_vel publisher (a separate process)."""
+    import rclpy
+    from geometry_msgs.msg import Twist
+    rclpy.init()
+    node = rclpy.create_node('demo_cmd_vel_script')
+    pub = node.create_publisher(Twist, 'cmd_vel', 10)
+    deadline = time.monotonic() + 10.0
+    while pub.get_subscription_count() == 0 and time.monotonic() < deadline:
+        rclpy.spin_once(node, timeout_sec=0.05)
+    t0 = time.monotonic()
+    k = 0
+    try:
+        for twist, dur in SCRIPT:
+            for _ in range(int(round(dur * RATE_HZ))):
+                wait = t0 + k / RATE_HZ - time.monotonic()
+                if wait > 0:
+                    time.sleep(wait)
+                m = Twist()
+                m.linear.x, m.linear.y, m.angular.z = (float(v) for v in twist)
+                pub.publish(m)
+                k += 1
+    except KeyboardInterrupt:
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+class Recorder:
+    """A node of this process recording the package's topics from raw subscriptions."""
+
+    def __init__(self, domain: int):
+        import rclpy
+        from rclpy.context import Context
+        from rclpy.executors import SingleThreadedExecutor
+        from geometry_msgs.msg import Twist
+        from nav_msgs.msg import Odometry
+        from sensor_msgs.msg import JointState
+        self.types = {'cmd_vel': Twist, 'joint_command': JointState,
+                      'joint_states': JointState, 'ground_truth/odom': Odometry,
+                      'odom': Odometry}
+        self.ctx = Context()
+        rclpy.init(context=self.ctx, domain_id=domain)
+        self.node = rclpy.create_node('cob_mpc_demo', context=self.ctx)
+        self.rec: Dict[str, list] = {t: [] for t in TOPICS}
+        for topic in TOPICS:
+            self.node.create_subscription(
+                self.types[topic], topic,
+                lambda data, k=topic: self.rec[k].append((time.monotonic(), data)), 100,
+                raw=True)
+        self.executor = SingleThreadedExecutor(context=self.ctx)
+        self.executor.add_node(self.node)
+
+    def spin_for(self, seconds: float) -> None:
+        """Process callbacks for a while."""
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self.executor.spin_once(timeout_sec=min(0.02, max(0.0, end - time.monotonic())))
+
+    def decode(self, topic: str) -> list:
+        """Return [(receive time, message)] of a topic."""
+        from rclpy.serialization import deserialize_message
+        return [(t, deserialize_message(d, self.types[topic])) for t, d in self.rec[topic]]
+
+    def subscribers(self, topic: str) -> int:
+        """Count subscribers of a topic other than this node."""
+        return sum(1 for i in self.node.get_subscriptions_info_by_topic(topic)
+                   if i.node_name != 'cob_mpc_demo')
+
+    def close(self) -> None:
+        """Shut the node down."""
+        import rclpy
+        self.executor.shutdown()
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.ctx)
+
+
+def _stop(procs: Dict[str, subprocess.Popen]) -> Dict[str, Optional[int]]:
+    codes = {}
+    for name, p in procs.items():
+        if p.poll() is None:
+            p.send_signal(signal.SIGINT)
+            try:
+                p.wait(5)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait(5)
+        codes[name] = p.returncode
+    return codes
+
+
+def _joint_arrays(msgs, names: Sequence[str], wall: float):
+    """Return stamps and (N, len(names)) positions and velocities in ``names`` order."""
+    t, pos, vel = [], [], []
+    for tr, m in msgs:
+        idx = {n: i for i, n in enumerate(m.name)}
+        if not all(n in idx for n in names) or len(m.position) != len(m.name) \
+                or len(m.velocity) != len(m.name):
+            continue
+        stamp = m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec
+        t.append(stamp if stamp > 0 else tr + wall)
+        pos.append([m.position[idx[n]] for n in names])
+        vel.append([m.velocity[idx[n]] for n in names])
+    k = len(names)
+    return (np.array(t), np.array(pos).reshape(-1, k), np.array(vel).reshape(-1, k))
+
+
+def _odom_arrays(msgs, wall: float):
+    t, pose, tw = [], [], []
+    for tr, m in msgs:
+        q, p, v = m.pose.pose.orientation, m.pose.pose.position, m.twist.twist
+        yaw = math.atan2(2 * (q.w * q.z + q.x * q.y), 1 - 2 * (q.y * q.y + q.z * q.z))
+        stamp = m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec
+        t.append(stamp if stamp > 0 else tr + wall)
+        pose.append((p.x, p.y, yaw))
+        tw.append((v.linear.x, v.linear.y, v.angular.z))
+    return np.array(t), np.array(pose).reshape(-1, 3), np.array(tw).reshape(-1, 3)
+
+
+def analyse(cfg, rec: Recorder, out: Path, t_origin: float):
+    """Turn the recording into a RunLog, figures and a picture."""
+    from cob_mpc_base import metrics
+    from cob_mpc_base.sim import runlog_from_topics
+    g = cfg.geometry
+    wall = time.time() - time.monotonic()        # receive times (monotonic) -> wall clock
+    cmds = [(t + wall - t_origin, (m.linear.x, m.linear.y, m.angular.z))
+            for t, m in rec.decode('cmd_vel')]
+    jt, jp, jv = _joint_arrays(rec.decode('joint_command'), g.joint_names, wall)
+    st, sp, sv = _joint_arrays(rec.decode('joint_states'), g.joint_names, wall)
+    gt, gpose, gtw = _odom_arrays(rec.decode('ground_truth/odom'), wall)
+    n = g.n
+    log = runlog_from_topics(cfg, cmds, jt - t_origin, jp[:, :n], jv[:, :n], jv[:, n:],
+                             st - t_origin, sp[:, :n], sv[:, :n], sp[:, n:], sv[:, n:],
+                             gt - t_origin, gpose, gtw)
+    switches, targets, last = [], [], None
+    for t, tw in cmds:
+        if tw != last:
+            switches.append(t)
+            targets.append(tw)
+            last = tw
+    keep = [i for i, tw in enumerate(targets) if any(abs(v) > 1e-9 for v in tw)]
+    fig = metrics.figures(log, [switches[i] for i in keep], [targets[i] for i in keep])
+    fig['joint_command_rate_hz'] = round((len(jt) - 1) / (jt[-1] - jt[0]), 2) \
+        if len(jt) > 1 else 0.0
+    fig['messages'] = {t: len(rec.rec[t]) for t in TOPICS}
+    try:
+        from cob_mpc_base import plots
+        plots.plot_run(log, str(out / 'demo.png'), 'cob_mpc_demo: mock_plant + '
+                       f'mpc_controller ({cfg.controller}) over DDS')
+    except ImportError as e:                      # plots need matplotlib
+        print(f'(no picture: {e})')
+    return fig
+
+
+def write_bag(rec: Recorder, path: Path) -> None:
+    """Write the raw recording as a rosbag2 (sqlite3)."""
+    from rosbags.rosbag2 import Writer
+    from rosbags.typesys import get_typestore, Stores
+    ts = get_typestore(Stores.ROS2_JAZZY)
+    if path.exists():
+        shutil.rmtree(path)
+    wall = time.time() - time.monotonic()
+    with Writer(path, version=9) as w:
+        for topic in TOPICS:
+            if not rec.rec[topic]:
+                continue
+            typ = rec.types[topic]
+            msgtype = typ.__module__.split('.')[0] + '/msg/' + typ.__name__
+            c = w.add_connection('/' + topic, msgtype, typestore=ts)
+            for t, data in rec.rec[topic]:
+                w.write(c, int((t + wall) * 1e9), bytes(data))
+
+
+def print_table(fig: dict) -> None:
+    """Print the figures as a two-column table."""
+    rows = [('targets reached after [s]', fig['time_to_targets']),
+            ('max steer rate [rad/s]', fig['max_steer_rate']),
+            ('p99 steer rate [rad/s]', fig['p99_steer_rate']),
+            ('max drive rate [rad/s]', fig['max_drive_rate']),
+            ('ICM reversals', fig['reversals']),
+            ('closest approach to a singularity (r)', fig['min_clearance']),
+            ('actuator fighting max / rms [m/s]',
+             f"{fig['fighting_max']:.4f} / {fig['fighting_rms']:.4f}"),
+            ('limit violations', fig['limit_violations']),
+            ('non-finite setpoints', fig['nonfinite']),
+            ('twist tracking rms [m/s]', fig['tracking_rms']),
+            ('joint_command rate [Hz]', fig['joint_command_rate_hz'])]
+    w = max(len(r[0]) for r in rows)
+    print('\n' + '-' * (w + 30))
+    for k, v in rows:
+        print(f'{k.ljust(w)}  {v}')
+    print('-' * (w + 30))
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    """Run the demo."""
+    args = parse_args(argv)
+    if args.publish_script:
+        return publish_script()
+    from cob_mpc_base.params import default_config_path, load_config
+    params = args.params_file or default_config_path()
+    overrides = {'controller': args.controller} if args.controller else {}
+    cfg = load_config(params, overrides=overrides)
+    out = Path(args.out)
+    (out / 'logs').mkdir(parents=True, exist_ok=True)
+    domain = random.SystemRandom().randint(1, 100)
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), PYTHONUNBUFFERED='1')
+    env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    os.environ.update(ROS_AUTOMATIC_DISCOVERY_RANGE=env['ROS_AUTOMATIC_DISCOVERY_RANGE'])
+    procs: Dict[str, subprocess.Popen] = {}
+    total = sum(d for _, d in SCRIPT)
+
+    def spawn(name, cmd):
+        log = open(out / 'logs' / f'{name}.log', 'w')
+        procs[name] = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT,
+                                       stdin=subprocess.DEVNULL, env=env,
+                                       start_new_session=True)
+    print(f'[demo] ROS_DOMAIN_ID={domain}; parameters {params}; controller {cfg.controller}')
+    ros = ['--ros-args', '--params-file', params]
+    spawn('mock_plant', [_exe('mock_plant')] + ros)
+    spawn('mpc_controller',
+          [_exe('mpc_controller')] + ros + ['-p', f'controller:={cfg.controller}'])
+    rec = Recorder(domain)
+    try:
+        deadline = time.monotonic() + args.ready_timeout
+        while not (rec.subscribers('cmd_vel') and len(rec.rec['joint_command']) > 10
+                   and len(rec.rec['joint_states']) > 10):
+            dead = [n for n, p in procs.items() if p.poll() is not None]
+            if dead or time.monotonic() > deadline:
+                why = f'{dead} exited' if dead else 'topics did not appear in time'
+                print(f'[demo] ERROR: the nodes did not come up ({why}); logs in {out}/logs')
+                return 1
+            rec.spin_for(0.05)
+        print('[demo] nodes up; driving the script '
+              f'({len(SCRIPT)} commands, {total:.0f} s)')
+        t_origin = time.time()
+        spawn('cmd_vel_script', [sys.executable, '-m', 'cob_mpc_base.tools.demo',
+                                 '--publish-script'])
+        next_report = time.monotonic() + 1.0
+        while procs['cmd_vel_script'].poll() is None:
+            rec.spin_for(0.05)
+            if time.monotonic() >= next_report:
+                next_report += 1.0
+                _progress(rec, t_origin, total)
+        rec.spin_for(1.5)                             # the base comes to rest
+    finally:
+        codes = _stop(procs)
+        rec.spin_for(0.1)
+    fig = analyse(cfg, rec, out, t_origin)
+    fig['exit_codes'] = codes
+    write_bag(rec, out / 'bag')
+    rec.close()
+    print_table(fig)
+    (out / 'figures.json').write_text(json.dumps(fig, indent=1))
+    print(f'[demo] wrote {out}/demo.png, {out}/figures.json, {out}/bag (rosbag2); '
+          f'node logs in {out}/logs')
+    return 0 if fig['nonfinite'] == 0 else 1
+
+
+def _progress(rec: Recorder, t_origin: float, total: float) -> None:
+    from rclpy.serialization import deserialize_message
+    if not rec.rec['cmd_vel'] or not rec.rec['ground_truth/odom']:
+        return
+    cmd = deserialize_message(rec.rec['cmd_vel'][-1][1], rec.types['cmd_vel'])
+    gt = deserialize_message(rec.rec['ground_truth/odom'][-1][1],
+                             rec.types['ground_truth/odom'])
+    jc = deserialize_message(rec.rec['joint_command'][-1][1], rec.types['joint_command'])
+    t = time.time() - t_origin
+    v = gt.twist.twist
+    sr = max((abs(x) for x in jc.velocity[:len(jc.velocity) // 2]), default=0.0)
+    bar = '#' * int(20 * min(1.0, t / total))
+    print(f'[demo] {bar:<20} {t:5.1f}/{total:.0f} s  cmd ({cmd.linear.x:+.2f} '
+          f'{cmd.linear.y:+.2f} {cmd.angular.z:+.2f})  base ({v.linear.x:+.2f} '
+          f'{v.linear.y:+.2f} {v.angular.z:+.2f})  steer rate {sr:4.1f} rad/s', flush=True)
+
+
+if __name__ == '__main__':
+    sys.exit(main())
