@@ -1,0 +1,30 @@
+rosbag2_bagfile_information:
+  compression_format: ''
+  compression_mode: ''
+  custom_data: null
+  duration:
+    nanoseconds: 4450000000
+  files:
+  - duration:
+      nanoseconds: 4450000000
+    message_count: 90
+    path: straight.db3
+    starting_time:
+      nanoseconds_since_epoch: 1700000000000000000
+  message_count: 90
+  relative_file_paths:
+  - straight.db3
+  ros_distro: rosbags
+  starting_time:
+    nanoseconds_since_epoch: 1700000000000000000
+  storage_identifier: sqlite3
+  topics_with_message_count:
+  - message_count: 90
+    topic_metadata:
+      name: /cmd_vel
+      offered_qos_profiles: []
+      serialization_format: cdr
+      type: geometry_msgs/msg/Twist
+      type_description_hash: 
+        RIHS01_9c45bf16fe0983d80e3cfe750d6835843d265a9a6c46bd2e609fcddde6fb8d2a
+  version: 9
