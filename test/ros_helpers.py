@@ -1,0 +1,363 @@
+"""
+Helpers for tests that run the package's nodes as processes and talk to them over DDS.
+
+Every test gets a fresh ROS domain (random id, LOCALHOST discovery), starts the console
+scripts of the venv as separate processes, and talks to them through a plain rclpy client
+node with default QoS (depth 10), as a user's node would. Nothing waits a fixed time:
+``wait_until`` polls a condition with a timeout. Processes are ended by PID (SIGINT, then
+SIGKILL if they hang) and must exit with code 0 and without a traceback.
+
+Use in a test module::
+
+    @pytest.fixture
+    def ros(tmp_path):
+        with RosTest(tmp_path) as r:
+            yield r
+
+    def test_something(ros):
+        ros.plant()
+        ros.controller(controller='pf')
+        pub = ros.publisher('cmd_vel', Twist)
+        ...
+"""
+
+import math
+import os
+from pathlib import Path
+import random
+import shutil
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+from geometry_msgs.msg import Twist
+import numpy as np
+from rcl_interfaces.srv import DescribeParameters, GetParameters, SetParameters
+import rclpy
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
+
+ROOT = Path(__file__).resolve().parents[1]
+PARAMS_FILE = ROOT / 'config' / 'cob3.yaml'
+POLL_S = 0.005               # polling interval of wait_until
+START_TIMEOUT = 15.0         # processes up and endpoints matched
+
+WHEELS = ('fl', 'bl', 'br', 'fr')
+STEER = tuple(w + '_caster_rotation_joint' for w in WHEELS)
+DRIVE = tuple(w + '_caster_r_wheel_joint' for w in WHEELS)
+JOINTS = STEER + DRIVE
+# Care-O-bot 3 limits (spec section 1), the oracle for limit checks.
+STEER_RATE, DRIVE_RATE, STEER_ACC, DRIVE_ACC = 24.4, 12.267, 120.0, 25.0
+PERIOD, D_MAX = 0.02, 0.299
+
+
+def executable(name: str) -> str:
+    """Find console script ``name`` in the venv running the tests, else on PATH."""
+    beside = Path(sys.executable).with_name(name)
+    if beside.exists():
+        return str(beside)
+    found = shutil.which(name)
+    assert found, f'executable {name} not found beside {sys.executable} or on PATH'
+    return found
+
+
+def param_arg(name: str, value) -> str:
+    """Format ``name:=value`` as rcl reads it (bools lower case, lists in brackets)."""
+    def fmt(v):
+        if isinstance(v, bool):
+            return 'true' if v else 'false'
+        if isinstance(v, float):
+            return repr(v)
+        if isinstance(v, (list, tuple)):
+            return '[' + ', '.join(fmt(x) for x in v) + ']'
+        return str(v)
+    return f'{name}:={fmt(value)}'
+
+
+def wait_until(cond, timeout: float, what: str = 'condition'):
+    """Poll ``cond()`` until it is truthy and return its value; fail after ``timeout`` s."""
+    deadline = time.monotonic() + timeout
+    while True:
+        v = cond()
+        if v:
+            return v
+        if time.monotonic() > deadline:
+            raise AssertionError(f'timed out after {timeout:.1f} s waiting for {what}')
+        time.sleep(POLL_S)
+
+
+def pause(duration: float) -> None:
+    """Let ``duration`` seconds pass (while background threads record and publish)."""
+    end = time.monotonic() + duration
+    wait_until(lambda: time.monotonic() >= end, duration + 1.0, 'time to pass')
+
+
+def twist(vx=0.0, vy=0.0, w=0.0) -> Twist:
+    """Build a geometry_msgs/Twist."""
+    m = Twist()
+    m.linear.x, m.linear.y, m.angular.z = float(vx), float(vy), float(w)
+    return m
+
+
+def stamp_s(msg) -> float:
+    """Return the header stamp in seconds."""
+    return msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
+
+
+def yaw_of(q) -> float:
+    """Return the yaw of a geometry_msgs/Quaternion."""
+    return math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
+
+
+class Proc:
+    """One started process (own session, output to a log file)."""
+
+    def __init__(self, name, cmd, env, log_path):
+        self.name, self.cmd, self.log_path = name, cmd, Path(log_path)
+        with open(self.log_path, 'w') as log:
+            log.write('# ' + ' '.join(cmd) + '\n')
+            log.flush()
+            self.popen = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT,
+                                          stdin=subprocess.DEVNULL, env=env,
+                                          start_new_session=True)
+        self.pid = self.popen.pid
+        self.returncode = None
+
+    def alive(self) -> bool:
+        """Tell whether the process still runs."""
+        return self.popen.poll() is None
+
+    def stop(self, sig=signal.SIGINT, timeout: float = 10.0) -> int:
+        """Signal the process by PID, wait; SIGKILL if it does not end. Returns the exit code."""
+        if self.popen.poll() is None:
+            os.kill(self.pid, sig)
+            try:
+                self.popen.wait(timeout)
+            except subprocess.TimeoutExpired:
+                os.kill(self.pid, signal.SIGKILL)
+                self.popen.wait(5.0)
+        self.returncode = self.popen.returncode
+        return self.returncode
+
+    def output(self) -> str:
+        """Return everything the process printed so far."""
+        return self.log_path.read_text(errors='replace')
+
+
+class Recording(list):
+    """(receive time [monotonic s], message) pairs of one subscription."""
+
+    def msgs(self, since: float = -math.inf, until: float = math.inf):
+        """Return the messages received in [since, until]."""
+        return [m for t, m in list(self) if since <= t <= until]
+
+    def times(self) -> np.ndarray:
+        """Return the receive times."""
+        return np.array([t for t, _ in list(self)])
+
+
+class RosTest:
+    """A domain, the processes started in it and a default-QoS client node."""
+
+    def __init__(self, tmp_path, domain=None):
+        self.dir = Path(tmp_path)
+        self.domain = domain or random.SystemRandom().randint(1, 100)
+        self.env = dict(os.environ, ROS_DOMAIN_ID=str(self.domain),
+                        ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', PYTHONUNBUFFERED='1',
+                        RCUTILS_COLORIZED_OUTPUT='0')
+        self.procs = []
+        self.checked_exit = set()
+
+    # ------------------------------------------------------------ lifetime
+    def __enter__(self):
+        self.ctx = Context()
+        rclpy.init(context=self.ctx, domain_id=self.domain)
+        self.node = rclpy.create_node('test_client', context=self.ctx)
+        self.executor = SingleThreadedExecutor(context=self.ctx)
+        self.executor.add_node(self.node)
+        self._stop = False
+        self.thread = threading.Thread(target=self._spin, daemon=True)
+        self.thread.start()
+        return self
+
+    def _spin(self):
+        while not self._stop and self.ctx.ok():
+            self.executor.spin_once(timeout_sec=0.05)
+
+    def __exit__(self, exc_type, *_):
+        problems = []
+        for p in self.procs:
+            rc = p.stop()
+            if p.name in self.checked_exit:
+                continue
+            if rc != 0:
+                problems.append(f'{p.name} exited with {rc}')
+            if 'Traceback' in p.output():
+                problems.append(f'{p.name} printed a traceback')
+        self._stop = True
+        self.thread.join(2.0)
+        self.executor.shutdown()
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.ctx)
+        if problems and exc_type is None:
+            logs = '\n'.join(f'--- {p.name}\n{p.output()[-3000:]}' for p in self.procs)
+            raise AssertionError('; '.join(problems) + '\n' + logs)
+        return False
+
+    # ------------------------------------------------------------ processes
+    def start(self, exe, params=None, remaps=(), params_file=True, name=None) -> Proc:
+        """Start a console script with --ros-args (the package's cob3.yaml by default)."""
+        cmd = [executable(exe), '--ros-args']
+        if params_file:
+            cmd += ['--params-file', str(PARAMS_FILE)]
+        for k, v in (params or {}).items():
+            cmd += ['-p', param_arg(k, v)]
+        for r in remaps:
+            cmd += ['-r', r]
+        name = name or exe
+        proc = Proc(name, cmd, self.env, self.dir / f'{name}.{len(self.procs)}.log')
+        self.procs.append(proc)
+        return proc
+
+    def controller(self, remaps=(), **params) -> Proc:
+        """Start mpc_controller."""
+        return self.start('mpc_controller', params, remaps)
+
+    def plant(self, remaps=(), **params) -> Proc:
+        """Start mock_plant."""
+        return self.start('mock_plant', params, remaps)
+
+    def stop(self, proc: Proc, sig=signal.SIGINT) -> int:
+        """Stop one process now; its exit code and log are checked here, not at the end."""
+        rc = proc.stop(sig)
+        self.checked_exit.add(proc.name)
+        assert rc == 0, f'{proc.name} exited with {rc}\n{proc.output()[-3000:]}'
+        assert 'Traceback' not in proc.output(), proc.output()[-3000:]
+        return rc
+
+    # ------------------------------------------------------------ topics
+    def record(self, topic, msg_type) -> Recording:
+        """Subscribe with default QoS (depth 10) and record receive times and messages."""
+        rec = Recording()
+        self.node.create_subscription(msg_type, topic,
+                                      lambda m: rec.append((time.monotonic(), m)), 10)
+        return rec
+
+    def publisher(self, topic, msg_type):
+        """Create a publisher with default QoS, depth 10."""
+        return self.node.create_publisher(msg_type, topic, 10)
+
+    def others(self, topic, kind='pub'):
+        """Return the endpoint infos of ``topic`` that are not the client's own."""
+        get = self.node.get_publishers_info_by_topic if kind == 'pub' \
+            else self.node.get_subscriptions_info_by_topic
+        return [i for i in get(topic) if i.node_name != self.node.get_name()]
+
+    def wait_for_subscriber(self, pub, count=1, timeout=START_TIMEOUT):
+        """Wait until ``pub`` is matched with ``count`` subscriptions."""
+        wait_until(lambda: pub.get_subscription_count() >= count, timeout,
+                   f'{count} subscriber(s) of {pub.topic_name}')
+
+    def wait_for_messages(self, rec: Recording, count=1, timeout=START_TIMEOUT, what='messages'):
+        """Wait until ``rec`` holds ``count`` messages."""
+        wait_until(lambda: len(rec) >= count, timeout, f'{count} {what}')
+
+    def stream(self, pub, msg, duration, rate=50.0, on_tick=None) -> float:
+        """Publish ``msg`` (or ``msg()``) at ``rate`` for ``duration`` s; return the last send."""
+        t0, k, last = time.monotonic(), 0, time.monotonic()
+        while True:
+            due = t0 + k / rate
+            if due - t0 >= duration:
+                return last
+            wait_until(lambda: time.monotonic() >= due, 1.0, 'the next publish time')
+            pub.publish(msg() if callable(msg) else msg)
+            last = time.monotonic()
+            if on_tick:
+                on_tick()
+            k += 1
+
+    # ------------------------------------------------------------ parameters
+    def _call(self, node_name, srv_type, service, request, timeout=10.0):
+        cli = self.node.create_client(srv_type, f'{node_name}/{service}')
+        try:
+            wait_until(lambda: cli.service_is_ready(), timeout, f'service {node_name}/{service}')
+            fut = cli.call_async(request)
+            wait_until(fut.done, timeout, f'reply of {node_name}/{service}')
+            return fut.result()
+        finally:
+            self.node.destroy_client(cli)
+
+    def set_parameters(self, node_name, **values):
+        """Set parameters of a node; returns the list of SetParametersResult."""
+        req = SetParameters.Request()
+        req.parameters = [Parameter(k, value=v).to_parameter_msg() for k, v in values.items()]
+        return self._call(node_name, SetParameters, 'set_parameters', req).results
+
+    def get_parameters(self, node_name, *names):
+        """Get the current values of a node's parameters (Python values)."""
+        req = GetParameters.Request()
+        req.names = list(names)
+        res = self._call(node_name, GetParameters, 'get_parameters', req)
+        from rclpy.parameter import parameter_value_to_python
+        return [parameter_value_to_python(v) for v in res.values]
+
+    def describe_parameters(self, node_name, *names):
+        """Get the ParameterDescriptors of a node's parameters."""
+        req = DescribeParameters.Request()
+        req.names = list(names)
+        return self._call(node_name, DescribeParameters, 'describe_parameters', req).descriptors
+
+
+# ====================================================================== message -> arrays
+def joint_arrays(msgs, joints=JOINTS):
+    """Return stamps, positions (N, 8), velocities (N, 8) of JointStates in ``joints`` order."""
+    t, pos, vel = [], [], []
+    for m in msgs:
+        idx = [list(m.name).index(j) for j in joints]
+        t.append(stamp_s(m))
+        pos.append([m.position[i] for i in idx])
+        vel.append([m.velocity[i] for i in idx])
+    return np.array(t), np.array(pos).reshape(-1, len(joints)), \
+        np.array(vel).reshape(-1, len(joints))
+
+
+def odom_arrays(msgs):
+    """Return stamps, poses (N, 3: x y yaw) and body twists (N, 3) of Odometry messages."""
+    t = np.array([stamp_s(m) for m in msgs])
+    pose = np.array([(m.pose.pose.position.x, m.pose.pose.position.y,
+                      yaw_of(m.pose.pose.orientation)) for m in msgs]).reshape(-1, 3)
+    tw = np.array([(m.twist.twist.linear.x, m.twist.twist.linear.y, m.twist.twist.angular.z)
+                   for m in msgs]).reshape(-1, 3)
+    return t, pose, tw
+
+
+def check_joint_commands(msgs, steer_rate=STEER_RATE, drive_rate=DRIVE_RATE,
+                         steer_acc=STEER_ACC, drive_acc=DRIVE_ACC):
+    """
+    Assert the joint_command convention and the limits; return (t, steer, rates).
+
+    Names are the 8 joints in order, drive positions NaN, everything else finite, effort
+    empty; rates within the limits, and rate changes between consecutive messages within
+    acceleration x elapsed periods (header stamps).
+    """
+    assert msgs, 'no joint_command received'
+    for m in msgs:
+        assert tuple(m.name) == JOINTS, m.name
+        assert len(m.position) == 8 and len(m.velocity) == 8 and len(m.effort) == 0, m
+        assert all(math.isnan(x) for x in m.position[4:]), m.position
+        assert all(math.isfinite(x) for x in m.position[:4]), m.position
+        assert all(math.isfinite(x) for x in m.velocity), m.velocity
+    t = np.array([stamp_s(m) for m in msgs])
+    steer = np.array([m.position[:4] for m in msgs])
+    rates = np.array([m.velocity for m in msgs])
+    assert np.abs(rates[:, :4]).max() <= steer_rate * (1 + 1e-6), np.abs(rates[:, :4]).max()
+    assert np.abs(rates[:, 4:]).max() <= drive_rate * (1 + 1e-6), np.abs(rates[:, 4:]).max()
+    if len(t) > 1:
+        steps = np.maximum(1.0, np.round(np.diff(t) / PERIOD)) * PERIOD
+        acc = np.abs(np.diff(rates, axis=0)) / steps[:, None]
+        assert acc[:, :4].max() <= steer_acc * 1.01, acc[:, :4].max()
+        assert acc[:, 4:].max() <= drive_acc * 1.01, acc[:, 4:].max()
+    return t, steer, rates
