@@ -1,0 +1,54 @@
+"""
+Print the parameter tables of the README from the one parameter table in params.py.
+
+    python -m cob_mpc_base.tools.paramdoc
+
+The README's tables are this output; a test checks they still agree.
+"""
+
+import math
+import sys
+from typing import List
+
+from cob_mpc_base.params import PARAMS, ParamSpec
+
+
+def _fmt(v) -> str:
+    if isinstance(v, bool):
+        return 'true' if v else 'false'
+    if isinstance(v, float):
+        return f'{v:g}'
+    if isinstance(v, (list, tuple)):
+        return '[' + ', '.join(_fmt(x) for x in v) + ']'
+    return str(v)
+
+
+def _range(p: ParamSpec) -> str:
+    if p.choices:
+        return ' / '.join(p.choices)
+    if p.lo is None and p.hi is None:
+        return ''
+    lo = '-inf' if p.lo is None or math.isinf(p.lo) else _fmt(float(p.lo))
+    hi = 'inf' if p.hi is None or math.isinf(p.hi) else _fmt(float(p.hi))
+    return ('(' if p.lo_open else '[') + f'{lo}, {hi}]'
+
+
+def markdown() -> str:
+    """Return the markdown tables of every core parameter."""
+    lines: List[str] = ['| parameter | default | range | description |',
+                        '|---|---|---|---|']
+    for p in PARAMS:
+        ro = ' (read-only)' if p.read_only else ''
+        lines.append(f'| `{p.name}` | `{_fmt(p.default)}` | {_range(p)} | '
+                     f'{p.description}{ro} |')
+    return '\n'.join(lines) + '\n'
+
+
+def main() -> int:
+    """Print the tables."""
+    sys.stdout.write(markdown())
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
