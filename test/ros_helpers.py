@@ -179,16 +179,20 @@ class RosTest:
         self.executor = SingleThreadedExecutor(context=self.ctx)
         self.executor.add_node(self.node)
         self._stop = False
+        self.callback_errors = []
         self.thread = threading.Thread(target=self._spin, daemon=True)
         self.thread.start()
         return self
 
     def _spin(self):
         while not self._stop and self.ctx.ok():
-            self.executor.spin_once(timeout_sec=0.05)
+            try:
+                self.executor.spin_once(timeout_sec=0.05)
+            except Exception as e:      # a test callback failed: report it, keep spinning
+                self.callback_errors.append(repr(e))
 
     def __exit__(self, exc_type, *_):
-        problems = []
+        problems = [f'client callback raised {e}' for e in self.callback_errors[:3]]
         for p in self.procs:
             rc = p.stop()
             if p.name in self.checked_exit:

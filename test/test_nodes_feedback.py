@@ -1,0 +1,180 @@
+"""
+mpc_controller and its feedback: start-up alignment, missing, stale and malformed joint_states.
+
+Stale and malformed feedback is produced by the test itself: the plant publishes on
+``plant_joint_states`` and the test relays (or drops, or corrupts) each message to the
+controller's ``joint_states``.
+"""
+
+import math
+
+from cob_mpc_base.kinematics import forward, icm_from_steer
+from cob_mpc_base.params import default_config
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from geometry_msgs.msg import Twist
+from nav_msgs.msg import Odometry
+import numpy as np
+import pytest
+from ros_helpers import (check_joint_commands, DRIVE, joint_arrays, JOINTS, odom_arrays, pause,
+                         RosTest, STEER, twist, wait_until)
+from sensor_msgs.msg import JointState
+
+CONTROLLER = 'pf'
+GEOMETRY = default_config().geometry
+
+
+@pytest.fixture
+def ros(tmp_path):
+    with RosTest(tmp_path) as r:
+        yield r
+
+
+def drive_max(rec, t0, t1):
+    """Largest |drive rate| commanded per joint_command received in [t0, t1]."""
+    _, _, vel = joint_arrays(rec.msgs(t0, t1))
+    return np.abs(vel[:, 4:]).max(axis=1)
+
+
+@pytest.mark.timeout(40)
+def test_startup_aligns_wheels_before_any_drive_motion(ros):
+    start = [0.6, -0.4, 0.9, 1.5]         # best-fit ICM 1 rad off, away from singular points
+    assert icm_from_steer(GEOMETRY, np.array(start))[2] > 0.3      # not on one ICM
+    js, gt = ros.record('joint_states', JointState), ros.record('ground_truth/odom', Odometry)
+    jc = ros.record('joint_command', JointState)
+    ros.plant(initial_steer=start)
+    ros.wait_for_messages(js, 5, what='joint_states')    # recording before anything moves
+    pub = ros.publisher('cmd_vel', Twist)
+    ros.controller(controller=CONTROLLER)
+    ros.wait_for_subscriber(pub)
+    wait_until(lambda: ros.others('joint_command', 'pub'), 15.0, 'the joint_command publisher')
+    cmd = (0.2, 0.0, 0.0)
+    t_end = ros.stream(pub, twist(*cmd), 5.0)    # commanded from the start
+    check_joint_commands(jc.msgs())
+    t_js = js.times()
+    _, pos, vel = joint_arrays(js.msgs())
+    steer, steer_rate, drive_rate = pos[:, :4], vel[:, :4], vel[:, 4:]
+    misaligned = np.array([icm_from_steer(GEOMETRY, s)[2] for s in steer])
+    aligned = np.flatnonzero(misaligned < 0.05)
+    assert len(aligned) and aligned[0] > 0, 'never aligned'
+    t_aligned = t_js[aligned[0]]
+    assert np.abs(steer[aligned[0]] - steer[0]).max() > 0.3       # the wheels turned
+    # until aligned: the wheels turn on the spot (coupling compensated), the base stays
+    v_c = GEOMETRY.radius * (drive_rate - GEOMETRY.f * steer_rate)   # rolling speed
+    assert np.abs(v_c[:aligned[0]]).max() < 0.02, 'a wheel rolled while aligning'
+    _, pose, tw = odom_arrays(gt.msgs(until=t_aligned))
+    assert np.hypot(*(pose[-1, :2] - pose[0, :2])) < 0.005
+    assert np.abs(tw[:, :2]).max() < 0.01
+    # no wheel fights another, then or later
+    residual = [forward(GEOMETRY, s, sr, dr)[1] for s, sr, dr in
+                zip(steer, steer_rate, drive_rate)]
+    assert max(residual) < 0.01, 'wheels fought each other'        # m/s
+    _, _, tw = odom_arrays(gt.msgs(t_end - 0.5, t_end))
+    assert np.abs(tw.mean(axis=0) - cmd).max() < 0.02
+    assert t_aligned < t_end - 2.0
+
+
+@pytest.mark.timeout(40)
+def test_no_joint_command_before_the_first_joint_states(ros):
+    jc = ros.record('joint_command', JointState)
+    diag = ros.record('/diagnostics', DiagnosticArray)
+    ctrl = ros.controller(controller=CONTROLLER)
+    wait_until(lambda: ros.others('joint_states', 'sub'), 15.0, 'the controller to subscribe')
+    ros.wait_for_messages(diag, 2, what='diagnostics')
+    assert len(jc) == 0, 'joint_command published without any feedback'
+    st = diag[-1][1].status[0]
+    assert st.level == DiagnosticStatus.ERROR and 'no valid joint_states' in st.message
+    assert 'waiting for the first valid joint_states' in ctrl.output()
+    start = [0.4, 0.4, 0.4, 0.4]                  # aligned (pure translation at 0.4 rad)
+    ros.plant(initial_steer=start)
+    ros.wait_for_messages(jc, 5, what='joint_command')
+    _, steer, rates = check_joint_commands(jc.msgs())
+    assert np.abs(steer - start).max() < 1e-6, 'steering not held where the wheels are'
+    assert np.abs(rates).max() < 1e-9
+
+
+class Relay:
+    """Forward the plant's joint_states to the controller, optionally dropped or corrupted."""
+
+    EXTRA = ['torso_joint', 'head_joint']
+
+    def __init__(self, ros):
+        self.mode, self.k = 'pass', 0
+        self.pub = ros.publisher('joint_states', JointState)
+        ros.node.create_subscription(JointState, 'plant_joint_states', self.on_msg, 10)
+
+    def malformed(self, m):
+        """One of several kinds of broken message, derived from a good one."""
+        self.k += 1
+        bad = JointState(header=m.header, name=list(m.name), position=list(m.position),
+                         velocity=list(m.velocity))
+        kind = self.k % 7
+        if kind == 0:
+            bad.position = bad.position[:3]                       # wrong length
+        elif kind == 1:
+            bad.name = [f'j{i}' for i in range(8)]                # unknown names
+        elif kind == 2:
+            bad.position[0] = math.nan
+        elif kind == 3:
+            bad.velocity[5] = math.inf
+        elif kind == 4:
+            bad.name, bad.position, bad.velocity = [], [], []     # empty
+        elif kind == 5:
+            bad.name[1] = bad.name[0]                             # duplicate, one missing
+        else:
+            bad.velocity = list(m.velocity) + [0.0] * 4              # too long
+        return bad
+
+    def on_msg(self, m):
+        if self.mode == 'pass':
+            self.pub.publish(m)
+        elif self.mode == 'extra':                 # more joints, other order
+            order = list(reversed(range(8)))
+            self.pub.publish(JointState(
+                header=m.header, name=self.EXTRA + [m.name[i] for i in order],
+                position=[0.1, 0.2] + [m.position[i] for i in order],
+                velocity=[math.nan, 0.0] + [m.velocity[i] for i in order]))
+        elif self.mode == 'malformed':
+            self.pub.publish(self.malformed(m))
+        elif self.mode == 'mixed':                 # a bad publisher beside the good one
+            self.pub.publish(m)
+            self.pub.publish(self.malformed(m))
+
+
+@pytest.mark.timeout(60)
+def test_stale_and_malformed_joint_states_stop_the_base_and_it_recovers(ros):
+    assert tuple(STEER) + tuple(DRIVE) == JOINTS
+    relay = Relay(ros)
+    jc = ros.record('joint_command', JointState)
+    ros.plant(remaps=['joint_states:=plant_joint_states'])
+    ctrl = ros.controller(controller=CONTROLLER)
+    pub = ros.publisher('cmd_vel', Twist)
+    ros.wait_for_subscriber(pub)
+    ros.wait_for_subscriber(relay.pub)
+    ros.wait_for_messages(jc, 5, what='joint_command')
+    cmd = twist(0.2, 0.0, 0.2)
+    phases = []
+    for mode, duration in (('pass', 2.5), ('drop', 1.5), ('extra', 1.5), ('mixed', 1.5),
+                           ('malformed', 1.5), ('pass', 1.5)):
+        relay.mode = mode
+        t0 = phases[-1][2] if phases else None
+        t1 = ros.stream(pub, cmd, duration)
+        phases.append((mode, t0, t1))
+    pause(0.1)
+    check_joint_commands(jc.msgs())
+    (_, _, a1), (_, b0, b1), (_, c0, c1), (_, d0, d1), (_, e0, e1), (_, f0, f1) = phases
+    cruise = drive_max(jc, a1 - 0.3, a1).min()
+    assert cruise > 1.0
+    # lost feedback: stopped, steering held, and said so
+    assert drive_max(jc, b1 - 0.3, b1).max() < 0.05
+    _, steer_b, _ = joint_arrays(jc.msgs(b0 - 0.1, b1))
+    assert np.abs(steer_b[-1, :4] - steer_b[0, :4]).max() < 0.05
+    assert 'joint_states lost' in ctrl.output()
+    # back (with extra joints in another order): moving again
+    assert drive_max(jc, c1 - 0.3, c1).min() > 0.9 * cruise
+    # malformed messages beside good ones are dropped one by one: no hiccup at all
+    assert drive_max(jc, d0 + 0.1, d1).min() > 0.9 * cruise
+    # only malformed ones: feedback lost, stopped
+    assert drive_max(jc, e1 - 0.3, e1).max() < 0.05
+    assert 'dropping malformed joint_states' in ctrl.output()
+    # good feedback again: moving again
+    assert drive_max(jc, f1 - 0.3, f1).min() > 0.9 * cruise
