@@ -44,15 +44,18 @@ operations (no search), so replanning every cycle on a moving target is cheap.
 from dataclasses import dataclass
 import functools
 import math
-from typing import Sequence, Tuple
+import time
+from typing import Optional, Sequence, Tuple
 
 import numpy as np
 
+from .icm import IcmStep
+from .mpc import Mpc
 from .params import Config, Geometry
 from .twist_space import singular_points, TWO_PI
 
-ROUTE_STEER_RATE = 1.6   # rad/s: steering rate the route is planned (and followed) at
-ROUTE_SPEED = 3.0        # rad/s: ICM speed along the route where steering is cheap
+ROUTE_STEER_RATE = 2.0   # rad/s: steering rate the route is planned (and followed) at
+ROUTE_SPEED = 3.0        # rad/s: planner default ICM speed (RouteMpc: ROUTE_MPC_SPEED)
 GRID_N_PHI = 48          # grid points per 2 pi of phi (theta rows: half as many)
 SAMPLE_STEP = 0.03       # rad: segment costs are summed over steps at most this long
 _STENCIL = ((1, 0), (0, 1), (1, 1), (1, -1), (1, 2), (2, 1), (1, -2), (2, -1))
@@ -440,3 +443,343 @@ class RoutePlanner:
         chain = chain[::-1]
         st = float(sum(steer[a, b] for a, b in zip(chain[:-1], chain[1:])))
         return pts[chain], float(best[-1]), st
+
+
+# ====================================================================== the route-following MPC
+ROUTE_ACCEL = 20.0       # rad/s^2: ICM acceleration along the route in the speed profile
+CORNER_DV = 1.2          # rad/s: velocity change a corner of the route may ask at once
+ROUTE_MPC_SPEED = 3.0    # rad/s: ICM speed along the route (None: the MPC's rdot_max)
+POSITION_WEIGHT = 10.0   # weight of the distance to the route's time-parametrised point
+PROFILE_STEP = 0.02      # rad: the route is sampled this finely for its speed profile
+RHO_STEPS = 250          # periods of the rho filter predicted for the speed profile
+CONTACT_ACC = 0.45       # m/s^2: turning rate of a wheel's contact velocity (see speed_profile)
+REPLAN_DEVIATION = 0.3   # rad: the ICM further than this from its route -> plan again
+REPLAN_PERIOD = 25       # cycles: while the target moves, a full plan at least this often
+SMALL_MOVE = 0.05        # rad: a target moving less than this only moves the route's end
+
+
+@dataclass
+class Profile:
+    """A route sampled finely, with its speed profile and time along it."""
+
+    pts: np.ndarray         # (J+1, 2) samples
+    s: np.ndarray           # (J+1,) arc length
+    v: np.ndarray           # (J+1,) speed [rad/s]
+    t: np.ndarray           # (J+1,) time from the start [s]
+    tangent: np.ndarray     # (J+1, 2) unit direction of travel at each sample
+    steer_density: np.ndarray   # (J,) max_i |d beta_i / ds| per step
+
+    @property
+    def length(self) -> float:
+        """Return the route's arc length."""
+        return float(self.s[-1])
+
+    @property
+    def duration(self) -> float:
+        """Return the time the profile takes."""
+        return float(self.t[-1])
+
+
+def _passes(ucap: np.ndarray, s: np.ndarray, accel: float) -> np.ndarray:
+    """
+    Squared speeds u <= ucap with |du/ds| <= 2 accel (accelerating from u[0], braking).
+
+    Forward u_j = min_k<=j (ucap_k + 2a (s_j - s_k)) and backward u_j = min_k>=j (ucap_k +
+    2a (s_k - s_j)): two running minima, no loop.
+    """
+    a2 = 2.0 * accel
+    u = a2 * s + np.minimum.accumulate(ucap - a2 * s)
+    return np.minimum(u, -a2 * s + np.minimum.accumulate((u + a2 * s)[::-1])[::-1])
+
+
+def speed_profile(metric: _Metric, points: np.ndarray, steer_rate: float, speed: float,
+                  accel: float, v0: float = 0.0, step: float = PROFILE_STEP,
+                  corner_dv: float = CORNER_DV, rho_t: Optional[np.ndarray] = None,
+                  contact_acc: float = math.inf) -> Profile:
+    """
+    Arc-length speed profile of a polyline: the fastest motion within the route's caps.
+
+    Speed <= ``speed``; steering rate max_i |d beta_i/dt| <= ``steer_rate`` (speed <=
+    steer_rate / steering density); a velocity change of at most ``corner_dv`` at a corner;
+    the turning rate of each wheel's contact velocity |rho| |w_i| |d beta_i/dt| <=
+    ``contact_acc`` (w_i the wheel's velocity per unit rho: a wheel that turns while it
+    rolls fast is what the four wheels fight over, a wheel near its singular point barely
+    rolls), with rho(t) from ``rho_t`` = (times, |rho|) (the rho filter's prediction; the
+    cap is applied at the time each point is reached, found by iterating the profile);
+    |acceleration| <= ``accel`` along the path, from v0 at the start to rest at the end.
+    Time by the trapezoid rule.
+    """
+    points = np.asarray(points, dtype=float)
+    seg = np.diff(points, axis=0)
+    seg_len = np.hypot(seg[:, 0], seg[:, 1])
+    keep = seg_len > 1e-12
+    if not keep.any():
+        z = np.zeros(1)
+        return Profile(points[:1].copy(), z, z, z.copy(), np.zeros((1, 2)), np.zeros(0))
+    points = np.vstack([points[:1], points[1:][keep]])
+    seg, seg_len = seg[keep], seg_len[keep]
+    n = np.maximum(1, np.ceil(seg_len / step).astype(int))
+    which = np.repeat(np.arange(len(n)), n)
+    first = np.r_[0, np.cumsum(n)[:-1]]
+    t_in = (np.arange(len(which)) - first[which]) / n[which]
+    pts = np.vstack([points[which] + t_in[:, None] * seg[which], points[-1:]])
+    ds = np.repeat(seg_len / n, n)
+    s = np.r_[0.0, np.cumsum(ds)]
+    z = metric.headings(pts[:, 0], pts[:, 1])
+    dbeta = np.abs(np.angle(z[1:] * np.conj(z[:-1])))            # (J, n)
+    density = dbeta.max(axis=1) / ds
+    tan_step = seg[which] / seg_len[which, None]
+    vcap_step = np.minimum(speed, steer_rate / np.maximum(density, 1e-9))
+    # corners: the velocity vector turns by alpha -> |dv| = 2 v sin(alpha / 2)
+    corner = np.full(len(s), np.inf)
+    if len(n) > 1:
+        c = np.clip((seg[:-1] * seg[1:]).sum(axis=1) / (seg_len[:-1] * seg_len[1:]), -1, 1)
+        half = np.sqrt(np.maximum(0.0, 0.5 * (1.0 - c)))
+        corner[first[1:]] = corner_dv / np.maximum(2.0 * half, 1e-9)
+    turn = None
+    if rho_t is not None and math.isfinite(contact_acc):
+        turn = (dbeta * 0.5 * (np.abs(z[1:]) + np.abs(z[:-1]))).max(axis=1) / ds
+    rho_step = None
+    for _ in range(3 if turn is not None else 1):
+        vs = vcap_step
+        if turn is not None and rho_step is not None:
+            vs = np.minimum(vs, contact_acc / np.maximum(rho_step * turn, 1e-9))
+        vcap = np.minimum(np.r_[vs[0], np.minimum(vs[:-1], vs[1:]), 0.0], corner)
+        vcap[0] = min(vcap[0], max(0.0, v0))
+        v = np.sqrt(np.maximum(_passes(vcap ** 2, s, accel), 0.0))
+        dt = 2.0 * ds / np.maximum(v[:-1] + v[1:], 1e-9)
+        t = np.r_[0.0, np.cumsum(dt)]
+        if turn is not None:
+            rho_step = np.interp(0.5 * (t[:-1] + t[1:]), rho_t[0], rho_t[1])
+    tangent = np.vstack([tan_step, tan_step[-1:]])
+    return Profile(pts, s, v, t, tangent, density)
+
+
+class RouteMpc(Mpc):
+    """
+    The MPC following the least-steering route (issue 5); controller name ``mpc_route``.
+
+    On a new target the route is planned from the state (``RoutePlanner``) and given its
+    speed profile (``speed_profile``: steering rate <= ROUTE_STEER_RATE, ICM speed <=
+    rdot_max, accelerations bounded, at rest at the goal). Every cycle the state is
+    projected onto the route, and the time-parametrised route from that point on is the
+    MPC's reference over the horizon: position p_ref,k (``position_reference``, weight
+    POSITION_WEIGHT) and velocity v_ref,k (``velocity_reference``), both functions of
+    the state x0 only, so the cost is one fixed function of the inputs within a solve and
+    the Gauss-Newton line search of ``Mpc`` keeps it non-increasing and bounded. The goal
+    handed to the core MPC is the route's end, in the representation the route arrives at
+    (it may have crossed a pole: theta beyond pi/2 is the same twist direction as
+    (phi + pi, pi - theta)). The potentials still guard every singular point, with the
+    copies mirrored over the poles (``extended_points``), faded at the goal as in ``Mpc``.
+    The pipeline's guarantees (desaturation keeps every limit, one ICM for all wheels) are
+    untouched: this class only chooses the ICM motion. ``route_cost`` serves the pipeline's
+    choice among the equivalent targets.
+    """
+
+    name = 'mpc_route'
+
+    def __init__(self, cfg: Config, steer_rate: Optional[float] = None,
+                 speed: Optional[float] = None, accel: Optional[float] = None):
+        super().__init__(cfg)
+        self.name = 'mpc_route'
+        speed = speed if speed is not None else ROUTE_MPC_SPEED
+        self.speed = float(speed if speed is not None else cfg.mpc.rdot_max)
+        self.steer_rate = float(steer_rate if steer_rate is not None else ROUTE_STEER_RATE)
+        self.accel = float(accel if accel is not None else ROUTE_ACCEL)
+        self.planner = RoutePlanner(cfg, self.steer_rate, self.speed)
+        self.w_pos = np.full(2, POSITION_WEIGHT)
+        self.corner_dv = CORNER_DV
+        self.contact_acc = CONTACT_ACC
+        self._pts_cache = {}
+        # powers F^k of the rho filter's step (pipeline._rho_step) on (rho - goal, rho_dot)
+        f, dt = cfg.rho_filter, self.dt
+        kk, cc = dt * f.stiffness / f.mass, dt * f.damping / f.mass
+        step = np.array([[1.0 - dt * kk, dt * (1.0 - cc)], [-kk, 1.0 - cc]])
+        pw = [np.eye(2)]
+        for _ in range(RHO_STEPS):
+            pw.append(step @ pw[-1])
+        self._rho_powers = np.array(pw)[:, :, :]           # (K+1, 2, 2)
+        self._rho_times = np.arange(RHO_STEPS + 1) * dt
+        self.reset()
+
+    # ------------------------------------------------------------ state
+    def reset(self) -> None:
+        """Forget the route and the warm start."""
+        super().reset()
+        self.route: Optional[Route] = None
+        self.profile: Optional[Profile] = None
+        self._plan_target = None
+        self._way_s = np.zeros(1)
+        self._since_plan = 0
+        self._s0 = 0.0
+        self._ref = None
+        self._theta = 0.0
+        self.plan_ms = 0.0
+        self.replans = 0
+
+    def route_cost(self, x_from, x_to) -> float:
+        """Cost of the least-steering route between two ICMs (for the equivalent targets)."""
+        return self.planner.route_cost(x_from, x_to)
+
+    # ------------------------------------------------------------ planning
+    def _plan(self, x: np.ndarray, target: np.ndarray, full: bool) -> None:
+        """
+        Plan a route from x to target (full) or only move its end (small target moves).
+
+        A small move keeps the waypoints still ahead of the state and replaces the end; the
+        speed profile always starts at the state with its current speed along the route.
+        """
+        t0 = time.perf_counter()
+        if full or self.route is None:
+            self.route = self.planner.plan(x[:2], target)
+            self._since_plan = 0
+            self.replans += 1
+        else:
+            ahead = self.route.points[1:-1][self._way_s[1:-1] > self._s0 + 1e-9]
+            pts = np.vstack([x[:2], ahead, nearest_rep(target, self.route.points[-1])])
+            c, s = self.planner.metric.polyline(pts)
+            length = float(np.linalg.norm(np.diff(pts, axis=0), axis=1).sum())
+            self.route = Route(pts, c, s, length, self.route.straight_cost)
+        self._plan_target = np.array(target, dtype=float)
+        pts = self.route.points
+        d = pts[1] - pts[0] if len(pts) > 1 else np.zeros(2)
+        nrm = float(np.hypot(*d))
+        v0 = float(x[2:] @ d / nrm) if nrm > 1e-12 else 0.0
+        self.profile = speed_profile(self.planner.metric, pts, self.steer_rate,
+                                     self.speed, self.accel, v0, corner_dv=self.corner_dv,
+                                     rho_t=self._rho_prediction(),
+                                     contact_acc=self.contact_acc)
+        seg = np.hypot(*np.diff(pts, axis=0).T) if len(pts) > 1 else np.zeros(0)
+        self._way_s = np.r_[0.0, np.cumsum(seg)]
+        self._s0 = 0.0
+        self.plan_ms = 1e3 * (time.perf_counter() - t0)
+
+    def _rho_prediction(self) -> Optional[np.ndarray]:
+        """
+        Return (times, |rho|) of the pipeline's rho filter run towards its goal, or None.
+
+        From ``rho_context`` = (rho, rho_dot, rho_goal), which the pipeline sets before each
+        step; the filter is linear, so its powers are precomputed (``_rho_powers``).
+        """
+        ctx = getattr(self, 'rho_context', None)
+        if ctx is None:
+            return None
+        rho, rho_dot, goal = (float(v) for v in ctx)
+        traj = self._rho_powers @ np.array([rho - goal, rho_dot])
+        return np.vstack([self._rho_times, np.abs(traj[:, 0] + goal)])
+
+    def _update_route(self, x: np.ndarray, target: np.ndarray) -> None:
+        """Plan when the target changed (or the ICM left its route), else keep the route."""
+        self.plan_ms = 0.0
+        self._since_plan += 1
+        if self.route is None or self._plan_target is None:
+            self._plan(x, target, True)
+            return
+        moved = np.hypot(*(np.array(nearest_rep(target, self._plan_target))
+                           - self._plan_target))
+        if moved > 1e-9:
+            small = moved < SMALL_MOVE and self._since_plan < REPLAN_PERIOD
+            if not small:
+                self._plan(x, target, True)
+                return
+            # project first so a moved end keeps the progress along the route
+            self._plan(x, target, False)
+            return
+        self._project(x)
+        p = self.profile
+        j = int(np.clip(np.searchsorted(p.s, self._s0), 0, len(p.s) - 1))
+        if np.hypot(*(p.pts[j] - x[:2])) > REPLAN_DEVIATION:
+            self._plan(x, target, True)
+
+    def _project(self, x: np.ndarray) -> None:
+        """Arc length of the route point nearest the state (never far behind the last)."""
+        p = self.profile
+        if len(p.s) < 2:
+            self._s0 = 0.0
+            return
+        lo = int(np.searchsorted(p.s, self._s0 - 0.1))
+        a, b = p.pts[lo:-1], p.pts[lo + 1:]
+        d = b - a
+        ll = np.maximum((d * d).sum(axis=1), 1e-18)
+        u = np.clip(((x[:2] - a) * d).sum(axis=1) / ll, 0.0, 1.0)
+        c = a + u[:, None] * d
+        k = int(np.argmin(((c - x[:2]) ** 2).sum(axis=1)))
+        self._s0 = float(p.s[lo + k] + u[k] * (p.s[lo + k + 1] - p.s[lo + k]))
+
+    def _reference(self) -> None:
+        """Time-parametrised route over the horizon, from the state's projection on."""
+        p = self.profile
+        n = self.n
+        if len(p.s) < 2:
+            self._ref = (np.repeat(p.pts[:1], n, axis=0), np.zeros((n, 2)))
+            return
+        t0 = float(np.interp(self._s0, p.s, p.t))
+        tk = t0 + self.kdt
+        sk = np.interp(tk, p.t, p.s)
+        pref = np.column_stack([np.interp(sk, p.s, p.pts[:, 0]),
+                                np.interp(sk, p.s, p.pts[:, 1])])
+        j = np.clip(np.searchsorted(p.s, sk, side='right') - 1, 0, len(p.s) - 1)
+        vref = np.interp(sk, p.s, p.v)[:, None] * p.tangent[j]
+        self._ref = (pref, vref)
+
+    # ------------------------------------------------------------ MPC hooks
+    def velocity_reference(self, pos: np.ndarray, target: np.ndarray
+                           ) -> Tuple[np.ndarray, np.ndarray]:
+        """Return the route's velocity over the horizon (independent of the prediction)."""
+        vref = self._ref[1]
+        shape = pos.shape[:-2] + vref.shape
+        return (np.broadcast_to(vref, shape),
+                np.zeros(shape + (2,)))
+
+    def position_reference(self, x0: np.ndarray, target: np.ndarray):
+        """Return the route's time-parametrised positions over the horizon and weights."""
+        return self._ref[0], self.w_pos
+
+    def _points(self, phi_lo, phi_hi, theta_lo, theta_hi) -> np.ndarray:
+        key = (math.floor(phi_lo), math.ceil(phi_hi), math.floor(theta_lo),
+               math.ceil(theta_hi))
+        pts = self._pts_cache.get(key)
+        if pts is None:
+            if len(self._pts_cache) > 64:
+                self._pts_cache.clear()
+            pts = extended_points(self.cfg.geometry, key[0], key[1], key[2], key[3])
+            self._pts_cache[key] = pts
+        return pts
+
+    def points_near(self, phi_lo: float, phi_hi: float) -> np.ndarray:
+        """Singular points in extended coordinates near phi and the last state's theta."""
+        return self._points(phi_lo, phi_hi, self._theta, self._theta)
+
+    def potential_points(self, x0: np.ndarray, target: np.ndarray
+                         ) -> Tuple[np.ndarray, np.ndarray]:
+        """Return the singular points near the motion (mirrored copies too), faded radii."""
+        m = self.settings
+        w = 1.2 + m.a * m.r0
+        lo, hi = min(x0[0], target[0]) - w, max(x0[0], target[0]) + w
+        tl = min(x0[1], target[1]) - 1.2 - m.b * m.r0
+        th = max(x0[1], target[1]) + 1.2 + m.b * m.r0
+        pts = self._points(lo, hi, tl, th)[:, :2]
+        pts = pts[(pts[:, 0] > lo) & (pts[:, 0] < hi) & (pts[:, 1] > tl) & (pts[:, 1] < th)]
+        rt = np.sqrt(((target[0] - pts[:, 0]) / m.a) ** 2 + ((target[1] - pts[:, 1]) / m.b) ** 2)
+        return pts, np.minimum(m.r0, rt / (1.0 + m.fade))
+
+    def warm_start(self) -> np.ndarray:
+        """Return the cheaper of the shifted last solution and the route's own inputs."""
+        shifted = super().warm_start()
+        vref = self._ref[1]
+        v_prev = np.r_[self._x0[2:]][None, :]
+        acc = np.diff(np.vstack([v_prev, vref]), axis=0) / self.dt      # (N, 2)
+        route_u = np.concatenate([acc[:, 0], acc[:, 1]])
+        c = self._evaluate(np.stack([shifted, route_u]))
+        return route_u if c[1] < c[0] else shifted
+
+    # ------------------------------------------------------------ one cycle
+    def step(self, x: np.ndarray, target: np.ndarray) -> IcmStep:
+        """Plan if needed, set the route reference, solve the MPC towards the route's end."""
+        x = np.asarray(x, dtype=float)
+        target = np.asarray(target, dtype=float)
+        self._theta = float(x[1])
+        self._update_route(x, target)
+        self._project(x)
+        self._reference()
+        return super().step(x, self.route.goal)
