@@ -120,7 +120,9 @@ def _open_reader(path: Path):
     except BagError:
         raise
     except Exception as e:      # rosbags raises many kinds; every one means: unreadable
-        raise BagError(f'{path}: cannot open bag: {_one_line(e)}') from None
+        raise BagError(f'{path}: cannot open bag (truncated or corrupt? a killed recording can '
+                       f'be repaired with `mcap recover` or `ros2 bag reindex`): '
+                       f'{_one_line(e)}') from None
     return reader
 
 
@@ -181,7 +183,10 @@ def read_velocity(path, topic: Optional[str] = None) -> VelocityBag:
     reader = _open_reader(path)
     try:
         topics = _topics(reader)
-        info = choose_velocity_topic(topics, topic)
+        try:
+            info = choose_velocity_topic(topics, topic)
+        except BagError as e:
+            raise BagError(f'{path}: {e}') from None
         cons = [c for c in reader.connections if c.topic == info.topic]
         stamps, twists, frames = [], [], []
         i = -1

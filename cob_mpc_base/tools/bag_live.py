@@ -323,6 +323,18 @@ class Recorder:
                 w.write(t, ts, data)
 
 
+def drain(ln: LiveNode, rec: Recorder, quiet: float = 0.05, limit: float = 1.0) -> None:
+    """Take what has arrived already: spin until ``quiet`` s pass without a new message."""
+    def total() -> int:
+        return sum(rec.count(t) for t in rec.types)
+    end, last_n, last_t = time.monotonic() + limit, total(), time.monotonic()
+    while time.monotonic() < end and time.monotonic() - last_t < quiet:
+        ln.spin_once(0.01)
+        n = total()
+        if n != last_n:
+            last_n, last_t = n, time.monotonic()
+
+
 # ====================================================================== command line
 class _Stop:
     """SIGINT / SIGTERM set a flag instead of raising."""
@@ -441,6 +453,7 @@ def record_main(argv=None) -> int:
         end = time.monotonic() + a.duration if a.duration > 0 else None
         while not stop.event.is_set() and (end is None or time.monotonic() < end):
             ln.spin_once(0.05)
+        drain(ln, rec)
         counts = rec.stop()
     print('cob_mpc_record: wrote ' + ', '.join(f'{t}: {n}' for t, n in counts.items())
           + f' to {a.out}', file=sys.stderr)

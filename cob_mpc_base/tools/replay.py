@@ -29,6 +29,7 @@ PROG = 'cob_mpc_replay'
 PNG_NAME = 'replay.png'
 BAG_NAME = 'bag'
 METRICS_NAME = 'metrics.json'
+TAIL_S = 2.0                # simulated after the last command: timeout, then the stop
 
 
 class ReplayError(Exception):
@@ -107,7 +108,7 @@ def _plot_minimal(log, path: str, title: str) -> None:
 
 def replay(bag_path, out: Optional[str] = None, topic: Optional[str] = None,
            controller: Optional[str] = None, storage: str = 'mcap',
-           cfg: Optional[Config] = None, tail: float = 1.0, png: bool = True,
+           cfg: Optional[Config] = None, tail: float = TAIL_S, png: bool = True,
            progress: Optional[Callable[[float, float], None]] = None) -> Dict[str, Any]:
     """
     Replay a bag; return {'metrics', 'log', 'velocity', 'out'} (out None: nothing written).
@@ -194,8 +195,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--storage', choices=bags.STORAGES, default='mcap',
                    help='storage of the output bag (default mcap)')
     p.add_argument('--params-file', help='ROS parameter YAML (default config/cob3.yaml)')
-    p.add_argument('--tail', type=float, default=1.0,
-                   help='seconds simulated after the last command (default 1.0)')
+    p.add_argument('--tail', type=float, default=TAIL_S,
+                   help=f'seconds simulated after the last command (default {TAIL_S:g})')
     p.add_argument('--no-plot', action='store_true', help='do not write the PNG')
     p.add_argument('--quiet', action='store_true', help='no progress lines')
     return p

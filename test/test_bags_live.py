@@ -1,0 +1,283 @@
+"""
+Live play and record over DDS (tools/bag_live.py), and a live replay through the nodes.
+
+Every test runs in a random ROS domain with LOCALHOST discovery; processes are ended by PID;
+nothing waits a fixed time (conditions are polled with timeouts).
+
+Timing tolerances, from what DDS and the OS add on this machine: a publish is due at
+start + t / rate and is sent after time.sleep returns (overshoot ~0.1 ms, up to a few ms on
+a loaded 2-core machine), then crosses DDS on localhost (~0.1-0.5 ms, tails of a few ms), and
+the recorder stamps the DDS receive time (not the callback's). So each receive time is the
+due time plus an offset that is always positive and stays below ~10 ms; PLAY_JITTER = 20 ms
+bounds the error of any interval with margin.
+"""
+
+import math
+import os
+from pathlib import Path
+import random
+import signal
+import subprocess
+import sys
+import time
+
+from cob_mpc_base import bags, metrics
+from cob_mpc_base.tools import replay as R
+from cob_mpc_base.tools.bag_live import LiveError, LiveNode, Player, Recorder
+from geometry_msgs.msg import Twist, TwistStamped
+from nav_msgs.msg import Odometry
+import numpy as np
+import pytest
+from rclpy.serialization import deserialize_message, serialize_message
+from ros_helpers import check_joint_commands, pause, RosTest, wait_until
+from sensor_msgs.msg import JointState
+
+BAGS = Path(__file__).resolve().parent / 'data' / 'bags'
+PLAY_JITTER = 0.020
+TYPES = {'cmd_vel': bags.TWIST, 'joint_command': bags.JOINT_STATE,
+         'joint_states': bags.JOINT_STATE, 'ground_truth/odom': bags.ODOMETRY}
+
+
+def domain():
+    """Return a random ROS domain id for one test."""
+    return random.SystemRandom().randint(1, 100)
+
+
+def env_for(d):
+    """Return the environment of processes in domain ``d``."""
+    return dict(os.environ, ROS_DOMAIN_ID=str(d), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
+                PYTHONUNBUFFERED='1')
+
+
+def script(name):
+    """Console script of the venv running the tests."""
+    return str(Path(sys.executable).with_name(name))
+
+
+def stop_proc(p, sig=signal.SIGINT, timeout=10.0):
+    """End a process we started, by PID; return its exit code."""
+    if p.poll() is None:
+        os.kill(p.pid, sig)
+        try:
+            p.wait(timeout)
+        except subprocess.TimeoutExpired:
+            os.kill(p.pid, signal.SIGKILL)
+            p.wait(5)
+    return p.returncode
+
+
+def test_play_and_record_keep_bytes_and_timing(tmp_path):
+    d = domain()
+    src = bags.read_raw(BAGS / 'straight')['/cmd_vel']
+    with LiveNode('player', d) as a, LiveNode('recorder', d) as b:
+        rec = Recorder(b.node, {'cmd_vel': bags.TWIST}, tmp_path / 'rec', 'sqlite3')
+        player = Player(a.node)
+        player.wait_for_subscribers(1, 10.0)
+        rec.wait_for_publishers(1, 10.0)
+        player.play(bags.read_velocity(BAGS / 'straight').events, rate=4.0)
+        wait_until(lambda: rec.count('cmd_vel') >= len(src), 5.0)
+        counts = rec.stop()
+    assert counts == {'/cmd_vel': len(src)}
+    got = bags.read_raw(tmp_path / 'rec')['/cmd_vel']
+    assert [raw for _, raw in got] == [raw for _, raw in src]          # bytes exact
+    t_src = (np.array([t for t, _ in src]) - src[0][0]) * 1e-9 / 4.0
+    t_got = (np.array([t for t, _ in got]) - got[0][0]) * 1e-9
+    assert np.abs(t_got - t_src).max() < PLAY_JITTER, np.abs(t_got - t_src).max()
+    assert bags.storage_of(tmp_path / 'rec') == 'sqlite3'
+
+
+def test_player_refuses_without_subscriber():
+    with LiveNode('lonely', domain()) as a:
+        with pytest.raises(LiveError, match='no subscriber on /cmd_vel'):
+            Player(a.node).wait_for_subscribers(1, 0.3)
+
+
+def test_record_cli_discovers_types_and_stops_on_sigint(tmp_path):
+    """
+    cob_mpc_record finds the type of a topic given without one, and SIGINT writes the bag.
+
+    Bytes exact means: what the recorder stores is what arrived over DDS, so it is compared
+    with what an independent raw subscription received (a local serialize_message differs in
+    the CDR padding bytes, which the middleware zeroes on the wire).
+    """
+    d = domain()
+    with LiveNode('source', d) as a:
+        pub = a.node.create_publisher(JointState, 'joint_states', 10)
+        wire = []
+        a.node.create_subscription(JointState, 'joint_states', wire.append, 100, raw=True)
+        out = tmp_path / 'rec'
+        proc = subprocess.Popen([script('cob_mpc_record'), str(out), '-t', 'joint_states'],
+                                env=env_for(d), stdout=subprocess.PIPE,
+                                stderr=subprocess.PIPE, text=True, start_new_session=True)
+        try:
+            wait_until(lambda: pub.get_subscription_count() >= 2, 20.0)
+            sent = []
+            for k in range(30):
+                m = JointState()
+                m.name = ['j%d' % k]
+                m.position, m.velocity = [0.1 * k], [math.nan]
+                pub.publish(m)
+                sent.append(m)
+                pause(0.005)
+            wait_until(lambda: len(wire) >= len(sent), 5.0)   # on the wire; the recorder
+        finally:
+            rc = stop_proc(proc)
+        err = proc.stderr.read()
+    assert rc == 0, err
+    assert 'Traceback' not in err and 'wrote /joint_states: 30' in err, err
+    got = bags.read_raw(out)['/joint_states']
+    assert [raw for _, raw in got] == [bytes(w) for w in wire]
+    dec = [deserialize_message(raw, JointState) for _, raw in got]
+    assert [m.name for m in dec] == [m.name for m in sent]
+    assert [m.position[0] for m in dec] == [m.position[0] for m in sent]
+    assert [t.msgtype for t in bags.list_topics(out)] == [bags.JOINT_STATE]
+
+
+def test_play_cli_stamped_and_rate(tmp_path):
+    d = domain()
+    vb = bags.read_velocity(BAGS / 'rotate')
+    with LiveNode('sink', d) as b:
+        rec = Recorder(b.node, {'cmd_vel': bags.TWIST_STAMPED})
+        p = subprocess.run([script('cob_mpc_play'), str(BAGS / 'rotate'), '--stamped',
+                            '--rate', '5', '--wait', '20'], env=env_for(d),
+                           capture_output=True, text=True, timeout=60)
+        assert p.returncode == 0, p.stderr
+        wait_until(lambda: rec.count('cmd_vel') >= len(vb.stamps_ns), 5.0)
+        rec.stop()
+    got = [(t, deserialize_message(raw, TwistStamped)) for t, raw in rec.messages['/cmd_vel']]
+    assert [(m.twist.linear.x, m.twist.linear.y, m.twist.angular.z) for _, m in got] == \
+        [v for _, v in vb.events]
+    assert {m.header.frame_id for _, m in got} == {'base_link'}
+    span = (got[-1][0] - got[0][0]) * 1e-9
+    assert span == pytest.approx(vb.duration / 5.0, abs=PLAY_JITTER)
+    stamps = [m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec for _, m in got]
+    assert stamps[-1] - stamps[0] == pytest.approx(span, abs=PLAY_JITTER)
+
+
+def test_play_cli_errors():
+    p = subprocess.run([script('cob_mpc_play'), str(BAGS / 'straight'), '--wait', '0.3'],
+                       env=env_for(domain()), capture_output=True, text=True, timeout=60)
+    lines = p.stderr.strip().splitlines()
+    assert p.returncode == 1 and lines[-1].startswith('cob_mpc_play: error: no subscriber')
+    p = subprocess.run([script('cob_mpc_play'), str(BAGS / 'missing')], env=env_for(domain()),
+                       capture_output=True, text=True, timeout=60)
+    assert p.returncode == 1 and len(p.stderr.strip().splitlines()) == 1, p.stderr
+    assert 'Traceback' not in p.stderr
+
+
+# ---------------------------------------------------------------------- through the nodes
+LIVE_BAG = 'stop_and_go'
+# Tolerances of live vs offline (argued in the test's docstring).
+MIN_DELAY, MAX_DELAY, TWIST_RMS_TOL = -0.010, 0.060, 0.015
+TUBE_S, STEER_EPS, TWIST_EPS = 0.040, 0.005, 0.010
+
+
+def interp(t, tq, y):
+    """Interpolate the rows of y (at times t) at the times tq, column by column."""
+    return np.stack([np.interp(tq, t, y[:, i]) for i in range(y.shape[1])], axis=1)
+
+
+def outside_tube(t, y, tq, yq, half_width):
+    """How far each row of yq lies outside the range of y over [tq - w, tq + w] (>= 0)."""
+    out = np.zeros_like(yq)
+    for i, tc in enumerate(tq):
+        a = int(np.clip(np.searchsorted(t, tc - half_width), 0, len(t) - 1))
+        b = max(a + 1, int(np.searchsorted(t, tc + half_width, side='right')))
+        lo, hi = y[a:b].min(axis=0), y[a:b].max(axis=0)
+        out[i] = np.maximum(0.0, np.maximum(lo - yq[i], yq[i] - hi))
+    return out
+
+
+def test_live_replay_through_the_nodes_agrees_with_offline(tmp_path):
+    """
+    Play a bag into mock_plant + mpc_controller, record, compare with the offline replay.
+
+    The live loop is the offline one with a time offset and jitter: the controller samples
+    the newest command at its 50 Hz tick (0-20 ms after it arrives; offline the first command
+    lands exactly on tick 0), the plant steps at 100 Hz (0-10 ms phase), and each of the
+    three DDS hops (cmd_vel, joint_command, ground_truth/odom) adds ~0.1-0.5 ms, more on a
+    loaded machine. The plant's samples are timed by their header stamps (the plant's system
+    clock, the recorder's too), so the recorder's own delivery jitter does not count; t = 0 is
+    the receive time of the first cmd_vel. So the live motion is the offline one delayed by a
+    nearly constant delta
+    in [0, ~35 ms] (fitted on a 2 ms grid; the fit is flat within a few ms, so
+    [MIN_DELAY, MAX_DELAY] = [-10, 60] ms), and locally by one more control period where a
+    command change lands right on a tick boundary offline (the bag's times are multiples of
+    the period) and jitter decides the tick live.
+
+    Checks: (1) with delta fitted, the RMS of the achieved-twist difference is the
+    acceleration times the residual timing error: the drive acceleration limit
+    (25 rad/s^2 * 0.075 m = 1.9 m/s^2) for ~5 ms is < 0.01 m/s, and 0 while a command is held,
+    so TWIST_RMS_TOL = 0.015 m/s (weighted by d_max); (2) a timing tube: every live sample
+    (steer angles, achieved twist) lies within the range the offline run takes over
+    +-TUBE_S = 40 ms around the delayed time (one control period, the plant's 10 ms phase and
+    up to 10 ms of timer lateness on a loaded 2-core machine), give or take STEER_EPS = 5 mrad
+    (the plant's position loop) and TWIST_EPS = 10 mm/s (the base accelerates at most
+    ~1.9 m/s^2, times ~5 ms of sampling mismatch). A different decision (another equivalent
+    target, a missed timeout) would leave the tube by far more.
+    """
+    vb = bags.read_velocity(BAGS / LIVE_BAG)
+    offline = R.replay(BAGS / LIVE_BAG, png=False)
+    log = offline['log']
+    with RosTest(tmp_path) as ros:
+        rec = Recorder(ros.node, TYPES, tmp_path / 'live', 'mcap')
+        ros.plant()
+        ros.controller()
+        player = Player(ros.node)
+        player.wait_for_subscribers(1, 20.0)
+        rec.wait_for_publishers(1, 20.0)
+        wait_until(lambda: rec.count('joint_command') >= 10 and rec.count('joint_states') >= 10
+                   and rec.count('ground_truth/odom') >= 10, 20.0)
+        player.play(vb.events)
+        t_end = time.time_ns() + int(R.TAIL_S * 1e9)       # the offline replay's tail
+        wait_until(lambda: rec.messages['/ground_truth/odom'][-1][0] >= t_end, R.TAIL_S + 5.0)
+        rec.stop()
+    path = tmp_path / 'live'
+    info = {t.topic: t.msgtype for t in bags.list_topics(path)}
+    assert info == {'/' + k: v for k, v in TYPES.items()}
+    raw = bags.read_raw(path)
+    assert [r for _, r in raw['/cmd_vel']] == \
+        [serialize_message(_twist(v)) for v in vb.twists]
+    t0 = raw['/cmd_vel'][0][0]
+    jc = [deserialize_message(r, JointState) for t, r in raw['/joint_command'] if t >= t0]
+    check_joint_commands(jc)
+    gt = [(t, deserialize_message(r, Odometry)) for t, r in raw['/ground_truth/odom']]
+    # sample times: the plant's header stamps (system clock, as the recorder's receive
+    # times), so the recorder's own delivery jitter does not count
+    t_gt = np.array([_stamp_ns(m) - t0 for _, m in gt]) * 1e-9
+    tw_gt = np.array([(m.twist.twist.linear.x, m.twist.twist.linear.y,
+                       m.twist.twist.angular.z) for _, m in gt])
+    sel = (t_gt >= 0) & (t_gt <= log.plant_t[-1] - MAX_DELAY)
+    w = metrics.twist_weights(log.cfg.geometry.d_max)
+
+    def rms(delay):
+        off = interp(log.plant_t, t_gt[sel] - delay, log.twist)
+        return float(np.sqrt(np.mean(np.sum(((tw_gt[sel] - off) * w) ** 2, axis=1))))
+    delays = np.arange(MIN_DELAY - 0.02, MAX_DELAY + 0.0401, 0.002)
+    errs = np.array([rms(dl) for dl in delays])
+    best = float(delays[int(np.argmin(errs))])
+    js = [(t, deserialize_message(r, JointState)) for t, r in raw['/joint_states']]
+    t_js = np.array([_stamp_ns(m) - t0 for _, m in js]) * 1e-9
+    st = np.array([m.position[:4] for _, m in js])
+    sj = (t_js >= 0) & (t_js <= log.plant_t[-1] - MAX_DELAY)
+    steer_out = outside_tube(log.plant_t, log.plant_steer, t_js[sj] - best, st[sj], TUBE_S)
+    twist_out = outside_tube(log.plant_t, log.twist * w, t_gt[sel] - best, tw_gt[sel] * w,
+                             TUBE_S)
+    print(f'live vs offline: delay {1e3 * best:.0f} ms, twist RMS {errs.min():.4f} m/s '
+          f'(at 0 ms: {rms(0.0):.4f}); outside the +-{1e3 * TUBE_S:.0f} ms tube: steer '
+          f'{steer_out.max():.2e} rad, twist {twist_out.max():.2e} m/s at '
+          f'{t_gt[sel][int(np.argmax(twist_out.max(axis=1)))]:.2f} s')
+    assert MIN_DELAY <= best <= MAX_DELAY, best
+    assert errs.min() < TWIST_RMS_TOL, errs.min()
+    assert steer_out.max() < STEER_EPS
+    assert twist_out.max() < TWIST_EPS
+
+
+def _stamp_ns(msg):
+    return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+
+
+def _twist(v):
+    m = Twist()
+    m.linear.x, m.linear.y, m.angular.z = (float(x) for x in v)
+    return m
