@@ -137,18 +137,21 @@ def replay(bag_path, out: Optional[str] = None, topic: Optional[str] = None,
             raise ReplayError(f'{out_dir / BAG_NAME} exists and is not a bag; not overwriting')
         out_dir.mkdir(parents=True, exist_ok=True)
     duration = vb.duration + max(0.0, float(tail))
-    t1 = time.perf_counter()
+    t1, c1 = time.perf_counter(), time.process_time()
     try:
         log = simulate(cfg, vb.events, duration=duration, controller=controller,
                        progress=progress)
     except ImportError as e:
         raise ReplayError(f'controller {controller!r} is not available: {e}') from None
     wall['simulate'] = time.perf_counter() - t1
+    cpu_sim = time.process_time() - c1
     fig = M.figures(log)
     sim_s = float(fig['duration_s'])
     result: Dict[str, Any] = dict(fig)
     result.update({
         'realtime_factor': round(sim_s / max(wall['simulate'], 1e-9), 2),
+        # the same on CPU time: what the machine can do when other processes load it
+        'realtime_factor_cpu': round(sim_s / max(cpu_sim, 1e-9), 2),
         'duration_s': sim_s,
         'bag_duration_s': round(vb.duration, 6),
         'messages_in': int(len(vb.stamps_ns)),
