@@ -253,6 +253,9 @@ class Recorder:
         for t, typ in resolved.items():
             if not typ:
                 continue
+            if typ not in bags.typestore().fielddefs:     # checked now, not when writing
+                raise LiveError(f'cannot record {t}: {typ} is not a ROS 2 Jazzy type known to '
+                                'rosbags, so its definition cannot be stored')
             cls = message_class(typ)
             self.types[t] = typ
             self.messages[t] = []
