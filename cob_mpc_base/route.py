@@ -58,6 +58,7 @@ ROUTE_STEER_RATE = 2.0   # rad/s: steering rate the route is planned (and follow
 ROUTE_SPEED = 3.0        # rad/s: planner default ICM speed (RouteMpc: ROUTE_MPC_SPEED)
 GRID_N_PHI = 48          # grid points per 2 pi of phi (theta rows: half as many)
 SAMPLE_STEP = 0.03       # rad: segment costs are summed over steps at most this long
+NEAR_GOAL = 3.0          # grid steps: route_cost compares with the straight segment within
 _STENCIL = ((1, 0), (0, 1), (1, 1), (1, -1), (1, 2), (2, 1), (1, -2), (2, -1))
 
 
@@ -314,6 +315,7 @@ class RoutePlanner:
         self.grid = _grid_cached(key)
         self.metric = self.grid.metric
         self._attach_cache = {}
+        self._cost_cache = {}
 
     # ------------------------------------------------------------ costs
     def segment_cost(self, p0, p1) -> float:
@@ -329,32 +331,45 @@ class RoutePlanner:
     def _key(q) -> Tuple[float, float]:
         return (round(float(q[0]), 9), round(float(q[1]), 9))
 
+    def _attachments(self, start: np.ndarray, goal: np.ndarray, extra=()):
+        """
+        Attach start and goal to the grid (cached by point) and cost extra segments.
+
+        Everything missing is costed in one batch. Returns ((start nodes, costs), (goal
+        nodes, costs), (costs, steering) of the ``extra`` segments (p0, p1)).
+        """
+        todo, p0, p1, got = [], [], [], []
+        for q in (start, goal):
+            hit = self._attach_cache.get(self._key(q))
+            got.append(hit)
+            if hit is None:
+                nodes, pos = self.grid.around(q)
+                todo.append((len(got) - 1, nodes, len(p0)))
+                p0.extend([q] * len(pos))
+                p1.extend(pos)
+        for a, b in extra:
+            p0.append(a)
+            p1.append(b)
+        if not p0:
+            return got[0], got[1], (np.zeros(0), np.zeros(0))
+        c, s = self.metric.segments(np.array(p0), np.array(p1))
+        if len(self._attach_cache) > 256:
+            self._attach_cache.clear()
+        for i, nodes, at in todo:
+            got[i] = (nodes, np.where(self.grid.alive[nodes], c[at:at + len(nodes)], np.inf))
+            self._attach_cache[self._key((start, goal)[i])] = got[i]
+        k = len(extra)
+        return got[0], got[1], (c[len(c) - k:], s[len(s) - k:])
+
     def _query(self, start: np.ndarray, goal: np.ndarray):
         """
         Attachments of start and goal to the grid and the straight segment, one batch.
 
         Returns (straight cost, straight steering, start nodes, their costs, goal nodes,
-        their costs); attachments are cached by point, so a repeated start or goal is free.
+        their costs).
         """
-        todo, p0, p1 = [], [], []
-        for q in (start, goal):
-            hit = self._attach_cache.get(self._key(q))
-            if hit is None:
-                nodes, pos = self.grid.around(q)
-                todo.append((q, nodes, len(p0)))
-                p0.extend([q] * len(pos))
-                p1.extend(pos)
-        p0.append(start)
-        p1.append(goal)
-        c, s = self.metric.segments(np.array(p0), np.array(p1))
-        if len(self._attach_cache) > 256:
-            self._attach_cache.clear()
-        for q, nodes, at in todo:
-            cq = np.where(self.grid.alive[nodes], c[at:at + len(nodes)], np.inf)
-            self._attach_cache[self._key(q)] = (nodes, cq)
-        ns, cs = self._attach_cache[self._key(start)]
-        ng, cg = self._attach_cache[self._key(goal)]
-        return float(c[-1]), float(s[-1]), ns, cs, ng, cg
+        (ns, cs), (ng, cg), (c, s) = self._attachments(start, goal, [(start, goal)])
+        return float(c[0]), float(s[0]), ns, cs, ng, cg
 
     def _through_table(self, ns, cs, ng, cg):
         """Best (cost, start node, goal node) through the grid table."""
@@ -364,15 +379,30 @@ class RoutePlanner:
 
     def route_cost(self, start, goal) -> float:
         """
-        Cost of the route from start to goal, fast (no shortcutting: an upper bound).
+        Return the cost of the route from start to goal, fast: an estimate of ``plan``'s.
 
-        The goal stands for its twist direction: any of its representations gives the same
-        cost. Used by the pipeline to choose among the equivalent targets.
+        Through the table from the grid nodes attached to start and goal (as ``plan``, but
+        without shortcutting: an upper bound up to sampling), and where the goal is near
+        (within NEAR_GOAL grid steps) the straight segment if that is cheaper. The goal stands for its twist direction:
+        any of its representations gives the same cost. Used by the pipeline to choose
+        among the equivalent targets; repeated questions are answered from a cache.
         """
         start = np.asarray(start, dtype=float)
         g_near = np.array(nearest_rep(goal, start))
-        straight, _, ns, cs, ng, cg = self._query(start, g_near)
-        return min(straight, self._through_table(ns, cs, ng, cg)[0])
+        key = self._key(start) + self._key(g_near)
+        hit = self._cost_cache.get(key)
+        if hit is not None:
+            return hit
+        near = np.hypot(*(g_near - start)) < NEAR_GOAL * self.grid.h
+        (ns, cs), (ng, cg), (c, _) = self._attachments(
+            start, g_near, [(start, g_near)] if near else [])
+        cost = self._through_table(ns, cs, ng, cg)[0]
+        if near:
+            cost = min(cost, float(c[0]))
+        if len(self._cost_cache) > 64:
+            self._cost_cache.clear()
+        self._cost_cache[key] = cost
+        return cost
 
     # ------------------------------------------------------------ routes
     def plan(self, start, goal) -> Route:
@@ -539,6 +569,8 @@ def speed_profile(metric: _Metric, points: np.ndarray, steer_rate: float, speed:
     turn = None
     if rho_t is not None and math.isfinite(contact_acc):
         turn = (dbeta * 0.5 * (np.abs(z[1:]) + np.abs(z[:-1]))).max(axis=1) / ds
+        if float(rho_t[1].max()) * float((turn * vcap_step).max()) <= contact_acc:
+            turn = None                              # the cap cannot bind anywhere
     rho_step = None
     for _ in range(3 if turn is not None else 1):
         vs = vcap_step
@@ -591,6 +623,8 @@ class RouteMpc(Mpc):
         self.corner_dv = CORNER_DV
         self.contact_acc = CONTACT_ACC
         self._pts_cache = {}
+        self._zero_jac = {}
+        self._fresh = False
         # powers F^k of the rho filter's step (pipeline._rho_step) on (rho - goal, rho_dot)
         f, dt = cfg.rho_filter, self.dt
         kk, cc = dt * f.stiffness / f.mass, dt * f.damping / f.mass
@@ -637,9 +671,11 @@ class RouteMpc(Mpc):
         else:
             ahead = self.route.points[1:-1][self._way_s[1:-1] > self._s0 + 1e-9]
             pts = np.vstack([x[:2], ahead, nearest_rep(target, self.route.points[-1])])
-            c, s = self.planner.metric.polyline(pts)
             length = float(np.linalg.norm(np.diff(pts, axis=0), axis=1).sum())
-            self.route = Route(pts, c, s, length, self.route.straight_cost)
+            # cost and steering stay those of the last full plan (an estimate: not needed
+            # to follow the route, and a full plan follows within REPLAN_PERIOD cycles)
+            self.route = Route(pts, self.route.cost, self.route.steer, length,
+                               self.route.straight_cost)
         self._plan_target = np.array(target, dtype=float)
         pts = self.route.points
         d = pts[1] - pts[0] if len(pts) > 1 else np.zeros(2)
@@ -652,6 +688,7 @@ class RouteMpc(Mpc):
         seg = np.hypot(*np.diff(pts, axis=0).T) if len(pts) > 1 else np.zeros(0)
         self._way_s = np.r_[0.0, np.cumsum(seg)]
         self._s0 = 0.0
+        self._fresh = True
         self.plan_ms = 1e3 * (time.perf_counter() - t0)
 
     def _rho_prediction(self) -> Optional[np.ndarray]:
@@ -682,29 +719,33 @@ class RouteMpc(Mpc):
             if not small:
                 self._plan(x, target, True)
                 return
-            # project first so a moved end keeps the progress along the route
+            self._project(x)                    # the waypoints still ahead are kept
             self._plan(x, target, False)
             return
-        self._project(x)
-        p = self.profile
-        j = int(np.clip(np.searchsorted(p.s, self._s0), 0, len(p.s) - 1))
-        if np.hypot(*(p.pts[j] - x[:2])) > REPLAN_DEVIATION:
+        if self._project(x) > REPLAN_DEVIATION:
             self._plan(x, target, True)
 
-    def _project(self, x: np.ndarray) -> None:
-        """Arc length of the route point nearest the state (never far behind the last)."""
+    def _project(self, x: np.ndarray) -> float:
+        """
+        Set the arc length of the route point nearest the state; return the distance.
+
+        The search starts a little behind the last projection, so the state never jumps to
+        a later part of the route that happens to pass close by.
+        """
         p = self.profile
         if len(p.s) < 2:
             self._s0 = 0.0
-            return
+            return float(np.hypot(*(p.pts[0] - x[:2])))
         lo = int(np.searchsorted(p.s, self._s0 - 0.1))
         a, b = p.pts[lo:-1], p.pts[lo + 1:]
         d = b - a
         ll = np.maximum((d * d).sum(axis=1), 1e-18)
         u = np.clip(((x[:2] - a) * d).sum(axis=1) / ll, 0.0, 1.0)
         c = a + u[:, None] * d
-        k = int(np.argmin(((c - x[:2]) ** 2).sum(axis=1)))
+        d2 = ((c - x[:2]) ** 2).sum(axis=1)
+        k = int(np.argmin(d2))
         self._s0 = float(p.s[lo + k] + u[k] * (p.s[lo + k + 1] - p.s[lo + k]))
+        return float(math.sqrt(d2[k]))
 
     def _reference(self) -> None:
         """Time-parametrised route over the horizon, from the state's projection on."""
@@ -728,8 +769,10 @@ class RouteMpc(Mpc):
         """Return the route's velocity over the horizon (independent of the prediction)."""
         vref = self._ref[1]
         shape = pos.shape[:-2] + vref.shape
-        return (np.broadcast_to(vref, shape),
-                np.zeros(shape + (2,)))
+        jac = self._zero_jac.get(shape)
+        if jac is None:
+            jac = self._zero_jac[shape] = np.zeros(shape + (2,))
+        return np.broadcast_to(vref, shape), jac
 
     def position_reference(self, x0: np.ndarray, target: np.ndarray):
         """Return the route's time-parametrised positions over the horizon and weights."""
@@ -764,14 +807,17 @@ class RouteMpc(Mpc):
         return pts, np.minimum(m.r0, rt / (1.0 + m.fade))
 
     def warm_start(self) -> np.ndarray:
-        """Return the cheaper of the shifted last solution and the route's own inputs."""
-        shifted = super().warm_start()
+        """
+        Return the shifted last solution, or right after a (re)plan the route's own inputs.
+
+        The route's inputs are the accelerations of its velocity reference; the core solver
+        still starts from whichever of this and U = 0 is cheaper.
+        """
+        if not self._fresh:
+            return super().warm_start()
         vref = self._ref[1]
-        v_prev = np.r_[self._x0[2:]][None, :]
-        acc = np.diff(np.vstack([v_prev, vref]), axis=0) / self.dt      # (N, 2)
-        route_u = np.concatenate([acc[:, 0], acc[:, 1]])
-        c = self._evaluate(np.stack([shifted, route_u]))
-        return route_u if c[1] < c[0] else shifted
+        acc = np.diff(np.vstack([self._x0[None, 2:], vref]), axis=0) / self.dt    # (N, 2)
+        return np.concatenate([acc[:, 0], acc[:, 1]])
 
     # ------------------------------------------------------------ one cycle
     def step(self, x: np.ndarray, target: np.ndarray) -> IcmStep:
@@ -779,7 +825,7 @@ class RouteMpc(Mpc):
         x = np.asarray(x, dtype=float)
         target = np.asarray(target, dtype=float)
         self._theta = float(x[1])
+        self._fresh = False
         self._update_route(x, target)
-        self._project(x)
         self._reference()
         return super().step(x, self.route.goal)

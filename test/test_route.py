@@ -90,8 +90,9 @@ def test_route_never_costs_more_than_the_straight_segment(planner):
         straight = min(metric_cost(np.array([start, g]), planner.kappa)
                        for g in (r.points[-1], goal))
         assert mine <= STRAIGHT_TOL * straight + 1e-6, (start, goal, mine, straight)
-        assert planner.route_cost(start, goal) >= r.cost - 1e-9 or \
-            abs(planner.route_cost(start, goal) - r.cost) < 0.05 * r.cost + 1e-6
+        # the quick estimate the pipeline uses: the table route before shortcutting
+        rc = planner.route_cost(start, goal)
+        assert 0.98 * r.cost - 1e-6 <= rc <= 1.15 * r.cost + 0.05, (start, goal, rc, r.cost)
 
 
 @pytest.fixture(scope='module')
