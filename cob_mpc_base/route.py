@@ -113,6 +113,26 @@ def canonical(phi: float, theta: float) -> Tuple[float, float]:
     return (p + math.pi) % TWO_PI - math.pi, t
 
 
+def canonical_path(phi, theta, gap: float = 1.0) -> Tuple[np.ndarray, np.ndarray]:
+    """
+    Return a path (phi, theta arrays) in canonical coordinates, for plots.
+
+    Each point goes to its representation with theta in [-pi/2, pi/2] (phi is kept
+    continuous otherwise); where that makes the path jump (a pole crossing: phi by pi), a
+    NaN is put in between so a plotted line breaks there instead of crossing the map.
+    """
+    phi = np.asarray(phi, dtype=float)
+    theta = np.asarray(theta, dtype=float)
+    t = (theta + math.pi) % TWO_PI - math.pi
+    far = np.abs(t) > math.pi / 2
+    p = np.where(far, phi + math.pi, phi)
+    t = np.where(far, np.sign(t) * math.pi - t, t)
+    if len(p) < 2:
+        return p, t
+    jump = np.flatnonzero(np.hypot(np.diff(p), np.diff(t)) > gap) + 1
+    return np.insert(p, jump, np.nan), np.insert(t, jump, np.nan)
+
+
 def representations(phi, theta) -> np.ndarray:
     """Return both reps (phi, theta), (phi + pi, pi - theta) of points: (..., 2, 2)."""
     phi = np.asarray(phi, dtype=float)
