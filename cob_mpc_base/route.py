@@ -824,7 +824,9 @@ class RouteMpc(Mpc):
         pts = self._points(lo, hi, tl, th)[:, :2]
         pts = pts[(pts[:, 0] > lo) & (pts[:, 0] < hi) & (pts[:, 1] > tl) & (pts[:, 1] < th)]
         rt = np.sqrt(((target[0] - pts[:, 0]) / m.a) ** 2 + ((target[1] - pts[:, 1]) / m.b) ** 2)
-        return pts, np.minimum(m.r0, rt / (1.0 + m.fade))
+        r0 = np.minimum(m.r0, rt / (1.0 + m.fade))
+        keep = r0 > 1e-9           # a target on a singular point: that point's region is gone
+        return pts[keep], r0[keep]
 
     def warm_start(self) -> np.ndarray:
         """
