@@ -57,7 +57,7 @@ from .twist_space import singular_points, TWO_PI
 ROUTE_STEER_RATE = 2.0   # rad/s: steering rate the route is planned (and followed) at
 ROUTE_SPEED = 3.0        # rad/s: planner default ICM speed (RouteMpc: ROUTE_MPC_SPEED)
 GRID_N_PHI = 48          # grid points per 2 pi of phi (theta rows: half as many)
-SAMPLE_STEP = 0.03       # rad: segment costs are summed over steps at most this long
+SAMPLE_STEP = 0.05       # rad: segment costs are summed over steps at most this long
 NEAR_GOAL = 3.0          # grid steps: route_cost compares with the straight segment within
 _STENCIL = ((1, 0), (0, 1), (1, 1), (1, -1), (1, 2), (2, 1), (1, -2), (2, -1))
 
