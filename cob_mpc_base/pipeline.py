@@ -187,8 +187,13 @@ class BaseController:
         t0 = time.perf_counter()
         self.target = self.choose_target(twist)
         res = self.icm.step(self.x, self.target[:2])
-        x1 = np.asarray(res.x_next, dtype=float)
+        x1 = np.array(res.x_next, dtype=float)          # a copy: desaturation may blend it
         if not math.isfinite(x1.sum()):          # a controller must never break the loop
+            x1 = np.array([self.x[0], self.x[1], 0.0, 0.0])
+        if self.target[2] == 0.0 and self.rho == 0.0 and self.rho_dot == 0.0 \
+                and not self.x[2:].any():
+            # at rest (settled) and told to stay: hold the ICM, so the steering is kept
+            # exactly (an ICM controller may still creep, e.g. pushed by a potential)
             x1 = np.array([self.x[0], self.x[1], 0.0, 0.0])
         rho_goal = self._rho_goal(res.horizon)
         r1, rd1 = self._rho_step(rho_goal)
@@ -245,31 +250,75 @@ class BaseController:
         The ICM step and the rho step are scaled together (the motion is slowed in time,
         the wheels stay on one ICM). Lookahead: if the predicted horizon needs s_k < 1 at
         step k, the scale now is capped by s_k plus what the acceleration limits let it
-        recover in k steps, so the base brakes early instead of too late. The cap is
-        tried first (almost always feasible); otherwise a grid of smaller scales is
-        searched and the feasible one closest to the cap (or the least overloaded) taken.
+        recover in k steps, so the base brakes early instead of too late; likewise for the
+        accelerations the horizon shows (``_acc_cap``). The cap is tried first (almost
+        always feasible); otherwise a grid of smaller scales is searched and the feasible
+        one closest to the cap taken, then scales above the cap, then the step blended
+        towards coasting on (the least overloaded as the very last resort).
         """
         cfg, g = self.cfg, self.cfg.geometry
         lim, dt = cfg.limits, cfg.period
         s_cap = 1.0
         if horizon is not None and len(horizon) > 1:
             h = horizon[1:]
-            sr = np.abs(kin.ab_and_rates(g, h[:, 0], h[:, 1], h[:, 2], h[:, 3])[2])
-            sr = np.maximum(sr.max(axis=1), 1e-9)
+            srs = kin.ab_and_rates(g, h[:, 0], h[:, 1], h[:, 2], h[:, 3])[2]
+            sr = np.maximum(np.abs(srs).max(axis=1), 1e-9)
             k = self._k_steps[:len(h)]
             s_k = (RATE_MARGIN * lim.steer_rate + k * ACC_MARGIN * lim.steer_acc * dt) / sr
             s_cap = min(1.0, float(s_k.min()))
+            if len(h) > 2:
+                s_cap = min(s_cap, self._acc_cap(h, srs, r1))
         fast = self._evaluate_scale(s_cap, x1, r1)
         if fast is not None:
             return s_cap, fast
         S = np.linspace(s_cap, 0.0, SCALE_STEPS)
         over, beta, srs, drs = self._evaluate_scales(S, x1, r1)
         ok = np.flatnonzero(over <= 1.0)
+        if not len(ok) and s_cap < 1.0:
+            # the lookahead cap is advice: if nothing below it keeps the limits now, the
+            # smallest feasible scale above it is better than a violation
+            S = np.linspace(s_cap, 1.0, SCALE_STEPS)
+            over, beta, srs, drs = self._evaluate_scales(S, x1, r1)
+            ok = np.flatnonzero(over <= 1.0)
+        if not len(ok):
+            # no time scale of the controller's step keeps the limits (its ICM velocity
+            # turned too sharply, e.g. a PF pushed by a potential): blend the step towards
+            # coasting on with the current ICM velocity, which continues the last setpoints
+            # (x1 is changed in place: the caller applies the scale to the blended step)
+            coast = np.concatenate([self.x[:2] + dt * self.x[2:], self.x[2:]])
+            step = x1.copy()
+            for lam in np.linspace(0.1, 1.0, 10):
+                x1[:] = (1.0 - lam) * step + lam * coast
+                S = np.linspace(1.0, 0.0, SCALE_STEPS)
+                over, beta, srs, drs = self._evaluate_scales(S, x1, r1)
+                ok = np.flatnonzero(over <= 1.0)
+                if len(ok):
+                    break
         i = int(ok[0]) if len(ok) else int(np.argmin(over))
         cmd = kin.WheelCommand(beta[i], srs[i], drs[i])
         if self._steer_limits:
             cmd.steer = self._fold(cmd.steer)
         return float(S[i]), cmd
+
+    def _acc_cap(self, h: np.ndarray, srs: np.ndarray, rho: float) -> float:
+        """
+        Return the largest time scale keeping the accelerations along the horizon h.
+
+        Slowed down in time by s, the predicted steer rates change by s^2 times as much per
+        period; the drive rates by s times the change of the contact speed plus s^2 times
+        f times that of the steer rates (coupling). Braking early for what the horizon
+        shows, as the rate cap does, keeps a fast pass near a singular point feasible.
+        """
+        g, lim, dt = self.cfg.geometry, self.cfg.limits, self.cfg.period
+        a, b = kin.wheel_ab(g, h[:, 0], h[:, 1])
+        vc = kin.contact_speed(g, h[:, 0], h[:, 1], rho, np.arctan2(b, a)) / g.radius
+        d_s, d_v = np.diff(srs, axis=0), np.diff(vc, axis=0)
+        S = np.linspace(1.0, 0.0, SCALE_STEPS)[:, None, None]
+        steer_ok = (S * S * np.abs(d_s) <= ACC_MARGIN * lim.steer_acc * dt).all(axis=(1, 2))
+        drive = np.abs(S * d_v + S * S * g.f * d_s)
+        drive_ok = (drive <= ACC_MARGIN * lim.drive_acc * dt).all(axis=(1, 2))
+        ok = np.flatnonzero(steer_ok & drive_ok)
+        return float(S[ok[0], 0, 0]) if len(ok) else 0.0
 
     def _evaluate_scale(self, s, x1, r1) -> Optional[kin.WheelCommand]:
         """

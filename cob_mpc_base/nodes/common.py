@@ -17,11 +17,13 @@ import numpy as np
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rcl_interfaces.msg import ParameterType
 import rclpy
+from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
 from rclpy.logging import get_logger
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 
+from . import hand_signals_to_rclpy
 from ..params import ParamError, ParamSpec
 
 _TYPES = {'bool': ParameterType.PARAMETER_BOOL, 'int': ParameterType.PARAMETER_INTEGER,
@@ -68,7 +70,7 @@ def declare(node, specs: Iterable[ParamSpec]) -> Dict[str, object]:
     for spec in specs:
         try:
             node.declare_parameter(spec.name, spec.default, descriptor(spec))
-        except Exception as e:      # InvalidParameterTypeException / ...ValueException
+        except ParameterException as e:     # wrong type, out of range
             raise StartupError(f'parameter {spec.name!r}: {e}') from None
     return values(node, specs)
 
@@ -259,14 +261,16 @@ def run(make_node: Callable[..., object], name: str, usage: str,
         return 0
     node, code = None, 0
     try:
+        hand_signals_to_rclpy()
         rclpy.init(args=argv)
         node = make_node(parameter_overrides=command_line_overrides(argv))
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except StartupError as e:
-        get_logger(name).fatal(f'cannot start: {e}')
-        code = 2
+        if rclpy.ok():
+            get_logger(name).fatal(f'cannot start: {e}')
+            code = 2
     except Exception:
         if rclpy.ok():          # a real error, not a signal arriving during start-up
             raise

@@ -333,7 +333,8 @@ class ControllerNode(Node):
             'nonfinite_cmd_vel': str(st['nonfinite_cmd']),
             'odom_residual_mps': num(self.odometry.residual),
         }
-        status = DiagnosticStatus(level=level, name=f'{self.get_name()}: base controller',
+        status = DiagnosticStatus(level=level,
+                                  name=f'{self.get_fully_qualified_name()}: base controller',
                                   message=message, hardware_id='cob_mpc_base',
                                   values=[KeyValue(key=k, value=v) for k, v in kv.items()])
         arr = DiagnosticArray()
