@@ -269,6 +269,11 @@ class RosTest:
         """Wait until ``rec`` holds ``count`` messages."""
         wait_until(lambda: len(rec) >= count, timeout, f'{count} {what}')
 
+    def wait_flowing(self, *recs, count=5, timeout=START_TIMEOUT):
+        """Wait until every recording holds ``count`` messages (subscriptions matched)."""
+        for rec in recs:
+            self.wait_for_messages(rec, count, timeout)
+
     def stream(self, pub, msg, duration, rate=50.0, on_tick=None) -> float:
         """Publish ``msg`` (or ``msg()``) at ``rate`` for ``duration`` s; return the last send."""
         t0, k, last = time.monotonic(), 0, time.monotonic()

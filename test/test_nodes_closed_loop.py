@@ -37,7 +37,7 @@ def start_pair(ros, plant=None, **ctrl):
     ros.controller(**{'controller': CONTROLLER, **ctrl})
     pub = ros.publisher('cmd_vel', Twist)
     ros.wait_for_subscriber(pub)
-    ros.wait_for_messages(rec['jc'], 5, what='joint_command')
+    ros.wait_flowing(*rec.values())      # every recording matched before the test starts
     return pub, rec
 
 

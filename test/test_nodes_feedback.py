@@ -42,7 +42,7 @@ def test_startup_aligns_wheels_before_any_drive_motion(ros):
     js, gt = ros.record('joint_states', JointState), ros.record('ground_truth/odom', Odometry)
     jc = ros.record('joint_command', JointState)
     ros.plant(initial_steer=start)
-    ros.wait_for_messages(js, 5, what='joint_states')    # recording before anything moves
+    ros.wait_flowing(js, gt)                 # recording before anything moves
     pub = ros.publisher('cmd_vel', Twist)
     ros.controller(controller=CONTROLLER)
     ros.wait_for_subscriber(pub)
