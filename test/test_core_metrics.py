@@ -1,8 +1,7 @@
 """Figures of spec §5 on synthetic signals whose answers are known in closed form."""
 
+from cob_mpc_base.metrics import REVERSAL_THRESHOLD, reversals
 import numpy as np
-
-from cob_mpc_base.metrics import reversals, REVERSAL_THRESHOLD
 
 
 def test_a_sine_reverses_once_per_half_period_after_the_first():
