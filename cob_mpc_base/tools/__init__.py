@@ -1,0 +1,1 @@
+"""Command-line tools of cob_mpc_base (comparison, bag replay, live bag tools, demo)."""

@@ -1,0 +1,305 @@
+"""
+cob_mpc_compare: the paper's comparison, MPC against the potential field, on one scenario.
+
+Runs each ICM controller (``pf``, ``mpc``, ``mpc_paper`` and ``mpc_route`` when it is
+there) through the deterministic closed loop (``sim.simulate``: controller at 50 Hz, plant
+at 100 Hz with limits, 10 ms delay and coupling) on the same scenario, prints the figures of
+spec §5 side by side with the ratios against PF, checks the bounds of issue 2 and writes
+``DIR/compare.json`` and ``DIR/compare.png``.
+
+    cob_mpc_compare --out DIR [--scenario FILE | --seed N] [--controllers pf,mpc,...]
+
+Exit status: 0 when it ran (whatever the figures; ``--check`` makes failed bounds exit 1),
+2 for bad arguments, a bad scenario file or an unavailable controller that was asked for.
+"""
+
+import argparse
+import json
+import math
+import os
+import platform
+import sys
+import time
+from typing import Dict, List, Optional, Sequence
+
+from .. import scenarios as sc
+from ..metrics import figures
+from ..params import CONTROLLERS, load_config, ParamError
+
+DEFAULT_CONTROLLERS = ('pf', 'mpc', 'mpc_paper', 'mpc_route')
+FIGURE_KEYS = ('time_to_targets', 'max_steer_rate', 'p99_steer_rate', 'reversals',
+               'min_clearance', 'fighting_max', 'fighting_rms', 'limit_violations',
+               'nonfinite', 'tracking_rms')
+RATIO_KEYS = ('max_steer_rate', 'p99_steer_rate', 'reversals', 'fighting_max', 'fighting_rms',
+              'tracking_rms')
+# issue 2: what the default MPC must reach against PF on the same scenario
+BOUNDS = {'time_ratio': 1.2, 'steer_ratio': 0.85, 'reversal_ratio': 0.5,
+          'fighting_max': 0.005}
+
+
+def available(cfg, name: str) -> Optional[str]:
+    """Return None when controller ``name`` can be built, else why not."""
+    from ..icm import make_icm_controller
+    try:
+        make_icm_controller(cfg.replace(controller=name), name)
+    except (ImportError, AttributeError, NotImplementedError) as e:
+        return f'{type(e).__name__}: {e}'
+    return None
+
+
+def settings_of(cfg, name: str) -> Dict[str, object]:
+    """Return the settings that make controller ``name`` what it is (for compare.json)."""
+    m, p = cfg.mpc, cfg.pf
+    if name == 'pf':
+        return {'kp': p.kp, 'kv': p.kv, 'mass': p.mass, 'v_max': p.v_max, 'eta': p.eta,
+                'd0': p.d0, 'a': p.a, 'b': p.b}
+    out = {'horizon': m.horizon, 'q_phi': m.q_phi, 'q_theta': m.q_theta, 'q_dphi': m.q_dphi,
+           'q_dtheta': m.q_dtheta, 'r_input': m.r_input, 'rdot_max': m.rdot_max,
+           'k_rep': m.k_rep, 'r0': m.r0, 'a': m.a, 'b': m.b, 'fade': m.fade,
+           'solver': m.solver, 'max_iterations': m.max_iterations}
+    if name == 'mpc_paper':
+        out.update(solver='pmp', pmp_step=m.pmp_step)
+    return out
+
+
+def ratio(a, b) -> Optional[float]:
+    """Return a / b rounded, None when either is missing or b is 0."""
+    if a is None or b is None or not b or not math.isfinite(b):
+        return None
+    return round(float(a) / float(b), 3)
+
+
+def ratios(fig: Dict, base: Dict) -> Dict[str, object]:
+    """Return the ratios of a controller's figures against PF's."""
+    out: Dict[str, object] = {k: ratio(fig[k], base[k]) for k in RATIO_KEYS}
+    out['time_to_targets'] = [ratio(a, b) for a, b in zip(fig['time_to_targets'],
+                                                          base['time_to_targets'])]
+    return out
+
+
+def check_bounds(fig: Dict, base: Optional[Dict]) -> Dict[str, object]:
+    """
+    Return the bounds of issue 2 for one controller: each as {'ok': bool, 'value': ...}.
+
+    Absolute: limit_violations = 0, nonfinite = 0, fighting_max <= 0.005 m/s. Against PF
+    (when it ran): every target reached, each in <= 1.2 x PF's time (a target PF did not
+    reach cannot be compared and fails the check: the scenario is then unfit),
+    max_steer_rate <= 0.85 x PF's, reversals <= 0.5 x PF's.
+    """
+    out: Dict[str, object] = {
+        'limit_violations': {'ok': fig['limit_violations'] == 0,
+                             'value': fig['limit_violations'], 'bound': 0},
+        'nonfinite': {'ok': fig['nonfinite'] == 0, 'value': fig['nonfinite'], 'bound': 0},
+        'fighting_max': {'ok': fig['fighting_max'] <= BOUNDS['fighting_max'],
+                         'value': fig['fighting_max'], 'bound': BOUNDS['fighting_max']},
+    }
+    if base is None:
+        return out
+    times = [ratio(a, b) for a, b in zip(fig['time_to_targets'], base['time_to_targets'])]
+    out['time_to_targets'] = {
+        'ok': bool(times) and all(r is not None and r <= BOUNDS['time_ratio'] for r in times),
+        'value': times, 'bound': BOUNDS['time_ratio']}
+    sr = ratio(fig['max_steer_rate'], base['max_steer_rate'])
+    out['max_steer_rate'] = {'ok': sr is not None and sr <= BOUNDS['steer_ratio'],
+                             'value': sr, 'bound': BOUNDS['steer_ratio']}
+    rv = ratio(fig['reversals'], base['reversals'])
+    if base['reversals'] == 0:
+        rv = 0.0 if fig['reversals'] == 0 else None
+    out['reversals'] = {'ok': rv is not None and rv <= BOUNDS['reversal_ratio'],
+                        'value': rv, 'bound': BOUNDS['reversal_ratio']}
+    return out
+
+
+def machine() -> Dict[str, object]:
+    """Return what the figures were measured on (solve times depend on it)."""
+    import numpy
+    cpu = platform.processor() or ''
+    try:
+        with open('/proc/cpuinfo', encoding='utf-8') as fh:
+            for line in fh:
+                if line.startswith('model name'):
+                    cpu = line.split(':', 1)[1].strip()
+                    break
+    except OSError:
+        pass
+    return {'cpu': cpu, 'cores': os.cpu_count(), 'system': platform.platform(),
+            'python': platform.python_version(), 'numpy': numpy.__version__}
+
+
+def run_one(cfg, scenario, name: str):
+    """Simulate one controller on the scenario; return (RunLog, figures, wall seconds)."""
+    from ..sim import simulate
+    events, switches, targets = sc.sim_inputs(scenario)
+    t0 = time.perf_counter()
+    log = simulate(cfg, events, duration=scenario.duration, controller=name)
+    wall = time.perf_counter() - t0
+    return log, figures(log, switches, targets), wall
+
+
+def _fmt(v) -> str:
+    if v is None:
+        return '-'
+    if isinstance(v, bool):
+        return 'yes' if v else 'NO'
+    if isinstance(v, float):
+        if v == 0:
+            return '0'
+        return f'{v:.4g}' if abs(v) >= 1e-3 else f'{v:.2e}'
+    return str(v)
+
+
+def table(figs: Dict[str, Dict], base_name: str = 'pf') -> str:
+    """Return the figures side by side, each non-PF controller with its ratio to PF."""
+    names = list(figs)
+    base = figs.get(base_name)
+    cols = []
+    for n in names:
+        cols.append(n)
+        if base is not None and n != base_name:
+            cols.append('x' + base_name)
+    rows = []
+    n_t = max(len(f['time_to_targets']) for f in figs.values())
+    keys: List[tuple] = [(f'time_to_target {i + 1} [s]', 'time_to_targets', i)
+                         for i in range(n_t)]
+    units = {'max_steer_rate': 'rad/s', 'p99_steer_rate': 'rad/s', 'fighting_max': 'm/s',
+             'fighting_rms': 'm/s', 'tracking_rms': 'm/s', 'min_clearance': 'r',
+             'max_drive_rate': 'rad/s', 'solve_ms_median': 'ms', 'solve_ms_p99': 'ms'}
+    for k in FIGURE_KEYS[1:] + ('max_drive_rate', 'solve_ms_median', 'solve_ms_p99'):
+        keys.append((f'{k} [{units[k]}]' if k in units else k, k, None))
+    for label, k, i in keys:
+        row = [label]
+        for n in names:
+            f = figs[n]
+            v = f[k] if i is None else (f[k][i] if i < len(f[k]) else None)
+            row.append(_fmt(v))
+            if base is not None and n != base_name:
+                b = base[k] if i is None else (base[k][i] if i < len(base[k]) else None)
+                row.append(_fmt(ratio(v, b)) if k in RATIO_KEYS or i is not None else '')
+        rows.append(row)
+    head = ['figure'] + cols
+    widths = [max(len(str(r[c])) for r in rows + [head]) for c in range(len(head))]
+    lines = ['  '.join(str(h).ljust(widths[0]) if c == 0 else str(h).rjust(widths[c])
+                       for c, h in enumerate(r)) for r in [head] + rows]
+    lines.insert(1, '-' * len(lines[0]))
+    return '\n'.join(lines)
+
+
+def parse_args(argv: Optional[Sequence[str]]):
+    """Parse the command line."""
+    p = argparse.ArgumentParser(
+        prog='cob_mpc_compare',
+        description='Run the ICM controllers (pf, mpc, mpc_paper, mpc_route) through the '
+                    'simulated plant on one scenario; print the figures side by side with '
+                    'ratios against PF; write DIR/compare.json and DIR/compare.png.',
+        epilog='Scenario file: {"targets": [{"twist": [vx, vy, w], "hold_s": 3.0}, ...]} '
+               '(m/s, rad/s, base_link; starts at rest; optional "stop_s", default 1.0). '
+               'Without --scenario and --seed: the built-in scenario of issue 2.')
+    p.add_argument('--out', required=True, metavar='DIR', help='output directory')
+    src = p.add_mutually_exclusive_group()
+    src.add_argument('--scenario', metavar='FILE', help='scenario JSON file')
+    src.add_argument('--seed', type=int, metavar='N',
+                     help='a random variant of the built-in scenario (same N, same scenario)')
+    p.add_argument('--controllers', metavar='LIST',
+                   help='comma-separated controllers (default: pf,mpc,mpc_paper and '
+                        'mpc_route when available); known: ' + ', '.join(CONTROLLERS))
+    p.add_argument('--config', metavar='YAML',
+                   help='parameter file (default: the package config/cob3.yaml)')
+    p.add_argument('--check', action='store_true',
+                   help='exit 1 when the default MPC misses a bound of issue 2')
+    p.add_argument('--no-plot', action='store_true', help='skip compare.png')
+    p.add_argument('--quiet', action='store_true', help='print the table only')
+    return p.parse_args(argv)
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    """Run the comparison; see the module docstring."""
+    args = parse_args(argv)
+    say = (lambda *a: None) if args.quiet else (lambda *a: print(*a, file=sys.stderr,
+                                                                 flush=True))
+    try:
+        cfg = load_config(args.config)
+    except (ParamError, OSError) as e:
+        print(f'cob_mpc_compare: bad parameter file: {e}', file=sys.stderr)
+        return 2
+    try:
+        if args.scenario:
+            scenario = sc.load_scenario(args.scenario)
+        elif args.seed is not None:
+            scenario = sc.random_scenario(args.seed, cfg)
+        else:
+            scenario = sc.builtin(cfg)
+    except sc.ScenarioError as e:
+        print(f'cob_mpc_compare: {e}', file=sys.stderr)
+        return 2
+    if args.controllers:
+        wanted = [c.strip() for c in args.controllers.split(',') if c.strip()]
+        bad = [c for c in wanted if c not in CONTROLLERS]
+        if bad or not wanted:
+            print(f'cob_mpc_compare: unknown controller(s) {", ".join(bad) or "(none)"}; '
+                  f'known: {", ".join(CONTROLLERS)}', file=sys.stderr)
+            return 2
+        explicit = True
+    else:
+        wanted, explicit = list(DEFAULT_CONTROLLERS), False
+    names, unavailable = [], {}
+    for c in dict.fromkeys(wanted):
+        why = available(cfg, c)
+        if why is None:
+            names.append(c)
+        elif explicit:
+            print(f'cob_mpc_compare: controller {c!r} is not available ({why})',
+                  file=sys.stderr)
+            return 2
+        else:
+            unavailable[c] = why
+            say(f'note: {c} is not available ({why}); left out')
+    os.makedirs(args.out, exist_ok=True)
+    say(f'scenario {scenario.name!r}: {len(scenario.targets)} targets, '
+        f'{scenario.duration:.1f} s; controllers: {", ".join(names)}')
+    unreachable = sc.pf_unreachable(cfg, scenario)
+    if unreachable:
+        say('note: target(s) ' + ', '.join(str(i + 1) for i in unreachable)
+            + ' lie inside the PF repulsive regions: PF cannot reach them (time None)')
+    runs, figs, walls = {}, {}, {}
+    for c in names:
+        log, fig, wall = run_one(cfg, scenario, c)
+        runs[c], figs[c], walls[c] = log, fig, round(wall, 2)
+        say(f'  {c}: simulated in {wall:.1f} s')
+    base = figs.get('pf')
+    doc: Dict[str, object] = {'scenario': scenario.to_json()}
+    for c in names:
+        doc[c] = figs[c]
+    doc['ratios_vs_pf'] = {c: ratios(figs[c], base) for c in names if c != 'pf' and base}
+    doc['checks'] = {c: check_bounds(figs[c], base) for c in names if c != 'pf'}
+    doc['settings'] = {c: settings_of(cfg, c) for c in names}
+    doc['pf_unreachable_targets'] = [i + 1 for i in unreachable]
+    doc['unavailable'] = unavailable
+    doc['wall_s'] = walls
+    doc['config'] = args.config or 'config/cob3.yaml (package default)'
+    doc['machine'] = machine()
+    path_json = os.path.join(args.out, 'compare.json')
+    with open(path_json, 'w', encoding='utf-8') as fh:
+        json.dump(doc, fh, indent=2)
+        fh.write('\n')
+    print(table(figs))
+    for c, chk in doc['checks'].items():
+        failed = [k for k, v in chk.items() if not v['ok']]
+        verdict = 'all met' if not failed else 'MISSED: ' + ', '.join(failed)
+        print(f'{c}: issue 2 bounds {verdict}')
+    if not args.no_plot:
+        from ..plots import plot_compare
+        path_png = os.path.join(args.out, 'compare.png')
+        plot_compare(runs, scenario.twists, path_png, scenario.switches,
+                     f'cob_mpc_compare: scenario {scenario.name!r} '
+                     f'({len(scenario.targets)} targets from rest)', figs)
+        say(f'wrote {path_json} and {path_png}')
+    else:
+        say(f'wrote {path_json}')
+    if args.check and 'mpc' in doc['checks']:
+        if not all(v['ok'] for v in doc['checks']['mpc'].values()):
+            return 1
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
