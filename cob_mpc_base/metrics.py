@@ -116,6 +116,11 @@ def min_clearance(log: RunLog) -> float:
     m = np.abs(rho) > RHO_MOVING
     if not m.any():
         return float('inf')
+    # a route over a pole leaves theta in [-pi/2, pi/2]: (phi + pi, +-pi - theta) is the
+    # same ICM, and there the singular points of singular_copies apply
+    t = (theta + np.pi) % (2 * np.pi) - np.pi
+    far = np.abs(t) > np.pi / 2
+    phi, theta = np.where(far, phi + np.pi, phi), np.where(far, np.sign(t) * np.pi - t, t)
     pts = singular_copies(log.cfg.geometry, float(phi[m].min()), float(phi[m].max()))
     return float(clearance(phi[m], theta[m], pts[:, :2], CLEARANCE_A, CLEARANCE_B).min())
 

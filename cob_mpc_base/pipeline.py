@@ -186,6 +186,7 @@ class BaseController:
             return self._align(limited)
         t0 = time.perf_counter()
         self.target = self.choose_target(twist)
+        self.icm.rho_context = (float(self.rho), float(self.rho_dot), float(self.target[2]))
         res = self.icm.step(self.x, self.target[:2])
         x1 = np.array(res.x_next, dtype=float)          # a copy: desaturation may blend it
         if not math.isfinite(x1.sum()):          # a controller must never break the loop
