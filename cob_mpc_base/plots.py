@@ -40,6 +40,49 @@ def _style(name: str, i: int):
     return colour, STYLES.get(name, '-'), LABELS.get(name, name)
 
 
+class _View:
+    """
+    One picture of the (phi, theta) plane: canonical points in a single 2 pi window.
+
+    The ICM state may leave theta in [-pi/2, pi/2] (a route over a pole: (phi + pi,
+    +-pi - theta) is the same ICM) and phi is unwrapped; every point is shown in its
+    canonical form with phi in the window [lo, lo + 2 pi) centred on the data, and lines
+    break where that makes them jump.
+    """
+
+    def __init__(self, phis: Sequence[np.ndarray], thetas: Sequence[np.ndarray]):
+        p = np.concatenate([self.canonical(a, b)[0] for a, b in zip(phis, thetas)] or
+                           [np.zeros(1)])
+        p = p[np.isfinite(p)]
+        c = math.atan2(np.sin(p).mean(), np.cos(p).mean()) if p.size else 0.0
+        self.lo = c - math.pi
+
+    @staticmethod
+    def canonical(phi, theta):
+        """Return (phi, theta) with theta folded into [-pi/2, pi/2]."""
+        phi, theta = np.asarray(phi, dtype=float), np.asarray(theta, dtype=float)
+        t = (theta + math.pi) % (2 * math.pi) - math.pi
+        far = np.abs(t) > math.pi / 2
+        return np.where(far, phi + math.pi, phi), np.where(far, np.sign(t) * math.pi - t, t)
+
+    def points(self, phi, theta):
+        """Return canonical points with phi wrapped into the window."""
+        p, t = self.canonical(phi, theta)
+        return self.lo + (p - self.lo) % (2 * math.pi), t
+
+    def series(self, x, phi, theta, gap: float = 1.0):
+        """Return (x, phi, theta) in the view, NaN put in where the line jumps."""
+        p, t = self.points(phi, theta)
+        x = np.asarray(x, dtype=float)
+        if len(p) < 2:
+            return x, p, t
+        ok = np.isfinite(p) & np.isfinite(t)
+        d = np.hypot(np.diff(p), np.diff(t))
+        jump = np.flatnonzero((d > gap) & ok[1:] & ok[:-1]) + 1
+        return (np.insert(x, jump, np.nan), np.insert(p, jump, np.nan),
+                np.insert(t, jump, np.nan))
+
+
 def _moving(log: RunLog) -> np.ndarray:
     """Ticks where the base moves (the ICM matters), and not while aligning at start-up."""
     return (np.abs(log.icm[:, 4]) > 0.01) & ~np.asarray(log.aligning, bool)
@@ -72,8 +115,12 @@ def _target_points(runs: Mapping[str, RunLog], switches: Optional[Sequence[float
     return out
 
 
-def _icm_panel(ax, cfg, paths, target_pts=(), start=None, title='ICM path'):
-    """Potential map, singular points, paths [(phi, theta, colour, style, label)], targets."""
+def _icm_panel(ax, cfg, view, paths, target_pts=(), start=None, title='ICM path'):
+    """
+    Draw the potential map, singular points, paths and targets into ax.
+
+    ``paths``: [(phi, theta, colour, style, label)], already in the view's coordinates.
+    """
     from matplotlib.colors import LogNorm
     from matplotlib.patches import Ellipse
     allphi = np.concatenate([np.asarray(ph, float) for ph, _, _, _, _ in paths]
@@ -81,8 +128,9 @@ def _icm_panel(ax, cfg, paths, target_pts=(), start=None, title='ICM path'):
     allphi = allphi[np.isfinite(allphi)]
     lo = float(allphi.min()) if allphi.size else -math.pi
     hi = float(allphi.max()) if allphi.size else math.pi
-    span = max(hi - lo, 2.0)
-    lo, hi = lo - 0.12 * span, hi + 0.12 * span
+    mid, half = 0.5 * (lo + hi), max(0.56 * (hi - lo) + 0.1, 1.7)     # show some context
+    lo = max(mid - half, view.lo - 0.3)
+    hi = min(mid + half, view.lo + 2 * math.pi + 0.3)
     m = cfg.mpc
     pts = singular_copies(cfg.geometry, lo, hi)
     P, T = np.meshgrid(np.linspace(lo, hi, 400), np.linspace(-math.pi / 2, math.pi / 2, 220))
@@ -161,6 +209,12 @@ def plot_compare(runs: Dict[str, RunLog], targets: Sequence[Sequence[float]], pa
     ax_phi = fig.add_subplot(gs[0, 1])
     ax_th = fig.add_subplot(gs[1, 1], sharex=ax_phi)
     tpts = _target_points(runs, switches, targets)
+    moving = {nm: _moving(runs[nm]) for nm in names}
+    view = _View([np.where(moving[nm], runs[nm].icm[:, 0], np.nan) for nm in names]
+                 + [np.array([p for tp in tpts for p, _ in tp])],
+                 [runs[nm].icm[:, 1] for nm in names]
+                 + [np.array([t for tp in tpts for _, t in tp])])
+    tpts = [[tuple(float(v) for v in view.points(p, t)) for p, t in tp] for tp in tpts]
     paths = []
     for i, name in enumerate(names):
         log = runs[name]
@@ -169,17 +223,16 @@ def plot_compare(runs: Dict[str, RunLog], targets: Sequence[Sequence[float]], pa
             f = figures[name]
             label += f"  (max |steer rate| {f['max_steer_rate']:.2f} rad/s, " \
                      f"{f['reversals']} reversals)"
-        mv = _moving(log)                   # NaN where at rest: the lines break there
-        ph = np.where(mv, log.icm[:, 0], np.nan)
-        th = np.where(mv, log.icm[:, 1], np.nan)
+        mv = moving[name]                   # NaN where at rest: the lines break there
+        tt, ph, th = view.series(log.t, np.where(mv, log.icm[:, 0], np.nan),
+                                 np.where(mv, log.icm[:, 1], np.nan))
         paths.append((ph, th, colour, style, label))
-        for ax, col in ((ax_phi, 0), (ax_th, 1)):
-            ax.plot(log.t, np.where(mv, log.icm[:, col], np.nan), style, color=colour,
-                    lw=1.8, label=name)
+        ax_phi.plot(tt, ph, style, color=colour, lw=1.8, label=name)
+        ax_th.plot(tt, th, style, color=colour, lw=1.8, label=name)
     start = None
     if len(first.icm):
-        start = (float(first.icm[0, 0]), float(first.icm[0, 1]))
-    _icm_panel(ax_map, cfg, paths, tpts, start,
+        start = tuple(float(v) for v in view.points(first.icm[0, 0], first.icm[0, 1]))
+    _icm_panel(ax_map, cfg, view, paths, tpts, start,
                '(a) ICM path in the (phi, theta) plane over the repulsive potentials')
     # targets over time
     if switches is not None:
@@ -190,7 +243,7 @@ def plot_compare(runs: Dict[str, RunLog], targets: Sequence[Sequence[float]], pa
                 ax_phi.plot([a, b], [p, p], color='#d62728', lw=1.0, ls='--', alpha=0.8,
                             label='target' if k == 0 else None)
                 ax_th.plot([a, b], [t, t], color='#d62728', lw=1.0, ls='--', alpha=0.8)
-    for ax, lab in ((ax_phi, 'phi [rad]'), (ax_th, 'theta [rad]')):
+    for ax, lab in ((ax_phi, 'phi [rad]'), (ax_th, 'theta [rad]\n(canonical)')):
         _switch_lines(ax, switches)
         ax.set_ylabel(lab)
         ax.grid(alpha=0.25)
@@ -266,7 +319,7 @@ def plot_run(log: RunLog, path: str, title: str = '') -> str:
         ax.grid(alpha=0.25)
         ax.tick_params(labelbottom=False)
         if i == 0:
-            ax.legend(loc='upper right', fontsize=8, ncol=3)
+            ax.legend(loc='best', fontsize=8, ncol=3)
             ax.set_title('commanded vs achieved twist (base_link)', fontsize=11)
     ax = axes[3]
     names = cfg.geometry.names
@@ -282,16 +335,22 @@ def plot_run(log: RunLog, path: str, title: str = '') -> str:
     # ICM path
     ax_map = fig.add_subplot(gs[:, 1])
     mv = _moving(log) if len(log.t) else np.zeros(0, bool)
-    ph, th = log.icm[mv, 0], log.icm[mv, 1]
+    view = _View([np.where(mv, log.icm[:, 0], np.nan)], [log.icm[:, 1]])
+    _, ph, th = view.series(log.t, np.where(mv, log.icm[:, 0], np.nan),
+                            np.where(mv, log.icm[:, 1], np.nan))
     tp = []
     tg = log.target[mv] if len(log.target) == len(log.t) else np.zeros((0, 3))
     for row in tg:
-        if np.all(np.isfinite(row[:2])) and abs(row[2]) > 0 and all(
-                math.hypot(row[0] - q[0], row[1] - q[1]) > 0.05 for q in tp):
-            tp.append((float(row[0]), float(row[1])))
+        if not (np.all(np.isfinite(row[:2])) and abs(row[2]) > 0):
+            continue
+        q = tuple(float(v) for v in view.points(row[0], row[1]))
+        if all(math.hypot(q[0] - o[0], q[1] - o[1]) > 0.05 for o in tp):
+            tp.append(q)
     paths = [(ph, th, '#1f77b4', '-', f'ICM path ({cfg.controller})')]
-    start = (float(ph[0]), float(th[0])) if len(ph) else None
-    _icm_panel(ax_map, cfg, paths, [[p] for p in tp][:12], start,
+    first = np.flatnonzero(mv)
+    start = tuple(float(v) for v in view.points(log.icm[first[0], 0], log.icm[first[0], 1])) \
+        if len(first) else None
+    _icm_panel(ax_map, cfg, view, paths, [[p] for p in tp][:12], start,
                'ICM path in the (phi, theta) plane (while moving)')
     fig.suptitle(title or f'closed-loop run ({cfg.controller})', fontsize=14,
                  fontweight='bold')
