@@ -17,7 +17,7 @@ def _fmt(v) -> str:
     if isinstance(v, bool):
         return 'true' if v else 'false'
     if isinstance(v, float):
-        return f'{v:g}'
+        return str(int(v)) if v.is_integer() and abs(v) < 1e7 else f'{v:g}'
     if isinstance(v, (list, tuple)):
         return '[' + ', '.join(_fmt(x) for x in v) + ']'
     return str(v)
@@ -33,15 +33,23 @@ def _range(p: ParamSpec) -> str:
     return ('(' if p.lo_open else '[') + f'{lo}, {hi}]'
 
 
-def markdown() -> str:
-    """Return the markdown tables of every core parameter."""
+def table(specs) -> str:
+    """Return a markdown table of parameter specs."""
     lines: List[str] = ['| parameter | default | range | description |',
                         '|---|---|---|---|']
-    for p in PARAMS:
+    for p in specs:
         ro = ' (read-only)' if p.read_only else ''
         lines.append(f'| `{p.name}` | `{_fmt(p.default)}` | {_range(p)} | '
                      f'{p.description}{ro} |')
     return '\n'.join(lines) + '\n'
+
+
+def markdown() -> str:
+    """Return the README's tables: core parameters, then each node's own."""
+    from cob_mpc_base.nodes import controller_node, plant_node
+    return ('Core parameters (both nodes; geometry read-only):\n\n' + table(PARAMS) +
+            '\n`mpc_controller` only:\n\n' + table(controller_node.OWN_PARAMS) +
+            '\n`mock_plant` only:\n\n' + table(plant_node.OWN_PARAMS))
 
 
 def main() -> int:
