@@ -17,7 +17,7 @@ def _fmt(v) -> str:
     if isinstance(v, bool):
         return 'true' if v else 'false'
     if isinstance(v, float):
-        return str(int(v)) if v.is_integer() and abs(v) < 1e7 else f'{v:g}'
+        return str(int(v)) if v.is_integer() and abs(v) < 1e10 else f'{v:g}'
     if isinstance(v, (list, tuple)):
         return '[' + ', '.join(_fmt(x) for x in v) + ']'
     return str(v)
