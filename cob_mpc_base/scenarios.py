@@ -333,7 +333,7 @@ def random_scenario(seed: int, cfg: Optional[Config] = None, tries: int = 2000) 
         if check_design(cfg, pts, crossings, rho):
             continue
         design = {'crossings': crossings, 'offsets': [round(o, 4) for o in offsets],
-                  'pf_clearances': [round(c, 4) for c in clear], 'rho': round(rho, 4),
+                  'pf_clearances': [round(c, 4) for c in clear], 'rho': round(rho, 6),
                   'seed': int(seed)}
         return scenario_from_points(
             cfg, f'random-{seed}', pts, rho, design,
