@@ -314,10 +314,12 @@ class BaseController:
         a, b = kin.wheel_ab(g, h[:, 0], h[:, 1])
         vc = kin.contact_speed(g, h[:, 0], h[:, 1], rho, np.arctan2(b, a)) / g.radius
         d_s, d_v = np.diff(srs, axis=0), np.diff(vc, axis=0)
+        a_s, a_d = ACC_MARGIN * lim.steer_acc * dt, ACC_MARGIN * lim.drive_acc * dt
+        if np.abs(d_s).max() <= a_s and np.abs(d_v + g.f * d_s).max() <= a_d:
+            return 1.0                                   # the common case: no braking
         S = np.linspace(1.0, 0.0, SCALE_STEPS)[:, None, None]
-        steer_ok = (S * S * np.abs(d_s) <= ACC_MARGIN * lim.steer_acc * dt).all(axis=(1, 2))
-        drive = np.abs(S * d_v + S * S * g.f * d_s)
-        drive_ok = (drive <= ACC_MARGIN * lim.drive_acc * dt).all(axis=(1, 2))
+        steer_ok = (S * S * np.abs(d_s) <= a_s).all(axis=(1, 2))
+        drive_ok = (np.abs(S * d_v + S * S * g.f * d_s) <= a_d).all(axis=(1, 2))
         ok = np.flatnonzero(steer_ok & drive_ok)
         return float(S[ok[0], 0, 0]) if len(ok) else 0.0
 
