@@ -54,6 +54,8 @@ def test_compare_cli_writes_json_and_png(tmp_path, capsys):
         assert doc['settings']['mpc_paper']['solver'] == 'pmp'
     png = (out / 'compare.png').read_bytes()
     assert png[:8] == b'\x89PNG\r\n\x1a\n' and len(png) > 50_000
+    md = (out / 'compare.md').read_text()
+    assert md.startswith('| figure |') and all(f'`{c}`' in md for c in ran)
     table = capsys.readouterr().out
     for c in ran:
         assert c in table

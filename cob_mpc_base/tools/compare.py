@@ -5,7 +5,7 @@ Runs each ICM controller (``pf``, ``mpc``, ``mpc_paper`` and ``mpc_route`` when 
 there) through the deterministic closed loop (``sim.simulate``: controller at 50 Hz, plant
 at 100 Hz with limits, 10 ms delay and coupling) on the same scenario, prints the figures of
 spec §5 side by side with the ratios against PF, checks the bounds of issue 2 and writes
-``DIR/compare.json`` and ``DIR/compare.png``.
+``DIR/compare.json``, ``DIR/compare.png`` and ``DIR/compare.md`` (the table for a README).
 
     cob_mpc_compare --out DIR [--scenario FILE | --seed N] [--controllers pf,mpc,...]
 
@@ -184,6 +184,37 @@ def table(figs: Dict[str, Dict], base_name: str = 'pf') -> str:
     return '\n'.join(lines)
 
 
+def markdown_table(figs: Dict[str, Dict], base_name: str = 'pf') -> str:
+    """Return the main figures as a Markdown table, ratios against PF in brackets."""
+    names = list(figs)
+    base = figs.get(base_name)
+    rows = [('time to each target [s]', 'time_to_targets'),
+            ('max steer rate [rad/s]', 'max_steer_rate'),
+            ('p99 steer rate [rad/s]', 'p99_steer_rate'),
+            ('reversals of phi_dot, theta_dot', 'reversals'),
+            ('closest approach to a singular point [r]', 'min_clearance'),
+            ('fighting max / rms [mm/s]', 'fighting'),
+            ('limit violations', 'limit_violations'), ('non-finite setpoints', 'nonfinite'),
+            ('tracking rms [m/s]', 'tracking_rms')]
+
+    def cell(n, key):
+        f = figs[n]
+        if key == 'time_to_targets':
+            return ', '.join('not reached' if v is None else _fmt(v) for v in f[key])
+        if key == 'fighting':
+            return f"{1e3 * f['fighting_max']:.1f} / {1e3 * f['fighting_rms']:.1f}"
+        text = _fmt(f[key])
+        if base is not None and n != base_name and key in RATIO_KEYS:
+            r = ratio(f[key], base[key])
+            text += f' ({_fmt(r)}x)' if r is not None else ''
+        return text
+    lines = ['| figure | ' + ' | '.join(f'`{n}`' for n in names) + ' |',
+             '|---' * (len(names) + 1) + '|']
+    for label, key in rows:
+        lines.append(f'| {label} | ' + ' | '.join(cell(n, key) for n in names) + ' |')
+    return '\n'.join(lines) + '\n'
+
+
 def parse_args(argv: Optional[Sequence[str]]):
     """Parse the command line."""
     p = argparse.ArgumentParser(
@@ -281,6 +312,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     with open(path_json, 'w', encoding='utf-8') as fh:
         json.dump(doc, fh, indent=2)
         fh.write('\n')
+    with open(os.path.join(args.out, 'compare.md'), 'w', encoding='utf-8') as fh:
+        fh.write(markdown_table(figs))
     print(table(figs))
     for c, chk in doc['checks'].items():
         failed = [k for k, v in chk.items() if not v['ok']]
