@@ -2,8 +2,11 @@
 Kinematic plant model: 8 actuators with limits, transport delay, coupling, base motion.
 
 Steer actuators follow the commanded rate plus a position correction towards the commanded
-angle, drive actuators follow the commanded rate; both are clipped to the rate limit and
-then to the acceleration limit, so the plant never exceeds its limits whatever it is sent.
+angle (a setpoint's angle is where the wheel is to be one setpoint period after it takes
+effect: the correction pulls towards the point moving there at the commanded rate, as a servo
+drive interpolating its setpoints does), drive actuators follow the commanded rate; both
+are clipped to the rate limit and then to the acceleration limit, so the plant never
+exceeds its limits whatever it is sent.
 Commands take effect after the transport delay. The base moves with the least-squares
 twist of the four contact-point velocities; the fit residual is the slip the wheels would
 fight with.
@@ -18,6 +21,8 @@ import numpy as np
 
 from .odometry import integrate_pose
 from .params import Geometry, Limits
+
+MAX_SETPOINT_PERIOD = 0.1      # s: setpoints further apart than this count as this far
 
 
 @dataclass
@@ -57,6 +62,7 @@ class Plant:
         self.rng = np.random.default_rng(seed)
         self._queue = deque()          # (time it takes effect, steer, steer_rate, drive_rate)
         self._active = (self.steer.copy(), np.zeros(n), np.zeros(n))
+        self._since, self._period = 0.0, 0.02
 
     def command(self, steer, steer_rate, drive_rate, t: Optional[float] = None) -> bool:
         """Queue a setpoint (sent at time t, default now). Malformed input is refused."""
@@ -87,7 +93,14 @@ class Plant:
         """
         while self._queue and self._queue[0][0] <= self.t:
             self._active = self._queue.popleft()[1:]
+            gap = self.t - self._since
+            self._since = self.t
+            self._period = min(max(gap, self.dt), MAX_SETPOINT_PERIOD)
         s_cmd, sr_cmd, dr_cmd = (v.tolist() for v in self._active)
+        # A setpoint's angle is where the wheel is to be one setpoint period after it took
+        # effect, its rate how to get there: the position loop pulls towards that moving
+        # point (as a servo drive interpolating its setpoints), not to the end point early.
+        lead = self.t - self._since - self._period
         dt, lim, g = self.dt, self.lim, self.g
         kp, two_pi, pi = self.kp, 2.0 * math.pi, math.pi
         smax, dmax = lim.steer_rate, lim.drive_rate
@@ -99,7 +112,7 @@ class Plant:
         scx = scy = srr = sbx = sby = sm = 0.0
         cx, cy, bx, by = [0.0] * n, [0.0] * n, [0.0] * n, [0.0] * n
         for i in range(n):
-            err = s_cmd[i] - steer[i]
+            err = s_cmd[i] + sr_cmd[i] * lead - steer[i]
             err = 0.0 if err != err else (err + pi) % two_pi - pi
             want = min(max(sr_cmd[i] + kp * err, -smax), smax)
             sr = srate[i] + min(max(want - srate[i], -ds), ds)
