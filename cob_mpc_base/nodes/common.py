@@ -24,7 +24,7 @@ from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 
 from . import hand_signals_to_rclpy
-from ..params import ParamError, ParamSpec
+from ..params import coerce, ParamError, ParamSpec
 
 _TYPES = {'bool': ParameterType.PARAMETER_BOOL, 'int': ParameterType.PARAMETER_INTEGER,
           'float': ParameterType.PARAMETER_DOUBLE, 'str': ParameterType.PARAMETER_STRING,
@@ -91,7 +91,6 @@ def check_changes(params, specs: Dict[str, ParamSpec]) -> Dict[str, object]:
     Parameters that belong to something else (use_sim_time, QoS overrides) are skipped:
     rejecting them would break the parts of rclpy that own them.
     """
-    from ..params import coerce
     out = {}
     for p in params:
         spec = specs.get(p.name)

@@ -53,6 +53,7 @@ HUGE_TWIST = 1e3          # components beyond this are scaled down first (no flo
 POSE_VARIANCE = (1e-3, 1e-3, 1e-3)   # odom pose covariance diagonal (x, y, yaw)
 TWIST_STD = 0.01          # odom twist standard deviation [m/s] on top of the fit residual
 WARN_PERIOD = 2.0         # [s] between repeats of a throttled warning
+ODOM_MAX_GAP = 0.5        # [s] joint_states further apart are not integrated across
 
 OWN_PARAMS = (
     ParamSpec('use_stamped_cmd_vel', False,
@@ -210,11 +211,11 @@ class ControllerNode(Node):
         n = self.n
         self.fb_time = self.get_clock().now()
         self.fb_steer = pos[:n]
-        stamp = Time.from_msg(msg.header.stamp).nanoseconds * 1e-9
-        if stamp <= 0.0:
+        stamp = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
+        if stamp <= 0.0:                  # unstamped: the receive time
             stamp = self.fb_time.nanoseconds * 1e-9
         dt = 0.0 if self.fb_stamp is None else stamp - self.fb_stamp
-        if not 0.0 < dt <= 0.5:           # first, repeated, reordered or after a long gap
+        if not 0.0 < dt <= ODOM_MAX_GAP:  # first, repeated, reordered or after a long gap
             dt = 0.0
         self.fb_stamp = stamp
         self.odometry.update(pos[:n], vel[:n], vel[n:], dt)
@@ -243,7 +244,7 @@ class ControllerNode(Node):
             self.need_reset = False
             if self.ctrl.at_rest:
                 self.ctrl.reset(self.fb_steer)
-        fresh = _age(now, self.cmd_time) <= self.cfg.cmd_vel_timeout
+        fresh = -self.cfg.period <= _age(now, self.cmd_time) <= self.cfg.cmd_vel_timeout
         if self.cmd_fresh and not fresh:
             log.info(f'cmd_vel timed out ({self.cfg.cmd_vel_timeout} s): stopping')
         self.cmd_fresh = fresh

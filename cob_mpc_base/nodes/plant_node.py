@@ -27,7 +27,7 @@ WARN_PERIOD = 2.0
 
 # The plant is hardware: geometry and limits come from the shared (/**) section, read-only.
 CORE_PARAMS = tuple(dataclasses.replace(p, read_only=True) for p in PARAMS
-                    if p.read_only or p.name.startswith('max_'))
+                    if (p.read_only and p.name != 'period') or p.name.startswith('max_'))
 OWN_PARAMS = (
     ParamSpec('rate', 100.0, 'Plant step rate [Hz] (joint_states and ground_truth/odom).',
               1.0, 2000.0, read_only=True),
