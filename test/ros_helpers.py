@@ -52,6 +52,8 @@ JOINTS = STEER + DRIVE
 # Care-O-bot 3 limits (spec section 1), the oracle for limit checks.
 STEER_RATE, DRIVE_RATE, STEER_ACC, DRIVE_ACC = 24.4, 12.267, 120.0, 25.0
 PERIOD, D_MAX = 0.02, 0.299
+# The ICM controller the node tests run (what they check is the node, not the controller).
+TEST_CONTROLLER = 'pf'
 
 
 def executable(name: str) -> str:

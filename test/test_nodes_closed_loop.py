@@ -13,11 +13,10 @@ from nav_msgs.msg import Odometry
 import numpy as np
 import pytest
 from ros_helpers import (check_joint_commands, D_MAX, DRIVE_ACC, DRIVE_RATE, joint_arrays,
-                         odom_arrays, pause, RosTest, twist, wait_until)
+                         odom_arrays, pause, RosTest, TEST_CONTROLLER, twist, wait_until)
 from sensor_msgs.msg import JointState
 
 W = np.array([1.0, 1.0, D_MAX])      # (vx, vy, w) weights: commensurable in m/s
-CONTROLLER = 'pf'
 STOP_WITHIN = 2.5      # [s] after the timeout: drives below 0.05 rad/s
 
 
@@ -34,7 +33,7 @@ def start_pair(ros, plant=None, **ctrl):
            'odom': ros.record('odom', Odometry),
            'js': ros.record('joint_states', JointState)}
     ros.plant(**(plant or {}))
-    ros.controller(**{'controller': CONTROLLER, **ctrl})
+    ros.controller(**{'controller': TEST_CONTROLLER, **ctrl})
     pub = ros.publisher('cmd_vel', Twist)
     ros.wait_for_subscriber(pub)
     ros.wait_flowing(*rec.values())      # every recording matched before the test starts

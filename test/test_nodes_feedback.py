@@ -16,10 +16,9 @@ from nav_msgs.msg import Odometry
 import numpy as np
 import pytest
 from ros_helpers import (check_joint_commands, DRIVE, joint_arrays, JOINTS, odom_arrays, pause,
-                         RosTest, STEER, twist, wait_until)
+                         RosTest, STEER, TEST_CONTROLLER, twist, wait_until)
 from sensor_msgs.msg import JointState
 
-CONTROLLER = 'pf'
 GEOMETRY = default_config().geometry
 
 
@@ -44,7 +43,7 @@ def test_startup_aligns_wheels_before_any_drive_motion(ros):
     ros.plant(initial_steer=start)
     ros.wait_flowing(js, gt)                 # recording before anything moves
     pub = ros.publisher('cmd_vel', Twist)
-    ros.controller(controller=CONTROLLER)
+    ros.controller(controller=TEST_CONTROLLER)
     ros.wait_for_subscriber(pub)
     wait_until(lambda: ros.others('joint_command', 'pub'), 15.0, 'the joint_command publisher')
     cmd = (0.2, 0.0, 0.0)
@@ -77,7 +76,7 @@ def test_startup_aligns_wheels_before_any_drive_motion(ros):
 def test_no_joint_command_before_the_first_joint_states(ros):
     jc = ros.record('joint_command', JointState)
     diag = ros.record('/diagnostics', DiagnosticArray)
-    ctrl = ros.controller(controller=CONTROLLER)
+    ctrl = ros.controller(controller=TEST_CONTROLLER)
     wait_until(lambda: ros.others('joint_states', 'sub'), 15.0, 'the controller to subscribe')
     ros.wait_for_messages(diag, 2, what='diagnostics')
     assert len(jc) == 0, 'joint_command published without any feedback'
@@ -146,7 +145,7 @@ def test_stale_and_malformed_joint_states_stop_the_base_and_it_recovers(ros):
     relay = Relay(ros)
     jc = ros.record('joint_command', JointState)
     ros.plant(remaps=['joint_states:=plant_joint_states'])
-    ctrl = ros.controller(controller=CONTROLLER)
+    ctrl = ros.controller(controller=TEST_CONTROLLER)
     pub = ros.publisher('cmd_vel', Twist)
     ros.wait_for_subscriber(pub)
     ros.wait_for_subscriber(relay.pub)

@@ -19,11 +19,9 @@ import numpy as np
 import pytest
 from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
 from ros_helpers import (check_joint_commands, executable, joint_arrays, odom_arrays, pause,
-                         RosTest, stamp_s, START_TIMEOUT, twist, wait_until)
+                         RosTest, stamp_s, START_TIMEOUT, TEST_CONTROLLER, twist, wait_until)
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
-
-CONTROLLER = 'pf'
 
 
 @pytest.fixture
@@ -62,11 +60,11 @@ def test_parameters_are_validated_at_run_time(ros):
     node = 'mpc_controller'
     jc = ros.record('joint_command', JointState)
     ros.plant()
-    ros.controller(controller=CONTROLLER)        # -p wins over the file's node section
+    ros.controller(controller=TEST_CONTROLLER)        # -p wins over the file's node section
     pub = ros.publisher('cmd_vel', Twist)
     ros.wait_for_subscriber(pub)
     ros.wait_flowing(jc)
-    assert ros.get_parameters(node, 'controller') == [CONTROLLER]
+    assert ros.get_parameters(node, 'controller') == [TEST_CONTROLLER]
     d = {x.name: x for x in ros.describe_parameters(
         node, 'max_steer_rate', 'wheel_radius', 'mpc.horizon', 'controller',
         'use_stamped_cmd_vel')}
@@ -88,7 +86,7 @@ def test_parameters_are_validated_at_run_time(ros):
     rejected('empty', odom_frame='')
     rejected('read-only', use_stamped_cmd_vel=True)
     assert ros.get_parameters(node, 'max_steer_rate', 'wheel_radius', 'controller') == \
-        [24.4, 0.075, CONTROLLER]
+        [24.4, 0.075, TEST_CONTROLLER]
     # accepted changes take effect: a lower drive limit caps what is commanded
     (res,) = ros.set_parameters(node, max_drive_rate=4.0)
     assert res.successful, res
@@ -97,9 +95,9 @@ def test_parameters_are_validated_at_run_time(ros):
     t1 = ros.stream(pub, twist(5.0, 0.0, 0.0), 2.0)
     _, _, rates = check_joint_commands(jc.msgs(t0), drive_rate=4.0)
     assert np.abs(rates[-10:, 4:]).max() > 3.0
-    results = ros.set_parameters(node, cmd_vel_timeout=0.5, controller='mpc_paper')
+    results = ros.set_parameters(node, cmd_vel_timeout=0.5, **{'pf.kp': 20.0})
     assert all(r.successful for r in results), results
-    assert ros.get_parameters(node, 'cmd_vel_timeout', 'controller') == [0.5, 'mpc_paper']
+    assert ros.get_parameters(node, 'cmd_vel_timeout', 'pf.kp') == [0.5, 20.0]
     assert t1 > t0
 
 
@@ -107,7 +105,7 @@ def test_parameters_are_validated_at_run_time(ros):
 def test_twist_stamped_mode(ros):
     gt = ros.record('ground_truth/odom', Odometry)
     ros.plant()
-    ros.controller(controller=CONTROLLER, use_stamped_cmd_vel=True)
+    ros.controller(controller=TEST_CONTROLLER, use_stamped_cmd_vel=True)
     pub = ros.publisher('cmd_vel', TwistStamped)
     ros.wait_for_subscriber(pub)
     ros.wait_flowing(gt)
@@ -131,7 +129,7 @@ def test_namespace_and_remap(ros):
     od = ros.record(ns + '/odom', Odometry)
     diag = ros.record('/diagnostics', DiagnosticArray)
     ros.plant(remaps=['__ns:=' + ns])
-    ros.controller(remaps=['__ns:=' + ns, 'cmd_vel:=nav/cmd_vel'], controller=CONTROLLER)
+    ros.controller(remaps=['__ns:=' + ns, 'cmd_vel:=nav/cmd_vel'], controller=TEST_CONTROLLER)
     pub = ros.publisher(ns + '/nav/cmd_vel', Twist)
     ros.wait_for_subscriber(pub)
     ros.wait_flowing(jc, gt, od)
@@ -174,7 +172,7 @@ def test_use_sim_time(ros):
     clock = ClockDriver(ros)
     try:
         ros.plant(use_sim_time=True)
-        ros.controller(controller=CONTROLLER, use_sim_time=True)
+        ros.controller(controller=TEST_CONTROLLER, use_sim_time=True)
         pub = ros.publisher('cmd_vel', Twist)
         ros.wait_for_subscriber(pub)
         ros.wait_flowing(jc, gt)
@@ -207,7 +205,7 @@ def test_diagnostics_and_a_default_qos_client(ros):
     od = ros.record('odom', Odometry)
     diag = ros.record('/diagnostics', DiagnosticArray)
     plant = ros.plant()
-    ros.controller(controller=CONTROLLER)
+    ros.controller(controller=TEST_CONTROLLER)
     pub = ros.publisher('cmd_vel', Twist)
     ros.wait_for_subscriber(pub)
     for topic in ('joint_command', 'odom', '/diagnostics'):
@@ -222,7 +220,7 @@ def test_diagnostics_and_a_default_qos_client(ros):
     kv = {v.key: v.value for v in st.values}
     assert st.level == DiagnosticStatus.OK, st
     assert st.hardware_id == 'cob_mpc_base'
-    assert kv['controller'] == CONTROLLER and kv['aligning'] == 'False'
+    assert kv['controller'] == TEST_CONTROLLER and kv['aligning'] == 'False'
     assert kv['limited'] == 'False'
     assert 0.0 < float(kv['solve_time_median_ms']) <= float(kv['solve_time_max_ms']) < 20.0
     assert float(kv['cmd_age_s']) < 0.2 and float(kv['feedback_age_s']) < 0.1
