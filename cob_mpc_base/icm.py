@@ -29,6 +29,7 @@ class IcmController:
     """Base class: holds the config and the singular points near the state."""
 
     name = 'base'
+    steer_rate_budget = None           # rad/s the pipeline plans the steering with, if any
 
     def __init__(self, cfg: Config):
         self.cfg = cfg
@@ -61,8 +62,13 @@ def make_icm_controller(cfg: Config, name: Optional[str] = None) -> IcmControlle
         return PotentialField(cfg)
     if name in ('mpc', 'mpc_paper'):
         from .mpc import Mpc
-        return Mpc(cfg, paper=(name == 'mpc_paper'))
-    if name == 'mpc_route':
+        ctrl = Mpc(cfg, paper=(name == 'mpc_paper'))
+    elif name == 'mpc_route':
         from .route import RouteMpc
-        return RouteMpc(cfg)
-    raise ValueError(f'unknown controller {name!r}')
+        ctrl = RouteMpc(cfg)
+    else:
+        raise ValueError(f'unknown controller {name!r}')
+    if name != 'mpc_paper' and cfg.mpc.steer_rate_budget > 0:
+        # the paper's method stays as published; ours knows how fast the wheels may steer
+        ctrl.steer_rate_budget = cfg.mpc.steer_rate_budget
+    return ctrl

@@ -120,15 +120,19 @@ PARAMS: Tuple[ParamSpec, ...] = (
               lo_open=True),
     ParamSpec('mpc.rdot_max', 2.3, 'Saturation of the ICM velocity reference [rad/s].',
               0.0, 100.0, lo_open=True),
-    ParamSpec('mpc.k_rep', 0.05, 'Repulsive potential gain k_rep.', 0.0, 1e6),
+    ParamSpec('mpc.k_rep', 2.0, 'Repulsive potential gain k_rep.', 0.0, 1e6),
     ParamSpec('mpc.r0', 1.2, 'Repulsive potential radius r_0 (normalised).', 0.0, 100.0,
               lo_open=True),
     ParamSpec('mpc.a', 0.5, 'Potential ellipse half-axis in phi [rad].', 0.0, 10.0, lo_open=True),
-    ParamSpec('mpc.b', 0.15, 'Potential ellipse half-axis in theta [rad].', 0.0, 10.0,
+    ParamSpec('mpc.b', 0.3, 'Potential ellipse half-axis in theta [rad].', 0.0, 10.0,
               lo_open=True),
     ParamSpec('mpc.fade', 0.6,
               'Potentials fade out within this distance of the target (normalised r).',
               0.0, 100.0),
+    ParamSpec('mpc.steer_rate_budget', 3.9,
+              'Steering rate the MPC plans with [rad/s]: where a wheel would steer faster, '
+              'the ICM is slowed in time (with lookahead); 0 = the hardware limit only.',
+              0.0, 1000.0),
     ParamSpec('mpc.solver', 'gauss_newton', 'MPC solver: gauss_newton or pmp (paper).',
               choices=('gauss_newton', 'pmp')),
     ParamSpec('mpc.max_iterations', 8, 'Solver iterations per cycle at most.', 1, 1000),
@@ -273,11 +277,12 @@ class MpcSettings:
     q_dtheta: float = 0.25
     r_input: float = 0.002
     rdot_max: float = 2.3
-    k_rep: float = 0.05
+    k_rep: float = 2.0
     r0: float = 1.2
     a: float = 0.5
-    b: float = 0.15
+    b: float = 0.3
     fade: float = 0.6
+    steer_rate_budget: float = 3.9
     solver: str = 'gauss_newton'
     max_iterations: int = 8
     pmp_step: float = 0.065

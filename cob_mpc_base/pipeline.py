@@ -265,7 +265,10 @@ class BaseController:
             srs = kin.ab_and_rates(g, h[:, 0], h[:, 1], h[:, 2], h[:, 3])[2]
             sr = np.maximum(np.abs(srs).max(axis=1), 1e-9)
             k = self._k_steps[:len(h)]
-            s_k = (RATE_MARGIN * lim.steer_rate + k * ACC_MARGIN * lim.steer_acc * dt) / sr
+            # the ICM controller's steering budget (if any) joins the hardware limit here:
+            # the whole motion is slowed in time, early, where a wheel would steer faster
+            budget = min(lim.steer_rate, self.icm.steer_rate_budget or lim.steer_rate)
+            s_k = (RATE_MARGIN * budget + k * ACC_MARGIN * lim.steer_acc * dt) / sr
             s_cap = min(1.0, float(s_k.min()))
             if len(h) > 2:
                 s_cap = min(s_cap, self._acc_cap(h, srs, r1))
