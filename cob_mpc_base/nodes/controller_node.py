@@ -90,7 +90,7 @@ Node parameters:
 """ + '\n'.join(f'  {p.name} (default {p.default!r}): {p.description}' for p in OWN_PARAMS) + """
 
 Core parameters (geometry read-only; the rest can change at run time, validated first):
-""" + '\n'.join(f'  {p.name} (default {p.default!r})' for p in PARAMS)
+""" + '\n'.join(f'  {p.name} (default {p.default!r}): {p.description}' for p in PARAMS)
 
 
 def _age(now: Time, then: Optional[Time]) -> float:
