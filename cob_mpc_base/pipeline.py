@@ -186,15 +186,21 @@ class BaseController:
             return self._align(limited)
         t0 = time.perf_counter()
         self.target = self.choose_target(twist)
+        settled = self.target[2] == 0.0 and self.rho == 0.0 and self.rho_dot == 0.0 \
+            and not self.x[2:].any()
+        if settled and self.at_rest:
+            # at rest and told to stay: nothing to solve, the setpoints stay what they are
+            self.icm.reset()
+            return Output(self.last, float(self.x[0]), float(self.x[1]), 0.0,
+                          self.target.copy(), 1.0, math.inf, 1e3 * (time.perf_counter() - t0),
+                          0, 0.0, False, limited)
         self.icm.rho_context = (float(self.rho), float(self.rho_dot), float(self.target[2]))
         res = self.icm.step(self.x, self.target[:2])
         x1 = np.array(res.x_next, dtype=float)          # a copy: desaturation may blend it
-        if not math.isfinite(x1.sum()):          # a controller must never break the loop
-            x1 = np.array([self.x[0], self.x[1], 0.0, 0.0])
-        if self.target[2] == 0.0 and self.rho == 0.0 and self.rho_dot == 0.0 \
-                and not self.x[2:].any():
-            # at rest (settled) and told to stay: hold the ICM, so the steering is kept
-            # exactly (an ICM controller may still creep, e.g. pushed by a potential)
+        if not math.isfinite(x1.sum()) or settled:
+            # a controller must never break the loop; and a settled ICM told to stay is
+            # held, so the steering is kept exactly (an ICM controller may still creep,
+            # e.g. pushed by a potential) while the last rates ramp down
             x1 = np.array([self.x[0], self.x[1], 0.0, 0.0])
         rho_goal = self._rho_goal(res.horizon)
         r1, rd1 = self._rho_step(rho_goal)
