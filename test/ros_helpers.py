@@ -52,6 +52,7 @@ JOINTS = STEER + DRIVE
 # Care-O-bot 3 limits (spec section 1), the oracle for limit checks.
 STEER_RATE, DRIVE_RATE, STEER_ACC, DRIVE_ACC = 24.4, 12.267, 120.0, 25.0
 PERIOD, D_MAX = 0.02, 0.299
+STEER_JUMP_TOL = 0.03        # [rad] per period: steer target change beyond rate x time
 # The ICM controller the node tests run (what they check is the node, not the controller).
 TEST_CONTROLLER = 'pf'
 
@@ -351,8 +352,9 @@ def check_joint_commands(msgs, steer_rate=STEER_RATE, drive_rate=DRIVE_RATE,
     Assert the joint_command convention and the limits; return (t, steer, rates).
 
     Names are the 8 joints in order, drive positions NaN, everything else finite, effort
-    empty; rates within the limits, and rate changes between consecutive messages within
-    acceleration x elapsed periods (header stamps).
+    empty; rates within the limits, rate changes between consecutive messages within
+    acceleration x elapsed periods (header stamps), and steer targets that move as their
+    rates say.
     """
     assert msgs, 'no joint_command received'
     for m in msgs:
@@ -371,4 +373,9 @@ def check_joint_commands(msgs, steer_rate=STEER_RATE, drive_rate=DRIVE_RATE,
         acc = np.abs(np.diff(rates, axis=0)) / steps[:, None]
         assert acc[:, :4].max() <= steer_acc * 1.01, acc[:, :4].max()
         assert acc[:, 4:].max() <= drive_acc * 1.01, acc[:, 4:].max()
+        # steer targets move as their rates say (trapezoid rule): no jumps of the targets
+        moved = np.diff(steer, axis=0)
+        expected = 0.5 * (rates[1:, :4] + rates[:-1, :4]) * steps[:, None]
+        jump = np.abs(moved - expected).max()
+        assert jump < STEER_JUMP_TOL, f'steer target jumped by {jump:.3f} rad beyond its rate'
     return t, steer, rates

@@ -38,14 +38,18 @@ def drive_max(rec, t0, t1):
 def test_startup_aligns_wheels_before_any_drive_motion(ros):
     start = [0.6, -0.4, 0.9, 1.5]         # best-fit ICM 1 rad off, away from singular points
     assert icm_from_steer(GEOMETRY, np.array(start))[2] > 0.3      # not on one ICM
-    js, gt = ros.record('joint_states', JointState), ros.record('ground_truth/odom', Odometry)
-    jc = ros.record('joint_command', JointState)
-    ros.plant(initial_steer=start)
-    ros.wait_flowing(js, gt)                 # recording before anything moves
+    relay = Relay(ros)                    # feedback held back until every recording runs
+    relay.mode = 'drop'
+    js = ros.record('plant_joint_states', JointState)
+    gt, jc = ros.record('ground_truth/odom', Odometry), ros.record('joint_command', JointState)
+    ros.plant(initial_steer=start, remaps=['joint_states:=plant_joint_states'])
+    ros.wait_flowing(js, gt)
     pub = ros.publisher('cmd_vel', Twist)
     ros.controller(controller=TEST_CONTROLLER)
     ros.wait_for_subscriber(pub)
+    ros.wait_for_subscriber(relay.pub)
     wait_until(lambda: ros.others('joint_command', 'pub'), 15.0, 'the joint_command publisher')
+    relay.mode = 'pass'
     cmd = (0.2, 0.0, 0.0)
     t_end = ros.stream(pub, twist(*cmd), 5.0)    # commanded from the start
     check_joint_commands(jc.msgs())
@@ -57,16 +61,26 @@ def test_startup_aligns_wheels_before_any_drive_motion(ros):
     assert len(aligned) and aligned[0] > 0, 'never aligned'
     t_aligned = t_js[aligned[0]]
     assert np.abs(steer[aligned[0]] - steer[0]).max() > 0.3       # the wheels turned
-    # until aligned: the wheels turn on the spot (coupling compensated), the base stays
-    v_c = GEOMETRY.radius * (drive_rate - GEOMETRY.f * steer_rate)   # rolling speed
-    assert np.abs(v_c[:aligned[0]]).max() < 0.02, 'a wheel rolled while aligning'
+    # until aligned the wheels are commanded to turn on the spot: drive = f * steer rate
+    # (coupling compensated), no rolling; the plant follows with its lag, the base stays
+    def rolling(sr, dr):
+        return GEOMETRY.radius * (dr - GEOMETRY.f * sr)
+    _, _, cmd_rates = joint_arrays(jc.msgs(until=t_aligned))
+    assert len(cmd_rates) > 10
+    assert np.abs(rolling(cmd_rates[:, :4], cmd_rates[:, 4:])).max() < 1e-9
+    assert np.abs(rolling(steer_rate, drive_rate)[:aligned[0]]).max() < 0.04
     _, pose, tw = odom_arrays(gt.msgs(until=t_aligned))
     assert np.hypot(*(pose[-1, :2] - pose[0, :2])) < 0.005
-    assert np.abs(tw[:, :2]).max() < 0.01
-    # no wheel fights another, then or later
+    assert np.abs(tw[:, :2]).max() < 0.02         # m/s: the plant lags the steer commands
+    # no wheel is commanded against another, then or later (rigid-body fit of the commands);
+    # the plant's own lag adds a little
+    _, cmd_pos, cmd_rates = joint_arrays(jc.msgs())
+    cmd_residual = [forward(GEOMETRY, p[:4], v[:4], v[4:])[1] for p, v in
+                    zip(cmd_pos, cmd_rates)]
+    assert max(cmd_residual) < 1e-6, 'commands fight each other'
     residual = [forward(GEOMETRY, s, sr, dr)[1] for s, sr, dr in
                 zip(steer, steer_rate, drive_rate)]
-    assert max(residual) < 0.01, 'wheels fought each other'        # m/s
+    assert max(residual) < 0.02, 'wheels fought each other'        # m/s
     _, _, tw = odom_arrays(gt.msgs(t_end - 0.5, t_end))
     assert np.abs(tw.mean(axis=0) - cmd).max() < 0.02
     assert t_aligned < t_end - 2.0
