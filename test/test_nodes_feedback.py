@@ -63,6 +63,7 @@ def test_startup_aligns_wheels_before_any_drive_motion(ros):
     assert np.abs(steer[aligned[0]] - steer[0]).max() > 0.3       # the wheels turned
     # until aligned the wheels are commanded to turn on the spot: drive = f * steer rate
     # (coupling compensated), no rolling; the plant follows with its lag, the base stays
+
     def rolling(sr, dr):
         return GEOMETRY.radius * (dr - GEOMETRY.f * sr)
     _, _, cmd_rates = joint_arrays(jc.msgs(until=t_aligned))
