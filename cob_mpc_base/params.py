@@ -107,6 +107,10 @@ PARAMS: Tuple[ParamSpec, ...] = (
               'Extra steering [rad] a new equivalent target must save before it is switched to.',
               0.0, 10.0),
     ParamSpec('rho_epsilon', 1e-3, 'Speeds below this [m/s] count as zero twist.', 0.0, 1.0),
+    ParamSpec('stop_deceleration', 1.5,
+              'Deceleration [m/s^2] of the stop after a command timeout, a NaN command or '
+              'lost feedback (a zero command stops through the rho filter instead).',
+              0.0, 100.0, lo_open=True),
     # ---------------------------------------------------------------- MPC
     ParamSpec('mpc.horizon', 16, 'Prediction horizon N [steps].', 2, 200),
     ParamSpec('mpc.q_phi', 1.0, 'q11: position weight of phi in the velocity reference.',
@@ -326,6 +330,7 @@ class Config:
     cmd_vel_timeout: float = 0.2
     target_hysteresis: float = 0.2
     rho_epsilon: float = 1e-3
+    stop_deceleration: float = 1.5
     values: Mapping[str, Any] = field(default_factory=dict)
 
     def replace(self, **overrides: Any) -> 'Config':
@@ -388,7 +393,8 @@ def config_from_dict(values: Optional[Mapping[str, Any]] = None, strict: bool = 
     pf = PfSettings(**{k: v['pf.' + k] for k in _sub(v, 'pf.')})
     rho = RhoFilter(**{k: v['rho_filter.' + k] for k in _sub(v, 'rho_filter.')})
     return Config(geometry, limits, mpc, pf, rho, v['controller'], v['period'],
-                  v['cmd_vel_timeout'], v['target_hysteresis'], v['rho_epsilon'], v)
+                  v['cmd_vel_timeout'], v['target_hysteresis'], v['rho_epsilon'],
+                  v['stop_deceleration'], v)
 
 
 def flatten(tree: Mapping[str, Any], prefix: str = '') -> Dict[str, Any]:

@@ -24,6 +24,7 @@ from .potentials import clearance
 from .twist_space import equivalents, from_sph, to_sph, wrap
 
 ALIGN_TOL = 0.05          # rad: wheels further than this from one ICM are aligned first
+ALIGN_CLEARANCE = 1.0     # normalised distance from a singular point an aligned ICM keeps
 ALIGN_RATE = 3.0          # rad/s: steer rate used while aligning at rest
 SCALE_STEPS = 41          # candidate time scales evaluated by the desaturation
 RATE_MARGIN = 0.995       # fraction of each rate limit the setpoints may use
@@ -89,15 +90,35 @@ class BaseController:
         g = self.cfg.geometry
         steer = np.zeros(g.n) if steer is None else np.asarray(steer, float)
         phi, theta, mis = kin.icm_from_steer(g, steer)
+        if mis > ALIGN_TOL:
+            phi, theta = self._alignment_icm(steer)
         self.x = np.array([phi, theta, 0.0, 0.0])
         self.rho, self.rho_dot = 0.0, 0.0
         self.target = np.array([phi, theta, 0.0])
         self._branch = None
         self._target_key = None
+        self._stopping = False
         self.last = kin.WheelCommand(steer.copy(), np.zeros(g.n), np.zeros(g.n))
         goal = kin.steer_angles(g, phi, theta, steer)
         self.align_goal = goal if mis > ALIGN_TOL else None
         self.icm.reset()
+
+    def _alignment_icm(self, steer: np.ndarray):
+        """
+        Pick the ICM misaligned wheels are turned to at start-up.
+
+        The one that needs the least steering, but clear of the singular points: at a
+        singular point one wheel's heading is undefined, and leaving it later would turn
+        that wheel by up to pi in one period.
+        """
+        g, m = self.cfg.geometry, self.cfg.mpc
+        p, t = np.meshgrid(np.linspace(-np.pi, np.pi, 145), np.linspace(-1.5, 1.5, 61))
+        p, t = p.ravel(), t.ravel()
+        cost = (1.0 - np.cos(kin.steer_angles(g, p, t) - steer)).sum(axis=-1)
+        pts = self.icm.points_near(-np.pi, np.pi)[:, :2]
+        cost = np.where(clearance(p, t, pts, m.a, m.b) < ALIGN_CLEARANCE, np.inf, cost)
+        i = int(np.argmin(cost))
+        return float(p[i]), float(t[i])
 
     def set_config(self, cfg: Config) -> None:
         """Change tuning at run time; the state is kept, the ICM controller renewed."""
@@ -175,7 +196,9 @@ class BaseController:
         """
         cfg, g = self.cfg, self.cfg.geometry
         limited = False
-        if twist is None or not feedback_ok or not all(map(math.isfinite, twist)):
+        self._stopping = twist is None or not feedback_ok or \
+            not all(map(math.isfinite, twist))
+        if self._stopping:
             twist = (0.0, 0.0, 0.0)
         else:
             key = tuple(twist)
@@ -233,8 +256,18 @@ class BaseController:
         return min(max(goal, -cap), cap)
 
     def _rho_step(self, goal: float):
-        """One step of the second-order rho filter (semi-implicit Euler)."""
+        """
+        Advance rho one step: the second-order filter (semi-implicit Euler), or the stop.
+
+        A stop for want of a valid command or feedback brakes at ``stop_deceleration``
+        instead of easing out through the filter: the base should not coast for a second
+        when nobody commands it (the desaturation keeps the drive limits).
+        """
         f, dt = self.cfg.rho_filter, self.cfg.period
+        if self._stopping:
+            dv = self.cfg.stop_deceleration * dt
+            rho = self.rho - min(max(self.rho, -dv), dv)
+            return rho, (rho - self.rho) / dt
         acc = (f.stiffness * (goal - self.rho) - f.damping * self.rho_dot) / f.mass
         rd = self.rho_dot + dt * acc
         return self.rho + dt * rd, rd
