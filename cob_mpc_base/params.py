@@ -113,35 +113,37 @@ PARAMS: Tuple[ParamSpec, ...] = (
               0.0, 100.0, lo_open=True),
     # ---------------------------------------------------------------- MPC
     ParamSpec('mpc.horizon', 16, 'Prediction horizon N [steps].', 2, 200),
-    ParamSpec('mpc.q_phi', 1.0, 'q11: position weight of phi in the velocity reference.',
+    ParamSpec('mpc.q_phi', 50.0, 'q11: position weight of phi in the velocity reference.',
               0.0, 1e6, lo_open=True),
-    ParamSpec('mpc.q_theta', 1.0, 'q22: position weight of theta in the velocity reference.',
+    ParamSpec('mpc.q_theta', 320.0, 'q22: position weight of theta in the velocity reference.',
               0.0, 1e6, lo_open=True),
-    ParamSpec('mpc.q_dphi', 0.25, 'q33: weight of the phi rate error.', 0.0, 1e6, lo_open=True),
-    ParamSpec('mpc.q_dtheta', 0.25, 'q44: weight of the theta rate error.', 0.0, 1e6,
+    ParamSpec('mpc.q_dphi', 5.0, 'q33: weight of the phi rate error.', 0.0, 1e6, lo_open=True),
+    ParamSpec('mpc.q_dtheta', 5.0, 'q44: weight of the theta rate error.', 0.0, 1e6,
               lo_open=True),
-    ParamSpec('mpc.r_input', 0.002, 'R: weight of the ICM accelerations (inputs).', 0.0, 1e6,
+    ParamSpec('mpc.r_input', 0.01, 'R: weight of the ICM accelerations (inputs).', 0.0, 1e6,
               lo_open=True),
-    ParamSpec('mpc.rdot_max', 2.3, 'Saturation of the ICM velocity reference [rad/s].',
+    ParamSpec('mpc.rdot_max', 2.0, 'Saturation of the ICM velocity reference [rad/s].',
               0.0, 100.0, lo_open=True),
-    ParamSpec('mpc.k_rep', 2.0, 'Repulsive potential gain k_rep.', 0.0, 1e6),
-    ParamSpec('mpc.r0', 1.2, 'Repulsive potential radius r_0 (normalised).', 0.0, 100.0,
+    ParamSpec('mpc.k_rep', 40.0, 'Repulsive potential gain k_rep.', 0.0, 1e6),
+    ParamSpec('mpc.r0', 1.3, 'Repulsive potential radius r_0 (normalised).', 0.0, 100.0,
               lo_open=True),
     ParamSpec('mpc.a', 0.5, 'Potential ellipse half-axis in phi [rad].', 0.0, 10.0, lo_open=True),
-    ParamSpec('mpc.b', 0.3, 'Potential ellipse half-axis in theta [rad].', 0.0, 10.0,
+    ParamSpec('mpc.b', 0.25, 'Potential ellipse half-axis in theta [rad].', 0.0, 10.0,
               lo_open=True),
-    ParamSpec('mpc.fade', 0.6,
-              'Potentials fade out within this distance of the target (normalised r).',
+    ParamSpec('mpc.fade', 0.1,
+              'Target fade margin: each singular point gets the radius min(r0, r_t / (1 + fade)), '
+              'r_t its normalised distance from the target, so the target is outside all.',
               0.0, 100.0),
-    ParamSpec('mpc.steer_rate_budget', 3.9,
+    ParamSpec('mpc.steer_rate_budget', 3.6,
               'Steering rate the MPC plans with [rad/s]: where a wheel would steer faster, '
               'the ICM is slowed in time (with lookahead); 0 = the hardware limit only.',
               0.0, 1000.0),
     ParamSpec('mpc.solver', 'gauss_newton', 'MPC solver: gauss_newton or pmp (paper).',
               choices=('gauss_newton', 'pmp')),
-    ParamSpec('mpc.max_iterations', 8, 'Solver iterations per cycle at most.', 1, 1000),
+    ParamSpec('mpc.max_iterations', 3, 'Solver iterations per cycle (at most; pmp: always).',
+              1, 1000),
     ParamSpec('mpc.pmp_step', 0.065, 'Paper solver gradient step K.', 0.0, 100.0, lo_open=True),
-    ParamSpec('mpc.tolerance', 1e-6, 'Relative cost decrease that ends the iterations.',
+    ParamSpec('mpc.tolerance', 1e-3, 'Relative cost decrease that ends the iterations.',
               0.0, 1.0),
     # ---------------------------------------------------------------- potential field
     ParamSpec('pf.kp', 16.0, 'PF attraction stiffness k_p.', 0.0, 1e6, lo_open=True),
@@ -275,22 +277,22 @@ class MpcSettings:
     """The MPC of spec §3 (weights, potentials, solver)."""
 
     horizon: int = 16
-    q_phi: float = 1.0
-    q_theta: float = 1.0
-    q_dphi: float = 0.25
-    q_dtheta: float = 0.25
-    r_input: float = 0.002
-    rdot_max: float = 2.3
-    k_rep: float = 2.0
-    r0: float = 1.2
+    q_phi: float = 50.0
+    q_theta: float = 320.0
+    q_dphi: float = 5.0
+    q_dtheta: float = 5.0
+    r_input: float = 0.01
+    rdot_max: float = 2.0
+    k_rep: float = 40.0
+    r0: float = 1.3
     a: float = 0.5
-    b: float = 0.3
-    fade: float = 0.6
-    steer_rate_budget: float = 3.9
+    b: float = 0.25
+    fade: float = 0.1
+    steer_rate_budget: float = 3.6
     solver: str = 'gauss_newton'
-    max_iterations: int = 8
+    max_iterations: int = 3
     pmp_step: float = 0.065
-    tolerance: float = 1e-6
+    tolerance: float = 1e-3
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,457 @@
+"""
+The MPC of spec §3: the ICM as a double integrator, steered around the singular points.
+
+State x = (phi, theta, phi_dot, theta_dot), input u = (phi_ddot, theta_ddot), period dt:
+x_{k+1} = A x_k + B u_k, A = [[I, dt I], [0, I]], B = [[dt^2/2 I], [dt I]], horizon N.
+
+Cost (one function, ``Mpc.cost``, shared by both solvers, the tests and the benchmark):
+
+    J(U) = sum_{k=1..N} [ 1/2 q33 (phi_dot_k - phi_dot_d(p_k))^2
+                        + 1/2 q44 (theta_dot_k - theta_dot_d(p_k))^2
+                        + sum_i k_rep (1/r_ik - 1/r0_i)^2  (r_ik <= r0_i) ]
+         + sum_{k=0..N-1} 1/2 r u_k' u_k
+
+The k = 0 stage terms depend on x0 only (constant) and are left out; the terminal cost
+Phi(x_N) is the stage cost at k = N without the input term. Position weights are 0.
+
+Design choices (spec §3 and the lessons of §7):
+
+* **Velocity reference at the predicted states, differentiated.** The saturated reference
+  of eq. 18-22, v_d(p) = min(1, rdot_max / |v_eq|) v_eq with v_eq = -(q11/q33, q22/q44)
+  (p - p_d), is evaluated at every predicted position p_k, and its Jacobian dv_d/dp is part
+  of the residual Jacobian (and of the costates). A reference frozen at x0 would ask for the
+  same velocity for the whole horizon wherever the prediction went: a predicted path bent
+  around a potential would be pulled back along the old direction instead of re-aiming at
+  the target from where it is, and near the target it would predict an overshoot. Because
+  the reference is part of the cost, "the cost never increases" is a statement about the
+  one function that is minimised. The reference is a hook (``velocity_reference``).
+* **Potentials faded at the target.** Each singular point i gets its own radius
+  r0_i = min(r0, r_t,i / (1 + fade)), r_t,i the normalised distance of the target from
+  point i: the target always lies outside every repulsive region (with the margin
+  ``fade``), so at the target the potentials and their gradients vanish and the target is
+  the exact fixed point of the closed loop even when it lies inside a region of radius r0.
+  The default a * r0 = 0.65 rad stays below ~0.67 rad (the bl and br points are 1.33 rad
+  apart in phi), so neighbouring regions do not overlap into a trap.
+* **Warm start**: the previous solution shifted by one step (last input repeated); the
+  solver starts from whichever of the warm start and U = 0 is cheaper.
+* **Tuning** (params.py, mpc.*): a stiff theta gain (q22/q44 = 64 1/s against
+  q11/q33 = 10 1/s) makes the ICM settle theta first and cross phi away from the equator,
+  where the wheels turn less; rdot_max = 2 rad/s. The pipeline's steering budget
+  (mpc.steer_rate_budget) slows the whole motion in time where a wheel would steer faster.
+  The overall scale of the weights (q33 = 5, r = 0.01, k_rep = 40) changes nothing for
+  Gauss-Newton; it is chosen so that the paper's step K = 0.065 is stable and makes progress
+  in the paper mode (K < 2 / lambda_max of the Hessian near a target).
+
+Solvers (``cfg.mpc.solver``; ``paper=True`` forces ``pmp``):
+
+* ``gauss_newton`` (default). The dynamics are linear, so the predicted positions and
+  rates are z = z_free(x0) + M U (condensed problem, 2N variables; M, its blocks, the input
+  Hessian r I and the row weights are built once in ``__init__``). Every term of J is half
+  a squared residual, so the Gauss-Newton matrix H = J_r' J_r + r I is symmetric positive
+  definite (r > 0) and d = -H^-1 g is a descent direction. The step lengths alpha in
+  ``LINE_SEARCH`` are tried in one vectorised evaluation of the true cost and the cheapest
+  one is taken only if it lowers J; otherwise the iterate stays where it is and the
+  iterations end (at most ``max_iterations``, or when J falls by less than ``tolerance``
+  relative). **Why it cannot diverge:** the cost of the iterates is non-increasing by
+  construction and J >= 1/2 r |U|^2 >= 0; the start is the cheaper of the warm start and
+  U = 0, so J(U) <= J(0; x0), which depends on the state only and is finite (the
+  potentials are floored at r = 1e-3). Hence |U|^2 <= 2 J(0; x0) / r every cycle, whatever
+  the history, the step sizes or the weights: U, x_next and the horizon stay finite and
+  bounded. There is no step size to tune.
+* ``pmp`` (paper mode). The paper's gradient descent from the discrete Pontryagin
+  principle: costates backwards, lambda_N = dPhi/dx_N, lambda_k = dL/dx_k + A' lambda_{k+1},
+  then u_k <- u_k - K (r u_k + B' lambda_{k+1}) with K = ``pmp_step``, exactly
+  ``max_iterations`` iterations per cycle, warm start. There is no safeguard: for a step K
+  above 2 / (largest eigenvalue of the Hessian) it diverges (``test/test_mpc.py``,
+  ``test_paper_mode_diverges_above_the_step_bound``, computes that bound and shows both
+  sides of it); close to a singular point the potentials' curvature lowers the bound.
+
+Override hooks for subclasses (e.g. the route-following MPC in route.py):
+
+* ``velocity_reference(pos, target) -> (v_d, dv_d/dp)``: pos (..., N, 2) predicted
+  positions at k = 1..N; returns the reference rates (..., N, 2) and their Jacobian
+  (..., N, 2, 2) (zeros if the reference does not depend on the prediction).
+* ``position_reference(x0, target) -> None | (p_ref (N, 2), w (2,))``: an optional
+  position tracking term 1/2 sum_k w (p_k - p_ref,k)^2 (default None: position weights 0).
+* ``potential_points(x0, target) -> (points (M, 2), r0 (M,))``: the singular points and
+  their faded radii.
+* ``warm_start() -> U (2N,)``: the first guess (default: the shifted last solution).
+"""
+
+import math
+from typing import Optional, Tuple
+
+import numpy as np
+
+from .icm import IcmController, IcmStep
+from .params import Config
+from .potentials import R_FLOOR
+
+LINE_SEARCH = np.array([1.0, 0.5, 0.25, 0.1, 0.02])   # step lengths tried together
+POINT_WINDOW = 1.2        # rad: points further than this (+ a r0) from the phi range are left out
+WINDOW_STEP = 0.5         # rad: the phi range is rounded out to this grid (point set cached)
+DIVERGED = 1e12           # paper mode: an input this large has diverged (warm start dropped)
+
+
+class Mpc(IcmController):
+    """ICM-space MPC: Gauss-Newton with line search (default) or the paper's PMP descent."""
+
+    name = 'mpc'
+
+    def __init__(self, cfg: Config, paper: bool = False):
+        super().__init__(cfg)
+        m = cfg.mpc
+        self.settings = m
+        self.paper = bool(paper or m.solver == 'pmp')
+        self.name = 'mpc_paper' if self.paper else 'mpc'
+        n, dt = int(m.horizon), float(self.dt)
+        self.n = n
+        k = np.arange(1, n + 1)[:, None]
+        j = np.arange(n)[None, :]
+        # rows k = 1..N, columns j = 0..N-1: p_k and v_k as functions of u_j
+        self.Tp = np.where(j < k, (k - j - 0.5) * dt * dt, 0.0)
+        self.Tv = np.where(j < k, dt, 0.0)
+        z = np.zeros((n, n))
+        # z = (P_phi, P_theta, V_phi, V_theta) (4N) = z_free + M U, U = (u_phi, u_theta) (2N)
+        self.M = np.block([[self.Tp, z], [z, self.Tp], [self.Tv, z], [z, self.Tv]])
+        self.MT = self.M.T.copy()
+        self.kdt = k[:, 0] * dt
+        self.qv = np.array([m.q_dphi, m.q_dtheta])
+        self.gain = np.array([m.q_phi / m.q_dphi, m.q_theta / m.q_dtheta])
+        self.rdot_max = float(m.rdot_max)
+        self._rdot2 = self.rdot_max ** 2
+        self._diag_g = np.diag(self.gain)
+        self._jac_lin = -self._diag_g
+        self._jac_lin_n = np.broadcast_to(self._jac_lin, (int(m.horizon), 2, 2))
+        self.r = float(m.r_input)
+        self.sk = float(np.sqrt(m.k_rep))
+        self.ia, self.ib = 1.0 / m.a, 1.0 / m.b
+        self.hqv, self.hr = 0.5 * self.qv, 0.5 * self.r
+        self.Mv = np.block([[self.Tv, z], [z, self.Tv]])      # rates (axis, k) of U
+        self.MpT = np.block([[self.Tp, z], [z, self.Tp]]).T
+        self.sq_rows = np.repeat(np.sqrt(self.qv), n)[:, None]
+        self.rI = self.r * np.eye(2 * n)
+        self._mpw = {}
+        # free response z_free = Kx x0 (positions and rates over the horizon, no input)
+        one, zero = np.ones(n), np.zeros(n)
+        self.Kx = np.vstack([np.column_stack([one, zero, self.kdt, zero]),
+                             np.column_stack([zero, one, zero, self.kdt]),
+                             np.column_stack([zero, zero, one, zero]),
+                             np.column_stack([zero, zero, zero, one])])
+        # the own reference's Jacobian is only needed for the accepted iterate (lazily)
+        self._own_vref = type(self).velocity_reference is Mpc.velocity_reference
+        self._pp_key, self._pp_val = None, None
+        self.alphas = LINE_SEARCH.copy()
+        self.last_costs = []          # cost after each iteration of the last solve
+        self.reset()
+
+    # ------------------------------------------------------------------ hooks
+    def velocity_reference(self, pos: np.ndarray, target: np.ndarray
+                           ) -> Tuple[np.ndarray, np.ndarray]:
+        """
+        Return the saturated velocity reference of eq. 18-22 at ``pos`` and its Jacobian.
+
+        pos (..., N, 2) predicted (phi, theta); returns v_d (..., N, 2) with
+        v_eq = -gain * (p - p_d), v_d = min(1, rdot_max / |v_eq|) v_eq, and dv_d/dp
+        (..., N, 2, 2). Saturated: dv_d/dp = -(rdot_max / |v_eq|) (I - n n') diag(gain).
+        """
+        g = self.gain
+        veq = (target - pos) * g
+        n2 = np.einsum('...i,...i->...', veq, veq)
+        if n2.max(initial=0.0) <= self._rdot2:
+            return veq, np.broadcast_to(self._jac_lin, veq.shape + (2,))
+        inv = self.rdot_max / np.sqrt(n2 + 1e-300)
+        s = np.minimum(inv, 1.0)
+        vd = veq * s[..., None]
+        # saturated: u u' with u = veq / |veq|, times s g; unsaturated: 0
+        k = np.where(inv < 1.0, s ** 3 / self._rdot2, 0.0)
+        jac = (veq[..., :, None] * veq[..., None, :]) * (k[..., None, None] * g) \
+            - s[..., None, None] * self._diag_g
+        return vd, jac
+
+    def _vref_value(self, pos: np.ndarray, target: np.ndarray) -> np.ndarray:
+        """Return v_d of ``velocity_reference`` without its Jacobian (kept for later)."""
+        veq = (target - pos) * self.gain
+        n2 = np.einsum('...i,...i->...', veq, veq)
+        if n2.max(initial=0.0) <= self._rdot2:
+            self._vref_parts = (veq, None)
+            return veq
+        inv = self.rdot_max / np.sqrt(n2 + 1e-300)
+        self._vref_parts = (veq, inv)
+        return veq * np.minimum(inv, 1.0)[..., None]
+
+    def _jacobian(self, i: int) -> np.ndarray:
+        """Return dv_d/dp (N, 2, 2) at row i of the last evaluation."""
+        jac = self._cache[2]
+        if jac is not None:
+            return jac[i]
+        if not self._own_vref:
+            return self.velocity_reference(self._cache[1][i], self._target)[1]
+        veq, inv = self._vref_parts
+        if inv is None or inv[i].min() >= 1.0:
+            return self._jac_lin_n
+        veq, inv = veq[i], inv[i]
+        s = np.minimum(inv, 1.0)
+        k = np.where(inv < 1.0, s ** 3 / self._rdot2, 0.0)
+        return (veq[:, :, None] * veq[:, None, :]) * (k[:, None, None] * self.gain) \
+            - s[:, None, None] * self._diag_g
+
+    def position_reference(self, x0: np.ndarray, target: np.ndarray
+                           ) -> Optional[Tuple[np.ndarray, np.ndarray]]:
+        """Return None (no position term) or (p_ref (N, 2), weights (2,)) for subclasses."""
+        return None
+
+    def potential_points(self, x0: np.ndarray, target: np.ndarray
+                         ) -> Tuple[np.ndarray, np.ndarray]:
+        """
+        Return the singular points (M, 2) near the motion and their faded radii r0_i (M,).
+
+        r0_i = min(r0, r_t,i / (1 + fade)) with r_t,i the normalised distance of the target
+        from point i, so the target is outside every region (a point the target sits on is
+        left out).
+        """
+        m = self.settings
+        lo = math.floor(min(x0[0], target[0]) / WINDOW_STEP) * WINDOW_STEP
+        hi = math.ceil(max(x0[0], target[0]) / WINDOW_STEP) * WINDOW_STEP
+        key = (lo, hi, float(target[0]), float(target[1]))
+        if self._pp_key == key:
+            return self._pp_val
+        pts = self.points_near(lo, hi)[:, :2]
+        w = POINT_WINDOW + m.a * m.r0
+        pts = pts[(pts[:, 0] > lo - w) & (pts[:, 0] < hi + w)]
+        rt = np.sqrt(((target[0] - pts[:, 0]) / m.a) ** 2 + ((target[1] - pts[:, 1]) / m.b) ** 2)
+        r0 = np.minimum(m.r0, rt / (1.0 + m.fade))
+        keep = r0 > 1e-9           # a target on a singular point: that point's region is gone
+        self._pp_key, self._pp_val = key, (pts[keep], r0[keep])
+        return self._pp_val
+
+    # ------------------------------------------------------------------ state
+    def reset(self) -> None:
+        """Forget the warm start."""
+        self._U = None
+        self.last_costs = []
+
+    def prepare(self, x: np.ndarray, target: np.ndarray) -> None:
+        """Set up the problem of one cycle: free response, points, references."""
+        x = np.asarray(x, dtype=float)
+        target = np.asarray(target, dtype=float)
+        self._x0, self._target = x, target
+        self._zfree = self.Kx @ x
+        pts, r0 = self.potential_points(x, target)
+        self._pphi, self._pth = pts[:, 0], pts[:, 1]
+        self._pphi_a, self._pth_b = pts[:, 0] * self.ia, pts[:, 1] * self.ib
+        self._r0 = r0
+        self._ir0 = 1.0 / r0
+        self._pref = self.position_reference(x, target)
+
+    def warm_start(self) -> np.ndarray:
+        """Return the previous solution shifted by one step (zeros at the first cycle)."""
+        n = self.n
+        if self._U is None:
+            return np.zeros(2 * n)
+        U = self._U.reshape(2, n)
+        return np.concatenate([U[:, 1:], U[:, -1:]], axis=1).ravel()
+
+    # ------------------------------------------------------------------ cost
+    def _evaluate(self, U: np.ndarray):
+        """Return the cost of each row of U (B, 2N), caching what the derivatives need."""
+        n = self.n
+        Z = (self._zfree + U @ self.MT).reshape(-1, 4, n)   # (B, 4, N): p_phi, p_th, v_phi, v_th
+        P = Z[:, :2].transpose(0, 2, 1)                      # (B, N, 2) views
+        V = Z[:, 2:].transpose(0, 2, 1)
+        if self._own_vref:
+            vd, jac = self._vref_value(P, self._target), None
+        else:
+            vd, jac = self.velocity_reference(P, self._target)
+        ev = V - vd
+        cost = ((ev * ev) @ self.hqv).sum(axis=1) + self.hr * np.einsum('ij,ij->i', U, U)
+        if self._pphi.size:
+            dpa = (Z[:, 0] * self.ia)[..., None] - self._pphi_a     # (B, N, M), in units of a
+            dqb = (Z[:, 1] * self.ib)[..., None] - self._pth_b
+            rr = np.maximum(np.hypot(dpa, dqb), R_FLOOR)
+            e = np.maximum(1.0 / rr - self._ir0, 0.0) * self.sk   # > 0 exactly inside r0_i
+            cost = cost + (e * e).sum(axis=(1, 2))
+        else:
+            dpa = dqb = rr = e = np.zeros(Z.shape[:1] + (n, 0))
+        if self._pref is not None:
+            pref, w = self._pref
+            ep = P - pref
+            cost = cost + 0.5 * ((ep * ep) @ w).sum(axis=1)
+        self._cache = (Z, P, jac, ev, dpa, dqb, rr, e)
+        return cost
+
+    def cost(self, x: np.ndarray, target: np.ndarray, U: np.ndarray) -> np.ndarray:
+        """
+        Return J of input sequence(s) U (2N,) or (B, 2N) from state x towards target.
+
+        U = (u_phi,0..N-1, u_theta,0..N-1). The one cost function of this module.
+        """
+        self.prepare(x, target)
+        U = np.asarray(U, dtype=float)
+        c = self._evaluate(np.atleast_2d(U))
+        return c if U.ndim == 2 else float(c[0])
+
+    def _potential_partials(self, i: int):
+        """Return de/dphi, de/dtheta (N, M) of the potential residuals at row i."""
+        _, _, _, _, dpa, dqb, rr, e = self._cache
+        rr, e = rr[i], e[i]
+        gg = np.where((e > 0.0) & (rr > R_FLOOR), -self.sk / rr ** 3, 0.0)
+        return gg * dpa[i] * self.ia, gg * dqb[i] * self.ib
+
+    def _gradient_z(self, i: int):
+        """Return dJ/dp (N, 2) and dJ/dv (N, 2) at row i of the last evaluation."""
+        Z, P, _, ev, _, _, _, e = self._cache
+        jac, ev, e = self._jacobian(i), ev[i], e[i]
+        qev = self.qv * ev                                   # (N, 2)
+        # d/dp of the tracking term: -(dv_d/dp)' q ev
+        gp = -(jac * qev[:, :, None]).sum(axis=1)
+        if e.size:
+            ep, et = self._potential_partials(i)
+            gp = gp + 2.0 * np.stack([(e * ep).sum(axis=1), (e * et).sum(axis=1)], axis=1)
+        if self._pref is not None:
+            pref, w = self._pref
+            gp = gp + w * (P[i] - pref)
+        return gp, qev
+
+    def gradient(self, U: np.ndarray, i: int = 0) -> np.ndarray:
+        """Return dJ/dU at the row i of the last evaluation (condensed chain rule)."""
+        gp, gv = self._gradient_z(i)
+        gz = np.concatenate([gp[:, 0], gp[:, 1], gv[:, 0], gv[:, 1]])
+        return self.MT @ gz + self.r * U
+
+    def _gn_step(self, U: np.ndarray, i: int, stop: Optional[float] = None
+                 ) -> Tuple[Optional[np.ndarray], np.ndarray]:
+        """
+        Return the Gauss-Newton direction and the gradient at row i of the cache.
+
+        H = J_t' J_t + J_p' J_p (+ position term) + r I with the residual Jacobians
+        J_t = sqrt(Q) (M_v - (dv_d/dp) M_p) of the rate tracking and J_p = sqrt(2) de/dU
+        of the potentials; the gradient is J' r + r U. The direction is None when
+        |g|^2 / (2 r), a bound on the decrease the Gauss-Newton model predicts, is at most
+        ``stop``: the iterate is converged.
+        """
+        n = self.n
+        Z, P, _, ev, _, _, _, e = self._cache
+        jac, ev, e = self._jacobian(i), ev[i], e[i]
+        # (dv_d/dp) M_p: block (a, b) = diag(D_ab) Tp, rows (axis a, k), columns (axis b, j)
+        dtp = (jac.transpose(1, 2, 0)[:, :, :, None] * self.Tp).transpose(0, 2, 1, 3)
+        Jt = self.sq_rows * (self.Mv - dtp.reshape(2 * n, 2 * n))
+        rt = self.sq_rows[:, 0] * ev.T.ravel()
+        g = Jt.T @ rt + self.r * U
+        active = e.size and e.any()
+        if active:
+            ep, et = self._potential_partials(i)                   # (N, M)
+            # J_p rows (k, point), columns (u_phi, u_theta): sqrt(2) (ep Tp[k], et Tp[k])
+            Jp = np.concatenate([(ep.T[:, :, None] * self.Tp).reshape(-1, n),
+                                 (et.T[:, :, None] * self.Tp).reshape(-1, n)], axis=1)
+            g += 2.0 * (Jp.T @ e.T.ravel())
+        if self._pref is not None:
+            pref, w = self._pref
+            g += self.MpT @ ((P[i] - pref) * w).T.ravel()
+        if stop is not None and 0.5 * float(g @ g) / self.r <= stop:
+            return None, g          # no step can lower J by more than ``stop`` (H >= r I)
+        H = Jt.T @ Jt + self.rI
+        if active:
+            H += 2.0 * (Jp.T @ Jp)
+        if self._pref is not None:
+            H += self._position_hessian(self._pref[1])
+        return np.linalg.solve(H, -g), g
+
+    def _position_hessian(self, w: np.ndarray) -> np.ndarray:
+        """Return M_p' diag(w) M_p (position tracking Hessian), cached per weight."""
+        key = (float(w[0]), float(w[1]))
+        hit = self._mpw.get(key)
+        if hit is None:
+            hit = self._mpw[key] = self.MpT @ (np.repeat(w, self.n)[:, None] * self.MpT.T)
+        return hit
+
+    # ------------------------------------------------------------------ solvers
+    def solve(self, x: np.ndarray, target: np.ndarray,
+              U0: Optional[np.ndarray] = None) -> Tuple[np.ndarray, float, int]:
+        """Return (U, cost, iterations) from the warm start (or U0); no state is kept."""
+        self.prepare(x, target)
+        start = self.warm_start() if U0 is None else np.asarray(U0, dtype=float)
+        if self.paper:
+            return self._solve_pmp(start)
+        return self._solve_gn(start)
+
+    def _solve_gn(self, start: np.ndarray) -> Tuple[np.ndarray, float, int]:
+        m = self.settings
+        cands = np.stack([start, np.zeros_like(start)])
+        costs = self._evaluate(cands)
+        i = int(np.argmin(np.where(np.isfinite(costs), costs, np.inf)))
+        if not np.isfinite(costs[i]):
+            i = 1
+        U, J = cands[i].copy(), float(costs[i])
+        self._Z = self._cache[0][i]
+        self.last_costs = [J]
+        it = 0
+        while it < m.max_iterations:
+            d, _ = self._gn_step(U, i, m.tolerance * J)
+            if d is None:
+                break
+            trial = U + self.alphas[:, None] * d
+            tc = self._evaluate(trial)
+            i = int(np.argmin(np.where(np.isfinite(tc), tc, np.inf)))
+            it += 1
+            if not tc[i] < J:
+                break                       # no decrease: keep the iterate
+            U, J_old, J = trial[i], J, float(tc[i])
+            self._Z = self._cache[0][i]
+            self.last_costs.append(J)
+            if J_old - J <= m.tolerance * max(J_old, 1e-12):
+                break
+        return U, J, it
+
+    def costates(self, i: int = 0) -> Tuple[np.ndarray, np.ndarray]:
+        """
+        Return the costates lambda_1..lambda_N (N, 4) of row i of the last evaluation.
+
+        Backwards: lambda_N = dPhi/dx_N, lambda_k = dL/dx_k + A' lambda_{k+1}; with
+        A' = [[I, 0], [dt I, I]]. Also returns dH/du_k - r u_k = B' lambda_{k+1} (N, 2).
+        """
+        gp, gv = self._gradient_z(i)
+        n, dt = self.n, self.dt
+        lam = np.empty((n, 4))
+        nxt = np.zeros(4)
+        for k in range(n - 1, -1, -1):          # index k holds lambda_{k+1}
+            nxt = np.r_[gp[k] + nxt[:2], gv[k] + dt * nxt[:2] + nxt[2:]]
+            lam[k] = nxt
+        bl = 0.5 * dt * dt * lam[:, :2] + dt * lam[:, 2:]
+        return lam, bl
+
+    def _solve_pmp(self, start: np.ndarray) -> Tuple[np.ndarray, float, int]:
+        m = self.settings
+        U = start.copy()
+        if not np.all(np.isfinite(U)) or np.abs(U).max(initial=0.0) > DIVERGED:
+            U = np.zeros_like(U)            # a diverged warm start is not carried on
+        J = float(self._evaluate(U[None])[0])
+        self.last_costs = [J]
+        for _ in range(m.max_iterations):
+            _, bl = self.costates(0)
+            dH = self.r * U + np.concatenate([bl[:, 0], bl[:, 1]])
+            U = U - m.pmp_step * dH
+            J = float(self._evaluate(U[None])[0])
+            self.last_costs.append(J)
+        self._Z = self._cache[0][0]
+        return U, J, int(m.max_iterations)
+
+    # ------------------------------------------------------------------ interface
+    def predict(self, x: np.ndarray, U: np.ndarray) -> np.ndarray:
+        """Return the predicted states (N+1, 4) of U from x; row 0 is x."""
+        x = np.asarray(x, dtype=float)
+        hor = np.empty((self.n + 1, 4))
+        hor[0] = x
+        hor[1:] = (self.Kx @ x + self.M @ U).reshape(4, self.n).T
+        return hor
+
+    def step(self, x: np.ndarray, target: np.ndarray) -> IcmStep:
+        """Solve one cycle; x_next is the state after the first input is applied."""
+        x = np.asarray(x, dtype=float)
+        with np.errstate(over='ignore', invalid='ignore'):
+            U, J, it = self.solve(x, target)
+        hor = np.empty((self.n + 1, 4))
+        hor[0] = x
+        hor[1:] = self._Z.T                 # the prediction of U, from the last evaluation
+        self._U = U
+        return IcmStep(hor[1].copy(), hor, J, it)

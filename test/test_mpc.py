@@ -1,0 +1,286 @@
+"""Tests of the MPC (cob_mpc_base/mpc.py): closed-form oracles, no snapshots."""
+
+import math
+
+from cob_mpc_base.metrics import reversals
+from cob_mpc_base.mpc import Mpc
+from cob_mpc_base.params import default_config
+from cob_mpc_base.pf import PotentialField
+from cob_mpc_base.scenarios import design_points
+from cob_mpc_base.twist_space import singular_copies, singular_points
+from hypothesis import given, HealthCheck, settings, strategies as st
+import numpy as np
+import pytest
+from scipy.optimize import minimize
+
+CFG = default_config()
+SING = singular_points(CFG.geometry)[:, :2]
+BL_PLUS = SING[1]                       # wheel bl, (0.904, pi/4)
+
+
+def closed_loop(ctrl, x, target, steps):
+    """Run an ICM controller alone (no pipeline) and return the states visited."""
+    xs = [np.asarray(x, dtype=float)]
+    for _ in range(steps):
+        xs.append(np.asarray(ctrl.step(xs[-1], target).x_next, dtype=float))
+    return np.array(xs)
+
+
+def numeric_gradient(mpc, x, target, U, h=1e-6):
+    """Central differences of Mpc.cost."""
+    eye = np.eye(len(U))
+    return np.array([(mpc.cost(x, target, U + h * e) - mpc.cost(x, target, U - h * e)) / (2 * h)
+                     for e in eye])
+
+
+# ---------------------------------------------------------------------- model
+def test_dynamics_and_horizon():
+    """x_next is A x + B u_0; the horizon is the rollout of A, B from x."""
+    mpc = Mpc(CFG)
+    dt = CFG.period
+    x = np.array([0.3, -0.2, 0.5, -0.4])
+    res = mpc.step(x, np.array([1.0, 0.5]))
+    U = mpc._U.reshape(2, -1)
+    assert res.horizon.shape == (CFG.mpc.horizon + 1, 4)
+    np.testing.assert_array_equal(res.horizon[0], x)
+    A = np.block([[np.eye(2), dt * np.eye(2)], [np.zeros((2, 2)), np.eye(2)]])
+    B = np.vstack([0.5 * dt * dt * np.eye(2), dt * np.eye(2)])
+    xk = x.copy()
+    for k in range(CFG.mpc.horizon):
+        xk = A @ xk + B @ U[:, k]
+        np.testing.assert_allclose(res.horizon[k + 1], xk, atol=1e-12)
+    np.testing.assert_allclose(res.x_next, A @ x + B @ U[:, 0], atol=1e-12)
+    np.testing.assert_allclose(mpc.predict(x, mpc._U), res.horizon, atol=1e-12)
+
+
+def test_warm_start_is_shifted_solution():
+    """The warm start is the previous solution shifted by one step, last input repeated."""
+    mpc = Mpc(CFG)
+    mpc.step(np.array([0.0, 0.0, 0.0, 0.0]), np.array([1.0, 0.3]))
+    U = mpc._U.reshape(2, -1)
+    W = mpc.warm_start().reshape(2, -1)
+    np.testing.assert_array_equal(W[:, :-1], U[:, 1:])
+    np.testing.assert_array_equal(W[:, -1], U[:, -1])
+    mpc.reset()
+    assert not mpc.warm_start().any()
+
+
+def test_gradient_and_costates_match_finite_differences():
+    """Condensed gradient and the PMP costates both give dJ/dU (potentials active)."""
+    mpc = Mpc(CFG)
+    rng = np.random.default_rng(3)
+    x = np.r_[BL_PLUS + [0.25, -0.1], 1.0, 0.5]     # inside the bl+ region, moving
+    target = np.array([2.0, 1.1])
+    U = rng.normal(0.0, 3.0, 2 * CFG.mpc.horizon)
+    fd = numeric_gradient(mpc, x, target, U)
+    mpc.cost(x, target, U)
+    assert mpc._cache[-1].any(), 'the test point should have active potentials'
+    np.testing.assert_allclose(mpc.gradient(U), fd, rtol=1e-5, atol=1e-7)
+    _, bl = mpc.costates(0)
+    dH = mpc.r * U + np.concatenate([bl[:, 0], bl[:, 1]])
+    np.testing.assert_allclose(dH, fd, rtol=1e-5, atol=1e-7)
+
+
+# ---------------------------------------------------------------------- reference
+def test_velocity_reference_is_eq_18_to_22():
+    """v_eq = -(q11/q33, q22/q44)(p - p_d), scaled to at most rdot_max, with its Jacobian."""
+    m = CFG.mpc
+    mpc = Mpc(CFG)
+    rng = np.random.default_rng(1)
+    target = np.array([0.4, -0.3])
+    pos = target + rng.normal(0.0, 0.6, (40, 2)) * rng.uniform(0.01, 2.0, (40, 1))
+    vd, jac = mpc.velocity_reference(pos, target)
+    veq = np.column_stack([-(m.q_phi / m.q_dphi) * (pos[:, 0] - target[0]),
+                           -(m.q_theta / m.q_dtheta) * (pos[:, 1] - target[1])])
+    n = np.hypot(veq[:, 0], veq[:, 1])
+    expect = veq * np.minimum(1.0, m.rdot_max / n)[:, None]
+    np.testing.assert_allclose(vd, expect, rtol=1e-12, atol=1e-14)
+    speed = np.hypot(vd[:, 0], vd[:, 1])
+    assert np.all(speed <= m.rdot_max * (1 + 1e-12))
+    sat = n > m.rdot_max
+    assert sat.any() and (~sat).any()
+    np.testing.assert_allclose(speed[sat], m.rdot_max, rtol=1e-12)
+    h = 1e-7
+    for j in range(2):
+        dp = np.zeros(2)
+        dp[j] = h
+        fd = (mpc.velocity_reference(pos + dp, target)[0]
+              - mpc.velocity_reference(pos - dp, target)[0]) / (2 * h)
+        np.testing.assert_allclose(jac[:, :, j], fd, rtol=1e-5, atol=1e-6)
+
+
+# ---------------------------------------------------------------------- solvers
+@settings(max_examples=80, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(phi=st.floats(-4.0, 4.0), theta=st.floats(-1.5, 1.5),
+       dphi=st.floats(-3.0, 3.0), dtheta=st.floats(-3.0, 3.0),
+       tphi=st.floats(-4.0, 4.0), ttheta=st.floats(-1.5, 1.5),
+       r_input=st.floats(1e-4, 10.0), k_rep=st.floats(0.0, 1e3),
+       q_dphi=st.floats(0.01, 100.0), rdot_max=st.floats(0.1, 10.0),
+       iterations=st.integers(1, 12), fade=st.floats(0.0, 2.0))
+def test_gauss_newton_never_diverges(phi, theta, dphi, dtheta, tphi, ttheta, r_input, k_rep,
+                                     q_dphi, rdot_max, iterations, fade):
+    """Default solver: the cost is finite and never increases, the states stay finite."""
+    cfg = CFG.replace(**{'mpc.r_input': r_input, 'mpc.k_rep': k_rep, 'mpc.q_dphi': q_dphi,
+                         'mpc.rdot_max': rdot_max, 'mpc.max_iterations': iterations,
+                         'mpc.fade': fade})
+    mpc = Mpc(cfg)
+    x = np.array([phi, theta, dphi, dtheta])
+    target = np.array([tphi, ttheta])
+    for _ in range(3):                  # three cycles: warm starts included
+        res = mpc.step(x, target)
+        costs = np.array(mpc.last_costs)
+        assert np.all(np.isfinite(costs))
+        assert np.all(np.diff(costs) <= 0.0)
+        assert math.isfinite(res.cost) and res.cost == costs[-1]
+        assert np.all(np.isfinite(res.x_next)) and np.all(np.isfinite(res.horizon))
+        # the bound of the module docstring: J(U) <= J(0), so |U|^2 <= 2 J(0) / r
+        j0 = mpc.cost(x, target, np.zeros_like(mpc._U))
+        assert res.cost <= j0 * (1 + 1e-12)
+        assert 0.5 * r_input * float(mpc._U @ mpc._U) <= j0 * (1 + 1e-9) + 1e-12
+        x = res.x_next
+
+
+def quadratic_case():
+    """Return a state whose cost is quadratic: reference unsaturated, no potential active."""
+    x = np.array([0.0, 0.0, 0.05, -0.02])
+    target = np.array([0.05, 0.02])
+    return x, target
+
+
+def pmp_run(x, target, step, iterations):
+    """Paper mode from U = 0 with step K; return the costs of its iterations."""
+    cfg = CFG.replace(**{'mpc.pmp_step': step, 'mpc.max_iterations': iterations})
+    pmp = Mpc(cfg, paper=True)
+    with np.errstate(over='ignore', invalid='ignore'):
+        pmp.solve(x, target, np.zeros(2 * CFG.mpc.horizon))
+    return np.array(pmp.last_costs)
+
+
+def test_paper_mode_diverges_above_the_step_bound():
+    """
+    PMP gradient descent converges for K < K* = 2/lambda_max and diverges above it.
+
+    On a quadratic cost the PMP iteration is U <- U - K (H U + g): it decreases the cost
+    monotonically exactly when K < K* = 2 / lambda_max(H). For the default weights, near a
+    target, K* is about 0.085 (computed below from a finite-difference Hessian), so the
+    paper's K = 0.065 is 0.76 K*. Just above K* the iteration oscillates and stops
+    converging (the cost stays several times above the optimum; the saturation of the
+    reference bounds the oscillation); from K of a few units the cost grows geometrically
+    (K = 10: more than 1e6 times the initial cost within 50 iterations, ~1e16 measured).
+    """
+    x, target = quadratic_case()
+    base = Mpc(CFG)
+    n2 = 2 * CFG.mpc.horizon
+    U0 = np.zeros(n2)
+    base.cost(x, target, U0)
+    assert not base._cache[-1].any()
+
+    def grad(U):
+        base.cost(x, target, U)
+        return base.gradient(U)
+    h = 1e-4
+    H = np.array([(grad(U0 + h * e) - grad(U0 - h * e)) / (2 * h) for e in np.eye(n2)])
+    k_star = 2.0 / np.linalg.eigvalsh(0.5 * (H + H.T)).max()
+    assert 0.05 < k_star < 0.15 and CFG.mpc.pmp_step < k_star
+    optimum = Mpc(CFG.replace(**{'mpc.max_iterations': 50})).solve(x, target, U0)[1]
+
+    below = pmp_run(x, target, 0.9 * k_star, 400)
+    assert np.all(np.diff(below) <= 1e-12) and below[-1] < 1.2 * optimum
+    above = pmp_run(x, target, 1.1 * k_star, 400)
+    assert np.any(np.diff(above) > 0) and above[-1] > 3.0 * optimum
+    blown = pmp_run(x, target, 10.0, 50)
+    assert not blown[-1] < 1e6 * blown[0]
+    paper = pmp_run(x, target, CFG.mpc.pmp_step, 400)     # the paper step: slow, monotone
+    assert np.all(np.diff(paper) <= 1e-12) and paper[-1] < 0.1 * paper[0]
+
+
+def test_gauss_newton_matches_scipy_on_visited_states():
+    """Per cycle, the default solver's cost is within 1 % of a full scipy minimisation."""
+    mpc = Mpc(CFG)
+    ref = Mpc(CFG)
+    target = np.array([1.2, 1.05])      # straight path passes close to bl+
+    x = np.zeros(4)
+    worst = 0.0
+    for k in range(60):
+        start = mpc.warm_start()
+        res = mpc.step(x, target)
+        if k % 12 == 5:
+            opt = minimize(lambda u: ref.cost(x, target, u), start, method='BFGS',
+                           options={'gtol': 1e-9, 'maxiter': 2000})
+            best = min(opt.fun, ref.cost(x, target, start))
+            worst = max(worst, res.cost / max(best, 1e-12))
+        x = res.x_next
+    assert worst <= 1.01, worst
+
+
+def test_target_inside_a_repulsive_region_is_reached():
+    """The potentials fade at the target: a target inside the region of radius r0 is reached."""
+    m = CFG.mpc
+    target = BL_PLUS + np.array([0.12, -0.04])
+    r_t = math.hypot(0.12 / m.a, 0.04 / m.b)
+    assert r_t < m.r0                                   # inside the unfaded region
+    mpc = Mpc(CFG)
+    xs = closed_loop(mpc, np.zeros(4), target, 400)
+    assert np.abs(xs[-1, :2] - target).max() < 1e-3
+    assert np.abs(xs[-1, 2:]).max() < 1e-2
+    assert mpc.cost(np.r_[target, 0.0, 0.0], target, np.zeros(2 * m.horizon)) == 0.0
+
+
+def segment_distance(p0, p1, q):
+    """Distance of point q from the segment p0-p1 (Euclidean in (phi, theta))."""
+    d = p1 - p0
+    s = np.clip(np.dot(q - p0, d) / np.dot(d, d), 0.0, 1.0)
+    return float(np.hypot(*(p0 + s * d - q)))
+
+
+def test_pf_oscillates_near_a_potential_and_mpc_does_not():
+    """
+    Segments passing 0.02-0.04 rad from a singular point: the PF zig-zags, the MPC does not.
+
+    The three ICM segments of the built-in comparison scenario (each passes close to the
+    singular point of another wheel), each controller alone for 3 s per segment; direction
+    reversals of phi_dot and theta_dot counted as metrics.reversals does.
+    """
+    pts = np.array(design_points(CFG, 0.0, ('bl+', 'br+', 'fl-'), (0.03, -0.02, 0.04),
+                                 (1.1, 1.1, 1.1)))
+    sing = singular_copies(CFG.geometry, -7.0, 7.0)[:, :2]
+    rev = {'pf': 0, 'mpc': 0}
+    for p0, p1 in zip(pts[:-1], pts[1:]):
+        assert min(segment_distance(p0, p1, q) for q in sing) < 0.05
+        for name, ctrl in (('pf', PotentialField(CFG)), ('mpc', Mpc(CFG))):
+            xs = closed_loop(ctrl, np.r_[p0, 0.0, 0.0], p1, 150)
+            rev[name] += reversals(xs[:, 2]) + reversals(xs[:, 3])
+            assert np.abs(xs[-1, :2] - p1).max() < 0.01, name     # both got there
+    assert rev['pf'] >= 6 and rev['mpc'] <= rev['pf'] // 4, rev
+
+
+class ConstantReference(Mpc):
+    """A subclass replacing the velocity reference by a constant one (the route hook)."""
+
+    VREF = np.array([0.8, -0.3])
+
+    def velocity_reference(self, pos, target):
+        """Return VREF everywhere, independent of the prediction (zero Jacobian)."""
+        shape = pos.shape[:-1] + (2,)
+        return np.broadcast_to(self.VREF, shape), np.zeros(shape + (2,))
+
+
+def test_velocity_reference_hook():
+    """A subclass's reference is what the solver tracks, with the same guarantees."""
+    cfg = CFG.replace(**{'mpc.k_rep': 0.0})
+    mpc = ConstantReference(cfg)
+    x = np.zeros(4)
+    for _ in range(100):
+        res = mpc.step(x, np.zeros(2))
+        assert np.all(np.diff(mpc.last_costs) <= 0.0)
+        x = res.x_next
+    np.testing.assert_allclose(x[2:], ConstantReference.VREF, atol=1e-3)
+
+
+@pytest.mark.parametrize('paper', [False, True])
+def test_selected_by_name(paper):
+    """'mpc' is Gauss-Newton, 'mpc_paper' the PMP solver."""
+    from cob_mpc_base.icm import make_icm_controller
+    ctrl = make_icm_controller(CFG, 'mpc_paper' if paper else 'mpc')
+    assert isinstance(ctrl, Mpc) and ctrl.paper is paper
+    assert Mpc(CFG.replace(**{'mpc.solver': 'pmp'})).paper
