@@ -95,7 +95,7 @@ PARAMS: Tuple[ParamSpec, ...] = (
               lo_open=True),
     ParamSpec('period', 0.02, 'Control period [s].', 0.001, 1.0, read_only=True),
     # ---------------------------------------------------------------- controller
-    ParamSpec('controller', 'mpc', 'ICM controller: ' + ', '.join(CONTROLLERS) + '.',
+    ParamSpec('controller', 'mpc_route', 'ICM controller: ' + ', '.join(CONTROLLERS) + '.',
               choices=CONTROLLERS),
     ParamSpec('cmd_vel_timeout', 0.2, 'Command age after which the base stops [s].',
               0.0, 10.0, lo_open=True),
@@ -327,7 +327,7 @@ class Config:
     mpc: MpcSettings = field(default_factory=MpcSettings)
     pf: PfSettings = field(default_factory=PfSettings)
     rho_filter: RhoFilter = field(default_factory=RhoFilter)
-    controller: str = 'mpc'
+    controller: str = 'mpc_route'
     period: float = 0.02
     cmd_vel_timeout: float = 0.2
     target_hysteresis: float = 0.2

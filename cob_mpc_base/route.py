@@ -403,9 +403,10 @@ class RoutePlanner:
 
         Through the table from the grid nodes attached to start and goal (as ``plan``, but
         without shortcutting: an upper bound up to sampling), and where the goal is near
-        (within NEAR_GOAL grid steps) the straight segment if that is cheaper. The goal stands for its twist direction:
-        any of its representations gives the same cost. Used by the pipeline to choose
-        among the equivalent targets; repeated questions are answered from a cache.
+        (within NEAR_GOAL grid steps) the straight segment if that is cheaper. The goal
+        stands for its twist direction: any of its representations gives the same cost.
+        Used by the pipeline to choose among the equivalent targets; repeated questions are
+        answered from a cache.
         """
         start = np.asarray(start, dtype=float)
         g_near = np.array(nearest_rep(goal, start))

@@ -54,7 +54,7 @@ STEER_RATE, DRIVE_RATE, STEER_ACC, DRIVE_ACC = 24.4, 12.267, 120.0, 25.0
 PERIOD, D_MAX = 0.02, 0.299
 STEER_JUMP_TOL = 0.03        # [rad] per period: steer target change beyond rate x time
 # The ICM controller the node tests run (what they check is the node, not the controller).
-TEST_CONTROLLER = 'pf'
+TEST_CONTROLLER = 'mpc_route'
 
 
 def executable(name: str) -> str:

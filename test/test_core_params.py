@@ -27,7 +27,7 @@ def test_cob3_yaml_loads_with_the_robot_numbers():
     assert g.f == pytest.approx(-0.5 + 0.022 / 0.075)
     assert (cfg.limits.steer_rate, cfg.limits.drive_rate) == (24.4, 12.267)
     assert (cfg.limits.steer_acc, cfg.limits.drive_acc) == (120.0, 25.0)
-    assert cfg.period == 0.02 and cfg.cmd_vel_timeout == 0.2 and cfg.controller == 'mpc'
+    assert cfg.period == 0.02 and cfg.cmd_vel_timeout == 0.2 and cfg.controller == 'mpc_route'
     assert g.joint_names[:4] == ['fl_caster_rotation_joint', 'bl_caster_rotation_joint',
                                  'br_caster_rotation_joint', 'fr_caster_rotation_joint']
     # every key of the file is a known parameter of the table (or the plant's own)
@@ -76,7 +76,7 @@ def test_unknown_controller_name():
 def test_unknown_key_is_named():
     raises_on({'mpc.horizn': 16}, 'mpc.horizn', 'not a known parameter')
     # nodes pass their own keys with strict=False
-    assert config_from_dict({'topic_prefix': 'x'}, strict=False).controller == 'mpc'
+    assert config_from_dict({'topic_prefix': 'x'}, strict=False).controller == 'mpc_route'
 
 
 def test_other_rules_name_their_key():
@@ -112,4 +112,4 @@ def test_replace_validates_and_keeps_the_rest():
     assert c2.geometry.d_max == cfg.geometry.d_max
     with pytest.raises(ParamError):
         cfg.replace(**{'pf.v_max': -1.0})
-    assert cfg.controller == 'mpc' and cfg.mpc.horizon == 16        # unchanged
+    assert cfg.controller == 'mpc_route' and cfg.mpc.horizon == 16  # unchanged

@@ -14,19 +14,18 @@ the PF run through the same plant.
 import math
 import time
 
-import numpy as np
-import pytest
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import dijkstra
-
 from cob_mpc_base import kinematics as kin
 from cob_mpc_base.metrics import figures
 from cob_mpc_base.params import default_config
 from cob_mpc_base.pipeline import BaseController
 from cob_mpc_base.route import (canonical_path, extended_points, RouteMpc, RoutePlanner,
-                                 speed_profile)
+                                speed_profile)
 from cob_mpc_base.sim import hold_schedule, simulate
 from cob_mpc_base.twist_space import from_sph, singular_points, to_sph
+import numpy as np
+import pytest
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import dijkstra
 
 CFG = default_config()
 G = CFG.geometry
