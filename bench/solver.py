@@ -1,6 +1,6 @@
 #!/usr/bin/env python3
 """
-Solver benchmark: the default MPC per cycle against CasADi + IPOPT on the same problem.
+Solver benchmark: the MPC per cycle against CasADi + IPOPT on the same problem.
 
 1. Runs the comparison scenario in closed loop (``sim.simulate``, default config, MPC) and
    records the states the ICM controller was called with (state, chosen target).
@@ -12,6 +12,8 @@ Solver benchmark: the default MPC per cycle against CasADi + IPOPT on the same p
    inputs, the faded potentials of the same singular points), the same horizon, no
    constraints but the dynamics, exact Hessian, started from the same warm start.
    Both solutions are scored with the one cost function, ``Mpc.cost``.
+4. Times whole control cycles (``BaseController.update``: pipeline, planner and MPC) of
+   ``mpc`` and ``mpc_route`` side by side in the same closed loop.
 
 CasADi is a benchmark dependency only (imported here, never by the package).
 
@@ -94,6 +96,16 @@ def time_ours(cfg, states, repeat):
     return np.array(times), starts, sols, np.array(costs), np.array(iters)
 
 
+def cycle_times(cfg, scenario, controller, repeat):
+    """Whole control cycles (``BaseController.update``) [ms] in closed loop, ``repeat`` runs."""
+    events, _, _ = sc.sim_inputs(scenario)
+    times = []
+    for _ in range(repeat):
+        log = simulate(cfg, events, duration=scenario.duration, controller=controller)
+        times.append(log.solve_ms[~log.aligning & (log.iterations > 0)])
+    return np.concatenate(times)
+
+
 def casadi_solver(cfg, n):
     """Build the IPOPT problem once; parameters: x0, target, points, radii."""
     import casadi as ca
@@ -168,6 +180,7 @@ def main(argv=None):
     ip_c = np.array([judge.cost(x, t, u) for (x, t), u in zip(states, ip_sols)])
     per = ours_c / np.maximum(ip_c, 1e-12)
     big = ip_c > 1e-9                      # ratios of ~0 / ~0 at rest say nothing
+    cycles = {name: cycle_times(cfg, scenario, name, args.repeat) for name in ('mpc', 'mpc_route')}
     out = {
         'solve_ms_median': round(float(np.median(ours_ms)), 4),
         'solve_ms_p99': round(float(np.percentile(ours_ms, 99)), 4),
@@ -180,6 +193,13 @@ def main(argv=None):
         'ipopt_success': round(float(ip_ok.mean()), 4),
         'iterations_mean': round(float(iters.mean()), 3),
         'iterations_max': int(iters.max()),
+        # the whole cycle (pipeline + ICM controller), beside each other in the same run
+        'mpc_cycle_ms_median': round(float(np.median(cycles['mpc'])), 4),
+        'mpc_cycle_ms_p99': round(float(np.percentile(cycles['mpc'], 99)), 4),
+        'mpc_route_cycle_ms_median': round(float(np.median(cycles['mpc_route'])), 4),
+        'mpc_route_cycle_ms_p99': round(float(np.percentile(cycles['mpc_route'], 99)), 4),
+        'route_over_mpc_cycle_ratio': round(float(np.median(cycles['mpc_route'])
+                                                  / np.median(cycles['mpc'])), 3),
         'states': len(states),
         'repeat': args.repeat,
         'horizon': cfg.mpc.horizon,
@@ -197,7 +217,9 @@ def main(argv=None):
           f"{out['iterations_mean']} max {out['iterations_max']}")
     for k in ('solve_ms_median', 'solve_ms_p99', 'solve_ms_max', 'ipopt_ms_median',
               'speed_ratio', 'cost_ratio', 'cost_ratio_per_state_p95',
-              'cost_ratio_per_state_max', 'ipopt_success'):
+              'cost_ratio_per_state_max', 'ipopt_success', 'mpc_cycle_ms_median',
+              'mpc_cycle_ms_p99', 'mpc_route_cycle_ms_median', 'mpc_route_cycle_ms_p99',
+              'route_over_mpc_cycle_ratio'):
         print(f'{k:28s} {out[k]}')
     return 0
 

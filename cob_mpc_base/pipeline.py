@@ -25,6 +25,7 @@ from .twist_space import equivalents, from_sph, to_sph, wrap
 
 ALIGN_TOL = 0.05          # rad: wheels further than this from one ICM are aligned first
 ALIGN_CLEARANCE = 1.0     # normalised distance from a singular point an aligned ICM keeps
+ICM_BRAKE = 20.0          # rad/s^2: the ICM of a stopped base comes to rest at this rate
 ALIGN_RATE = 3.0          # rad/s: steer rate used while aligning at rest
 SCALE_STEPS = 41          # candidate time scales evaluated by the desaturation
 RATE_MARGIN = 0.995       # fraction of each rate limit the setpoints may use
@@ -209,9 +210,8 @@ class BaseController:
             return self._align(limited)
         t0 = time.perf_counter()
         self.target = self.choose_target(twist)
-        settled = self.target[2] == 0.0 and self.rho == 0.0 and self.rho_dot == 0.0 \
-            and not self.x[2:].any()
-        if settled and self.at_rest:
+        settled = self.target[2] == 0.0 and self.rho == 0.0 and self.rho_dot == 0.0
+        if settled and not self.x[2:].any() and self.at_rest:
             # at rest and told to stay: nothing to solve, the setpoints stay what they are
             self.icm.reset()
             return Output(self.last, float(self.x[0]), float(self.x[1]), 0.0,
@@ -221,10 +221,14 @@ class BaseController:
         res = self.icm.step(self.x, self.target[:2])
         x1 = np.array(res.x_next, dtype=float)          # a copy: desaturation may blend it
         if not math.isfinite(x1.sum()) or settled:
-            # a controller must never break the loop; and a settled ICM told to stay is
-            # held, so the steering is kept exactly (an ICM controller may still creep,
-            # e.g. pushed by a potential) while the last rates ramp down
-            x1 = np.array([self.x[0], self.x[1], 0.0, 0.0])
+            # a controller must never break the loop; and once the base has stopped and is
+            # told to stay, moving the ICM only turns wheels: it is braked to a hold, so
+            # the steering comes to rest and is kept exactly (an ICM controller may still
+            # creep, e.g. pushed by a potential or easing along a route)
+            v = self.x[2:]
+            sp = float(np.hypot(v[0], v[1]))
+            v = v * max(0.0, 1.0 - ICM_BRAKE * cfg.period / sp) if sp > 0 else v
+            x1 = np.concatenate([self.x[:2] + cfg.period * v, v])
         rho_goal = self._rho_goal(res.horizon)
         r1, rd1 = self._rho_step(rho_goal)
         s, cmd = self._desaturate(x1, r1, rd1, res.horizon)
@@ -267,7 +271,7 @@ class BaseController:
         if self._stopping:
             dv = self.cfg.stop_deceleration * dt
             rho = self.rho - min(max(self.rho, -dv), dv)
-            return rho, (rho - self.rho) / dt
+            return rho, (0.0 if rho == 0.0 else (rho - self.rho) / dt)
         acc = (f.stiffness * (goal - self.rho) - f.damping * self.rho_dot) / f.mass
         rd = self.rho_dot + dt * acc
         return self.rho + dt * rd, rd

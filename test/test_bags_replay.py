@@ -20,6 +20,7 @@ import json
 from pathlib import Path
 
 from cob_mpc_base import bags, metrics
+from cob_mpc_base.params import default_config
 from cob_mpc_base.tools import replay as R
 import numpy as np
 import pytest
@@ -66,7 +67,7 @@ def decoded(path, topic, cls):
 def test_no_limit_violation_nothing_nonfinite(runs, name):
     m = runs[name]['metrics']
     assert m['limit_violations'] == 0 and m['nonfinite'] == 0, m
-    assert m['controller'] == 'mpc'
+    assert m['controller'] == default_config().controller
     msgs = [msg for _, msg in decoded(runs[name]['out'] / 'bag', '/joint_command', JointState)]
     check_joint_commands(msgs)         # names, NaN drive positions, finite, rate and acc limits
 
@@ -186,7 +187,8 @@ def test_metrics_json(runs):
                 'nonfinite', 'tracking_rms', 'realtime_factor', 'duration_s', 'messages_in',
                 'topic', 'controller'):
         assert key in m, key
-    assert m['messages_in'] == 276 and m['topic'] == '/cmd_vel' and m['controller'] == 'mpc'
+    assert m['messages_in'] == 276 and m['topic'] == '/cmd_vel' \
+        and m['controller'] == default_config().controller
     assert m['duration_s'] == pytest.approx(27.5 + R.TAIL_S, abs=0.03)
     assert m['realtime_factor'] > 1.0
     assert m['realtime_factor'] == pytest.approx(m['duration_s'] / m['wall_s']['simulate'],
