@@ -81,6 +81,7 @@ def publish_script() -> int:
     while pub.get_subscription_count() == 0 and time.monotonic() < deadline:
         rclpy.spin_once(node, timeout_sec=0.05)
     t0 = time.monotonic()
+    print(f'START {time.time():.6f}', flush=True)      # wall clock of the first command
     k = 0
     try:
         for twist, dur in SCRIPT:
@@ -191,14 +192,26 @@ def _odom_arrays(msgs, wall: float):
     return np.array(t), np.array(pose).reshape(-1, 3), np.array(tw).reshape(-1, 3)
 
 
-def analyse(cfg, rec: Recorder, out: Path, t_origin: float):
+def analyse(cfg, rec: Recorder, out: Path):
     """Turn the recording into a RunLog, figures and a picture."""
     from cob_mpc_base import metrics
     from cob_mpc_base.sim import runlog_from_topics
     g = cfg.geometry
     wall = time.time() - time.monotonic()        # receive times (monotonic) -> wall clock
-    cmds = [(t + wall - t_origin, (m.linear.x, m.linear.y, m.angular.z))
-            for t, m in rec.decode('cmd_vel')]
+    # The commands as the script sent them (its own clock, written to its log): receive
+    # times in this process lag behind when its executor is busy, header stamps do not.
+    start = None
+    for line in (out / 'logs' / 'cmd_vel_script.log').read_text().splitlines():
+        if line.startswith('START '):
+            start = float(line.split()[1])
+    if start is None:
+        raise SystemExit('cob_mpc_demo: the cmd_vel script did not start')
+    t_origin = start - 0.5                        # time 0: half a second before the script
+    cmds, t = [], 0.5
+    for twist, dur in SCRIPT:
+        for _ in range(int(round(dur * RATE_HZ))):
+            cmds.append((t, tuple(float(v) for v in twist)))
+            t += 1.0 / RATE_HZ
     jt, jp, jv = _joint_arrays(rec.decode('joint_command'), g.joint_names, wall)
     st, sp, sv = _joint_arrays(rec.decode('joint_states'), g.joint_names, wall)
     gt, gpose, gtw = _odom_arrays(rec.decode('ground_truth/odom'), wall)
@@ -320,7 +333,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     finally:
         codes = _stop(procs)
         rec.spin_for(0.1)
-    fig = analyse(cfg, rec, out, t_origin)
+    fig = analyse(cfg, rec, out)
     fig['exit_codes'] = codes
     write_bag(rec, out / 'bag')
     rec.close()
