@@ -23,7 +23,6 @@ CasADi is a benchmark dependency only (imported here, never by the package).
 import argparse
 import json
 import os
-import platform
 import sys
 import time
 
@@ -32,6 +31,7 @@ from cob_mpc_base.mpc import Mpc
 from cob_mpc_base.params import default_config
 from cob_mpc_base.potentials import R_FLOOR
 from cob_mpc_base.sim import simulate
+from cob_mpc_base.tools.compare import machine as compare_machine
 import numpy as np
 
 M_MAX = 24                     # singular points per problem in the CasADi model (padded)
@@ -47,20 +47,9 @@ def load_scenario(path, seed):
 
 
 def machine():
-    """Describe the machine the figures come from."""
-    cpu = platform.processor() or platform.machine()
-    try:
-        with open('/proc/cpuinfo', encoding='utf-8') as fh:
-            for line in fh:
-                if line.startswith('model name'):
-                    cpu = line.split(':', 1)[1].strip()
-                    break
-    except OSError:
-        pass
+    """Describe the machine the figures come from (as cob_mpc_compare does, plus casadi)."""
     import casadi
-    return {'cpu': cpu, 'cores': os.cpu_count(), 'python': platform.python_version(),
-            'numpy': np.__version__, 'casadi': casadi.__version__,
-            'platform': platform.platform()}
+    return dict(compare_machine(), casadi=casadi.__version__)
 
 
 def visited_states(cfg, scenario):
