@@ -250,8 +250,21 @@ class BaseController:
 
     # ------------------------------------------------------------ pieces
     def _rho_goal(self, horizon: Optional[np.ndarray]) -> float:
-        """Cap the rho target so the drives stay within limits along the predicted path."""
-        goal = float(self.target[2])
+        """
+        Return the rho the filter aims at now: the command's, projected and capped.
+
+        Projected: while the ICM is still on its way, the twist that best approximates the
+        command in the current direction (phi, theta) is rho_d cos(gamma), gamma the angle
+        between the two directions on the twist sphere. rho does not grow beyond that (a
+        forward command with rotation added would otherwise overshoot vx while theta
+        catches up), but a speed the base already has is kept while it turns.
+        Capped: the drives stay within limits along the predicted path.
+        """
+        p, t = self.x[0], self.x[1]
+        pd, td, rd = self.target[0], self.target[1], float(self.target[2])
+        cos_g = math.cos(t) * math.cos(td) * math.cos(p - pd) + math.sin(t) * math.sin(td)
+        keep = abs(self.rho) / abs(rd) if self.rho * rd > 0.0 else 0.0
+        goal = rd * min(1.0, max(cos_g, keep, 0.0))
         if abs(goal) <= self._speed_floor:
             return goal
         pts = self.x[None, :2] if horizon is None else horizon[::4, :2]
