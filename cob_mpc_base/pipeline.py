@@ -92,7 +92,9 @@ class BaseController:
         steer = np.zeros(g.n) if steer is None else np.asarray(steer, float)
         phi, theta, mis = kin.icm_from_steer(g, steer)
         if mis > ALIGN_TOL:
-            phi, theta = self._alignment_icm(steer)
+            pts = self.icm.points_near(phi, phi)[:, :2]
+            if clearance(phi, theta, pts, self.cfg.mpc.a, self.cfg.mpc.b) < ALIGN_CLEARANCE:
+                phi, theta = self._alignment_icm(steer)
         self.x = np.array([phi, theta, 0.0, 0.0])
         self.rho, self.rho_dot = 0.0, 0.0
         self.target = np.array([phi, theta, 0.0])
@@ -106,7 +108,7 @@ class BaseController:
 
     def _alignment_icm(self, steer: np.ndarray):
         """
-        Pick the ICM misaligned wheels are turned to at start-up.
+        Pick the ICM misaligned wheels are turned to when the best fit is near a singularity.
 
         The one that needs the least steering, but clear of the singular points: at a
         singular point one wheel's heading is undefined, and leaving it later would turn

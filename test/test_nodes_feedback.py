@@ -167,8 +167,10 @@ def test_stale_and_malformed_joint_states_stop_the_base_and_it_recovers(ros):
     ros.wait_for_messages(jc, 5, what='joint_command')
     cmd = twist(0.2, 0.0, 0.2)
     phases = []
-    for mode, duration in (('pass', 2.5), ('drop', 1.5), ('extra', 1.5), ('mixed', 1.5),
-                           ('malformed', 1.5), ('pass', 1.5)):
+    # a recovery restarts the controller from the measured angles: it may re-align the
+    # wheels first (up to ~0.5 s at rest) before rho ramps up (~0.5 s): 2.5 s to get there
+    for mode, duration in (('pass', 2.5), ('drop', 1.5), ('extra', 2.5), ('mixed', 1.5),
+                           ('malformed', 1.5), ('pass', 2.5)):
         relay.mode = mode
         t0 = phases[-1][2] if phases else None
         t1 = ros.stream(pub, cmd, duration)
