@@ -1,0 +1,29 @@
+"""The demo of `make demo` runs end to end: three processes over DDS, figures, picture, bag."""
+
+import json
+import os
+from pathlib import Path
+import subprocess
+import sys
+
+import pytest
+
+EXE = Path(sys.executable).with_name('cob_mpc_demo')
+
+
+@pytest.mark.timeout(120)
+def test_demo_drives_the_script_and_reports(tmp_path):
+    out = tmp_path / 'demo'
+    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+    proc = subprocess.run([str(EXE), '--out', str(out)], env=env, capture_output=True,
+                          text=True, timeout=110)
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
+    assert '[demo] nodes up' in proc.stdout and 'limit violations' in proc.stdout
+    fig = json.loads((out / 'figures.json').read_text())
+    assert fig['nonfinite'] == 0 and fig['limit_violations'] == 0, fig
+    assert 45.0 <= fig['joint_command_rate_hz'] <= 55.0, fig
+    assert fig['time_to_targets'] and all(t is not None for t in fig['time_to_targets']), fig
+    assert fig['fighting_max'] < 0.02, fig          # m/s; a clamped wheel fights ~0.1
+    assert fig['exit_codes'] == {'mock_plant': 0, 'mpc_controller': 0, 'cmd_vel_script': 0}
+    assert (out / 'demo.png').stat().st_size > 10_000
+    assert (out / 'bag' / 'metadata.yaml').exists()
