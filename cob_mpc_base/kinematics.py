@@ -226,20 +226,7 @@ def icm_from_steer(geom: Geometry, steer) -> Tuple[float, float, float]:
     return float(wrap(p)), float(t), float(err.max())
 
 
-def steering_cost(geom: Geometry, phi0, theta0, phi1, theta1, samples: int = 16) -> float:
-    """Largest total heading change of any wheel along the straight (phi, theta) segment."""
-    s = np.linspace(0.0, 1.0, samples + 1)
-    beta = steer_angles(geom, phi0 + s * (phi1 - phi0), theta0 + s * (theta1 - theta0))
-    return float(np.abs(wrap(np.diff(beta, axis=0))).sum(axis=0).max())
-
-
-def unwrap_near(angle, ref):
-    """Return the 2 pi copy of ``angle`` nearest ``ref``."""
-    ref = np.asarray(ref, dtype=float)
-    return ref + wrap(np.asarray(angle, dtype=float) - ref)
-
-
 __all__ = ['wheel_ab', 'wheel_ab_jacobian', 'steer_angles', 'steer_rates',
            'steer_rate_gradient', 'WheelCommand', 'contact_speed', 'drive_rates', 'inverse',
            'inverse_twist', 'contact_points', 'rigid_fit', 'forward', 'icm_from_steer',
-           'steering_cost', 'unwrap_near', 'TWO_PI']
+           'TWO_PI']

@@ -10,7 +10,7 @@ section per node, each with ``ros__parameters``; nested maps become dotted names
 
 from dataclasses import dataclass, field
 import math
-from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple
+from typing import Any, Dict, List, Mapping, Optional, Tuple
 
 import numpy as np
 
@@ -449,8 +449,3 @@ def default_config_path() -> str:
 def default_config() -> Config:
     """Return the Care-O-bot 3 configuration (the defaults of the table)."""
     return config_from_dict({})
-
-
-def as_array(x: Sequence[float]) -> np.ndarray:
-    """Return a float numpy array (helper for callers passing lists)."""
-    return np.asarray(x, dtype=float)

@@ -21,7 +21,7 @@ from . import kinematics as kin
 from .icm import IcmController, make_icm_controller
 from .params import Config
 from .potentials import clearance
-from .twist_space import equivalents, from_sph, to_sph, wrap
+from .twist_space import equivalents, to_sph, wrap
 
 ALIGN_TOL = 0.05          # rad: wheels further than this from one ICM are aligned first
 ALIGN_CLEARANCE = 1.0     # normalised distance from a singular point an aligned ICM keeps
@@ -479,13 +479,3 @@ class BaseController:
         self.last = kin.WheelCommand(steer, sr, drive)
         return Output(self.last, float(self.x[0]), float(self.x[1]), 0.0, self.target.copy(),
                       0.0, math.inf, 0.0, 0, 0.0, True, limited)
-
-    # ------------------------------------------------------------ convenience
-    def twist(self) -> np.ndarray:
-        """Return the twist the setpoints stand for."""
-        return np.array(from_sph(self.rho, self.x[0], self.x[1], self.cfg.geometry.d_max))
-
-    def wrap_state(self) -> None:
-        """Keep phi within (-pi, pi] when at rest (it is unbounded while turning)."""
-        if self.at_rest:
-            self.x[0] = float(wrap(self.x[0]))
