@@ -77,8 +77,12 @@ def publish_script() -> int:
     rclpy.init()
     node = rclpy.create_node('demo_cmd_vel_script')
     pub = node.create_publisher(Twist, 'cmd_vel', 10)
+
+    def controller_listens():                # the controller must hear it, not just the recorder
+        return any(i.node_name == 'mpc_controller'
+                   for i in node.get_subscriptions_info_by_topic('cmd_vel'))
     deadline = time.monotonic() + 10.0
-    while pub.get_subscription_count() == 0 and time.monotonic() < deadline:
+    while not controller_listens() and time.monotonic() < deadline:
         rclpy.spin_once(node, timeout_sec=0.05)
     t0 = time.monotonic()
     print(f'START {time.time():.6f}', flush=True)      # wall clock of the first command
