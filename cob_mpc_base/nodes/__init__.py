@@ -7,8 +7,12 @@ helpers they share (parameters, joint states, odometry, process entry) are in ``
 Started as one of these executables, a SIGINT or SIGTERM that arrives while the modules are
 still being imported (rclpy, numpy and the message packages take a moment) ends the process
 at once with exit code 0: nothing exists yet that would need cleaning up. ``common.run``
-hands the signals back (``hand_signals_to_rclpy``) right before ``rclpy.init`` installs its
-own handlers, which end the node cleanly from then on.
+then replaces those handlers (``hand_signals_to_rclpy``) right before ``rclpy.init`` installs
+its own, which shut the context down and end the spin cleanly from then on. rclpy chains to
+the Python handler it found; that one only notes the signal (``signal_received``). Python's
+default SIGINT handler would raise KeyboardInterrupt wherever the main thread happens to be,
+even inside a finaliser, whose "Exception ignored ... KeyboardInterrupt" traceback then
+litters the log of a clean shutdown.
 """
 
 import os
@@ -22,12 +26,22 @@ def _exit_now(signum, frame):
     os._exit(0)
 
 
+_received = []
+
+
+def _note_signal(signum, frame):
+    _received.append(signum)
+
+
 def hand_signals_to_rclpy() -> None:
-    """Restore the default SIGINT/SIGTERM handling if the import-time handlers are in place."""
-    if signal.getsignal(signal.SIGINT) is _exit_now:
-        signal.signal(signal.SIGINT, signal.default_int_handler)
-    if signal.getsignal(signal.SIGTERM) is _exit_now:
-        signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    """Make SIGINT/SIGTERM only note themselves (call right before ``rclpy.init``)."""
+    for s in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(s, _note_signal)
+
+
+def signal_received() -> bool:
+    """Return whether a SIGINT or SIGTERM arrived since ``hand_signals_to_rclpy``."""
+    return bool(_received)
 
 
 if sys.argv and os.path.basename(sys.argv[0]) in EXECUTABLES:

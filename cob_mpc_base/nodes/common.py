@@ -23,7 +23,7 @@ from rclpy.logging import get_logger
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 
-from . import hand_signals_to_rclpy
+from . import hand_signals_to_rclpy, signal_received
 from ..params import coerce, ParamError, ParamSpec
 
 _TYPES = {'bool': ParameterType.PARAMETER_BOOL, 'int': ParameterType.PARAMETER_INTEGER,
@@ -262,7 +262,11 @@ def run(make_node: Callable[..., object], name: str, usage: str,
     try:
         hand_signals_to_rclpy()
         rclpy.init(args=argv)
+        if signal_received():       # arrived before rclpy's handlers were in place
+            return 0
         node = make_node(parameter_overrides=command_line_overrides(argv))
+        if signal_received():
+            return 0
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
