@@ -58,6 +58,17 @@ Solvers (``cfg.mpc.solver``; ``paper=True`` forces ``pmp``):
   potentials are floored at r = 1e-3). Hence |U|^2 <= 2 J(0; x0) / r every cycle, whatever
   the history, the step sizes or the weights: U, x_next and the horizon stay finite and
   bounded. There is no step size to tune.
+
+  Cost per cycle (plain numpy, so the count of numpy calls is what costs): where the
+  reference's Jacobian does not depend on the iterate (the own reference unsaturated
+  along the horizon, or a reference of the state only such as the route's) and no
+  potential is active, J is one fixed quadratic there, H is a constant and its inverse is
+  cached (``_constant_system``): the step is a matrix-vector product, and when its full
+  step lands where J is still that quadratic, the minimum is reached and the iterations
+  end without another convergence test (``_same_quadratic``). The (B, N, M) distances to
+  the singular points are only formed when the predicted positions' bounding box meets a
+  region's (``_near``); the active potential residuals alone enter J_p. Otherwise H is
+  built and solved by Cholesky (LAPACK dposv).
 * ``pmp`` (paper mode). The paper's gradient descent from the discrete Pontryagin
   principle: costates backwards, lambda_N = dPhi/dx_N, lambda_k = dL/dx_k + A' lambda_{k+1},
   then u_k <- u_k - K (r u_k + B' lambda_{k+1}) with K = ``pmp_step``, exactly
@@ -82,6 +93,7 @@ import math
 from typing import Optional, Tuple
 
 import numpy as np
+from scipy.linalg.lapack import dposv as _dposv
 
 from .icm import IcmController, IcmStep
 from .params import Config
@@ -132,6 +144,14 @@ class Mpc(IcmController):
         self.sq_rows = np.repeat(np.sqrt(self.qv), n)[:, None]
         self.rI = self.r * np.eye(2 * n)
         self._mpw = {}
+        self._exact = None
+        self._boxes, self._boxes_of = [], None
+        self._const = {}              # constant Gauss-Newton systems (``_constant_system``)
+        self._g_rep = np.repeat(self.gain, n)
+        self._q_rep = np.repeat(self.qv, n)
+        self._hq_rep = 0.5 * self._q_rep
+        self._sq_rep = np.sqrt(self._q_rep)
+        self._no_e = np.zeros((1, n, 0))
         # free response z_free = Kx x0 (positions and rates over the horizon, no input)
         one, zero = np.ones(n), np.zeros(n)
         self.Kx = np.vstack([np.column_stack([one, zero, self.kdt, zero]),
@@ -168,33 +188,6 @@ class Mpc(IcmController):
         jac = (veq[..., :, None] * veq[..., None, :]) * (k[..., None, None] * g) \
             - s[..., None, None] * self._diag_g
         return vd, jac
-
-    def _vref_value(self, pos: np.ndarray, target: np.ndarray) -> np.ndarray:
-        """Return v_d of ``velocity_reference`` without its Jacobian (kept for later)."""
-        veq = (target - pos) * self.gain
-        n2 = np.einsum('...i,...i->...', veq, veq)
-        if n2.max(initial=0.0) <= self._rdot2:
-            self._vref_parts = (veq, None)
-            return veq
-        inv = self.rdot_max / np.sqrt(n2 + 1e-300)
-        self._vref_parts = (veq, inv)
-        return veq * np.minimum(inv, 1.0)[..., None]
-
-    def _jacobian(self, i: int) -> np.ndarray:
-        """Return dv_d/dp (N, 2, 2) at row i of the last evaluation."""
-        jac = self._cache[2]
-        if jac is not None:
-            return jac[i]
-        if not self._own_vref:
-            return self.velocity_reference(self._cache[1][i], self._target)[1]
-        veq, inv = self._vref_parts
-        if inv is None or inv[i].min() >= 1.0:
-            return self._jac_lin_n
-        veq, inv = veq[i], inv[i]
-        s = np.minimum(inv, 1.0)
-        k = np.where(inv < 1.0, s ** 3 / self._rdot2, 0.0)
-        return (veq[:, :, None] * veq[:, None, :]) * (k[:, None, None] * self.gain) \
-            - s[:, None, None] * self._diag_g
 
     def position_reference(self, x0: np.ndarray, target: np.ndarray
                            ) -> Optional[Tuple[np.ndarray, np.ndarray]]:
@@ -235,50 +228,104 @@ class Mpc(IcmController):
         """Set up the problem of one cycle: free response, points, references."""
         x = np.asarray(x, dtype=float)
         target = np.asarray(target, dtype=float)
+        n = self.n
         self._x0, self._target = x, target
         self._zfree = self.Kx @ x
+        self._tgt_rep = target.repeat(n)
         pts, r0 = self.potential_points(x, target)
         self._pphi, self._pth = pts[:, 0], pts[:, 1]
         self._pphi_a, self._pth_b = pts[:, 0] * self.ia, pts[:, 1] * self.ib
         self._r0 = r0
         self._ir0 = 1.0 / r0
+        self._r0sq = r0 * r0
+        if self._boxes_of is not pts:           # per point set, not per cycle
+            m = self.settings
+            self._boxes = [(p - m.a * r, p + m.a * r, t - m.b * r, t + m.b * r)
+                           for p, t, r in zip(pts[:, 0].tolist(), pts[:, 1].tolist(),
+                                              r0.tolist())]
+            self._boxes_of = pts
         self._pref = self.position_reference(x, target)
+        if self._pref is None:
+            self._pref_flat = self._w_rep = None
+            self._wkey = None
+        else:
+            pref, w = self._pref
+            self._pref_flat = np.ascontiguousarray(np.asarray(pref, dtype=float).T).ravel()
+            self._w_rep = np.repeat(np.asarray(w, dtype=float), n)
+            self._wkey = (float(w[0]), float(w[1]))
 
     def warm_start(self) -> np.ndarray:
         """Return the previous solution shifted by one step (zeros at the first cycle)."""
         n = self.n
         if self._U is None:
             return np.zeros(2 * n)
-        U = self._U.reshape(2, n)
-        return np.concatenate([U[:, 1:], U[:, -1:]], axis=1).ravel()
+        U = self._U
+        out = np.empty(2 * n)
+        out[:n - 1], out[n - 1] = U[1:n], U[n - 1]
+        out[n:2 * n - 1], out[2 * n - 1] = U[n + 1:], U[2 * n - 1]
+        return out
 
     # ------------------------------------------------------------------ cost
     def _evaluate(self, U: np.ndarray):
-        """Return the cost of each row of U (B, 2N), caching what the derivatives need."""
-        n = self.n
-        Z = (self._zfree + U @ self.MT).reshape(-1, 4, n)   # (B, 4, N): p_phi, p_th, v_phi, v_th
-        P = Z[:, :2].transpose(0, 2, 1)                      # (B, N, 2) views
-        V = Z[:, 2:].transpose(0, 2, 1)
+        """
+        Return the cost of each row of U (B, 2N), caching what the derivatives need.
+
+        Flat layout, as z = z_free + M U: columns (p_phi,1..N, p_theta,1..N) of the
+        positions and (v_phi, v_theta) of the rates. The potentials' residuals are only
+        formed when some predicted point lies inside a region (the squared distance test
+        needs no square root); otherwise the cache holds an empty array for them.
+        """
+        n, n2 = self.n, 2 * self.n
+        Z = self._zfree + U @ self.MT                       # (B, 4N)
+        P, V = Z[:, :n2], Z[:, n2:]
+        jac = parts = None
         if self._own_vref:
-            vd, jac = self._vref_value(P, self._target), None
+            veq = (self._tgt_rep - P) * self._g_rep
+            sq = veq[:, :n] * veq[:, :n] + veq[:, n:] * veq[:, n:]
+            if sq.max() <= self._rdot2:
+                vd = veq
+                parts = (veq, None)
+            else:
+                inv = self.rdot_max / np.sqrt(sq + 1e-300)
+                parts = (veq, inv)
+                s = np.minimum(inv, 1.0)
+                vd = (veq.reshape(-1, 2, n) * s[:, None, :]).reshape(-1, n2)
         else:
-            vd, jac = self.velocity_reference(P, self._target)
+            P3 = P.reshape(-1, 2, n).transpose(0, 2, 1)
+            vd3, jac = self.velocity_reference(P3, self._target)
+            vd = np.asarray(vd3).transpose(0, 2, 1).reshape(-1, n2)
         ev = V - vd
-        cost = ((ev * ev) @ self.hqv).sum(axis=1) + self.hr * np.einsum('ij,ij->i', U, U)
-        if self._pphi.size:
-            dpa = (Z[:, 0] * self.ia)[..., None] - self._pphi_a     # (B, N, M), in units of a
-            dqb = (Z[:, 1] * self.ib)[..., None] - self._pth_b
-            rr = np.maximum(np.hypot(dpa, dqb), R_FLOOR)
-            e = np.maximum(1.0 / rr - self._ir0, 0.0) * self.sk   # > 0 exactly inside r0_i
-            cost = cost + (e * e).sum(axis=(1, 2))
-        else:
-            dpa = dqb = rr = e = np.zeros(Z.shape[:1] + (n, 0))
+        cost = (ev * ev) @ self._hq_rep + self.hr * (U * U).sum(axis=1)
+        e = self._no_e
+        dpa = dqb = rr = None
+        if self._boxes and self._near(P):
+            dpa = Z[:, :n, None] * self.ia - self._pphi_a       # (B, N, M), in units of a
+            dqb = Z[:, n:n2, None] * self.ib - self._pth_b
+            d2 = dpa * dpa + dqb * dqb
+            if (d2 < self._r0sq).any():
+                rr = np.sqrt(np.maximum(d2, R_FLOOR * R_FLOOR))
+                e = np.maximum(1.0 / rr - self._ir0, 0.0) * self.sk   # > 0 inside r0_i
+                cost = cost + (e * e).sum(axis=(1, 2))
         if self._pref is not None:
-            pref, w = self._pref
-            ep = P - pref
-            cost = cost + 0.5 * ((ep * ep) @ w).sum(axis=1)
-        self._cache = (Z, P, jac, ev, dpa, dqb, rr, e)
+            ep = P - self._pref_flat
+            cost = cost + 0.5 * ((ep * ep) @ self._w_rep)
+        self._cache = (Z, jac, parts, ev, dpa, dqb, rr, e)
         return cost
+
+    def _near(self, P: np.ndarray) -> bool:
+        """
+        Tell whether the predicted positions' bounding box meets a region's bounding box.
+
+        A cheap, conservative test (two reductions and a few float comparisons per point)
+        that skips the (B, N, M) distance arrays when every region is out of reach.
+        """
+        n = self.n
+        P2 = P.reshape(-1, 2, n)
+        (alo, blo), (ahi, bhi) = P2.min(axis=(0, 2)).tolist(), P2.max(axis=(0, 2)).tolist()
+        for plo, phi, tlo, thi in self._boxes:
+            if plo < ahi and phi > alo and tlo < bhi and thi > blo:
+                return True
+        return False
 
     def cost(self, x: np.ndarray, target: np.ndarray, U: np.ndarray) -> np.ndarray:
         """
@@ -291,33 +338,106 @@ class Mpc(IcmController):
         c = self._evaluate(np.atleast_2d(U))
         return c if U.ndim == 2 else float(c[0])
 
-    def _potential_partials(self, i: int):
-        """Return de/dphi, de/dtheta (N, M) of the potential residuals at row i."""
+    # ------------------------------------------------------------------ derivatives
+    def _ref_jacobian(self, i: int):
+        """
+        Return (kind, dv_d/dp (N, 2, 2) or None) at row i of the last evaluation.
+
+        kind 'lin': the own reference unsaturated all along the horizon (dv_d/dp = -diag
+        gain); 'zero': a reference independent of the prediction (all zeros); 'full': any
+        other (the array). The first two make the Gauss-Newton matrix a constant.
+        """
+        _, jac, parts, *_ = self._cache
+        if jac is not None:
+            ji = jac[i]
+            return ('full', ji) if ji.any() else ('zero', None)
+        veq, inv = parts
+        if inv is None:
+            return 'lin', None
+        inv = inv[i]
+        if inv.min() >= 1.0:
+            return 'lin', None
+        n = self.n
+        vp, vt = veq[i, :n], veq[i, n:]
+        s = np.minimum(inv, 1.0)
+        k = np.where(inv < 1.0, s ** 3 / self._rdot2, 0.0)
+        g0, g1 = self.gain
+        D = np.empty((n, 2, 2))
+        D[:, 0, 0] = (k * vp * vp - s) * g0
+        D[:, 0, 1] = k * vp * vt * g1
+        D[:, 1, 0] = k * vt * vp * g0
+        D[:, 1, 1] = (k * vt * vt - s) * g1
+        return 'full', D
+
+    def _jacobian(self, i: int) -> np.ndarray:
+        """Return dv_d/dp (N, 2, 2) at row i of the last evaluation."""
+        kind, D = self._ref_jacobian(i)
+        if kind == 'lin':
+            return self._jac_lin_n
+        return np.zeros((self.n, 2, 2)) if D is None else D
+
+    def _potential_active(self, i: int):
+        """Return (k, m, e, de/dphi, de/dtheta) of the active potential residuals at row i."""
         _, _, _, _, dpa, dqb, rr, e = self._cache
-        rr, e = rr[i], e[i]
-        gg = np.where((e > 0.0) & (rr > R_FLOOR), -self.sk / rr ** 3, 0.0)
-        return gg * dpa[i] * self.ia, gg * dqb[i] * self.ib
+        if rr is None:
+            return None
+        ei = e[i]
+        k, m = np.nonzero(ei)
+        if not k.size:
+            return None
+        r = rr[i, k, m]
+        gg = np.where(r > R_FLOOR, -self.sk / (r * r * r), 0.0)
+        return k, m, ei[k, m], gg * dpa[i, k, m] * self.ia, gg * dqb[i, k, m] * self.ib
 
     def _gradient_z(self, i: int):
         """Return dJ/dp (N, 2) and dJ/dv (N, 2) at row i of the last evaluation."""
-        Z, P, _, ev, _, _, _, e = self._cache
-        jac, ev, e = self._jacobian(i), ev[i], e[i]
-        qev = self.qv * ev                                   # (N, 2)
-        # d/dp of the tracking term: -(dv_d/dp)' q ev
-        gp = -(jac * qev[:, :, None]).sum(axis=1)
-        if e.size:
-            ep, et = self._potential_partials(i)
-            gp = gp + 2.0 * np.stack([(e * ep).sum(axis=1), (e * et).sum(axis=1)], axis=1)
+        n = self.n
+        Z, ev = self._cache[0], self._cache[3]
+        qev = self._q_rep * ev[i]                            # flat (2N,)
+        kind, D = self._ref_jacobian(i)
+        if kind == 'lin':
+            gp = self._g_rep * qev                           # -(-G)' q ev
+        elif kind == 'zero':
+            gp = np.zeros(2 * n)
+        else:
+            qp, qt = qev[:n], qev[n:]
+            gp = -np.concatenate([D[:, 0, 0] * qp + D[:, 1, 0] * qt,
+                                  D[:, 0, 1] * qp + D[:, 1, 1] * qt])
+        act = self._potential_active(i)
+        if act is not None:
+            k, _, e, ep, et = act
+            gp = gp + np.concatenate([np.bincount(k, 2.0 * e * ep, minlength=n),
+                                      np.bincount(k, 2.0 * e * et, minlength=n)])
         if self._pref is not None:
-            pref, w = self._pref
-            gp = gp + w * (P[i] - pref)
-        return gp, qev
+            gp = gp + self._w_rep * (Z[i, :2 * n] - self._pref_flat)
+        return gp.reshape(2, n).T, qev.reshape(2, n).T
 
     def gradient(self, U: np.ndarray, i: int = 0) -> np.ndarray:
         """Return dJ/dU at the row i of the last evaluation (condensed chain rule)."""
         gp, gv = self._gradient_z(i)
         gz = np.concatenate([gp[:, 0], gp[:, 1], gv[:, 0], gv[:, 1]])
         return self.MT @ gz + self.r * U
+
+    def _constant_system(self, kind: str):
+        """Return (J_t', H, H^-1) of a constant reference Jacobian (cached per weight)."""
+        key = (kind, self._wkey)
+        hit = self._const.get(key)
+        if hit is None:
+            n = self.n
+            D = self._jac_lin_n if kind == 'lin' else np.zeros((n, 2, 2))
+            Jt = self._tracking_jacobian(D)
+            H = Jt.T @ Jt + self.rI
+            if self._pref is not None:
+                H = H + self._position_hessian(self._pref[1])
+            hit = self._const[key] = (np.ascontiguousarray(Jt.T), H, np.linalg.inv(H))
+        return hit
+
+    def _tracking_jacobian(self, D: np.ndarray) -> np.ndarray:
+        """Return J_t = sqrt(Q) (M_v - (dv_d/dp) M_p) for dv_d/dp = D (N, 2, 2)."""
+        n = self.n
+        # (dv_d/dp) M_p: block (a, b) = diag(D_ab) Tp, rows (axis a, k), columns (axis b, j)
+        dtp = (D.transpose(1, 2, 0)[:, :, :, None] * self.Tp).transpose(0, 2, 1, 3)
+        return self.sq_rows * (self.Mv - dtp.reshape(2 * n, 2 * n))
 
     def _gn_step(self, U: np.ndarray, i: int, stop: Optional[float] = None
                  ) -> Tuple[Optional[np.ndarray], np.ndarray]:
@@ -326,36 +446,45 @@ class Mpc(IcmController):
 
         H = J_t' J_t + J_p' J_p (+ position term) + r I with the residual Jacobians
         J_t = sqrt(Q) (M_v - (dv_d/dp) M_p) of the rate tracking and J_p = sqrt(2) de/dU
-        of the potentials; the gradient is J' r + r U. The direction is None when
-        |g|^2 / (2 r), a bound on the decrease the Gauss-Newton model predicts, is at most
-        ``stop``: the iterate is converged.
+        of the potentials (only the active residuals' rows); the gradient is J' r + r U.
+        Where dv_d/dp does not depend on the iterate (``_ref_jacobian`` 'lin' or 'zero')
+        and no potential is active, H is a constant whose inverse is cached: the step is
+        one matrix-vector product. The direction is None when |g|^2 / (2 r), a bound on
+        the decrease the Gauss-Newton model predicts, is at most ``stop``: the iterate is
+        converged.
         """
         n = self.n
-        Z, P, _, ev, _, _, _, e = self._cache
-        jac, ev, e = self._jacobian(i), ev[i], e[i]
-        # (dv_d/dp) M_p: block (a, b) = diag(D_ab) Tp, rows (axis a, k), columns (axis b, j)
-        dtp = (jac.transpose(1, 2, 0)[:, :, :, None] * self.Tp).transpose(0, 2, 1, 3)
-        Jt = self.sq_rows * (self.Mv - dtp.reshape(2 * n, 2 * n))
-        rt = self.sq_rows[:, 0] * ev.T.ravel()
-        g = Jt.T @ rt + self.r * U
-        active = e.size and e.any()
-        if active:
-            ep, et = self._potential_partials(i)                   # (N, M)
-            # J_p rows (k, point), columns (u_phi, u_theta): sqrt(2) (ep Tp[k], et Tp[k])
-            Jp = np.concatenate([(ep.T[:, :, None] * self.Tp).reshape(-1, n),
-                                 (et.T[:, :, None] * self.Tp).reshape(-1, n)], axis=1)
-            g += 2.0 * (Jp.T @ e.T.ravel())
+        Z, ev = self._cache[0], self._cache[3]
+        kind, D = self._ref_jacobian(i)
+        rt = self._sq_rep * ev[i]
+        if kind == 'full':
+            Jt = self._tracking_jacobian(D)
+            JtT, H, Hinv = Jt.T, None, None
+        else:
+            JtT, H, Hinv = self._constant_system(kind)
+        g = JtT @ rt + self.r * U
+        act = self._potential_active(i)
+        if act is not None:
+            k, _, e, ep, et = act
+            # J_p rows (active k, point), columns (u_phi, u_theta): (ep Tp[k], et Tp[k])
+            Tk = self.Tp[k]
+            Jp = np.concatenate([ep[:, None] * Tk, et[:, None] * Tk], axis=1)
+            g += 2.0 * (e @ Jp)
         if self._pref is not None:
-            pref, w = self._pref
-            g += self.MpT @ ((P[i] - pref) * w).T.ravel()
+            g += self.MpT @ (self._w_rep * (Z[i, :2 * n] - self._pref_flat))
         if stop is not None and 0.5 * float(g @ g) / self.r <= stop:
             return None, g          # no step can lower J by more than ``stop`` (H >= r I)
-        H = Jt.T @ Jt + self.rI
-        if active:
-            H += 2.0 * (Jp.T @ Jp)
-        if self._pref is not None:
-            H += self._position_hessian(self._pref[1])
-        return np.linalg.solve(H, -g), g
+        if act is None and Hinv is not None:
+            self._exact = kind      # the cost is this quadratic here: the step is exact
+            return -(Hinv @ g), g
+        self._exact = None
+        if H is None:
+            H = JtT @ Jt + self.rI
+            if self._pref is not None:
+                H += self._position_hessian(self._pref[1])
+        if act is not None:
+            H = H + 2.0 * (Jp.T @ Jp)
+        return _spd_solve(H, -g), g
 
     def _position_hessian(self, w: np.ndarray) -> np.ndarray:
         """Return M_p' diag(w) M_p (position tracking Hessian), cached per weight."""
@@ -377,12 +506,13 @@ class Mpc(IcmController):
 
     def _solve_gn(self, start: np.ndarray) -> Tuple[np.ndarray, float, int]:
         m = self.settings
-        cands = np.stack([start, np.zeros_like(start)])
-        costs = self._evaluate(cands)
-        i = int(np.argmin(np.where(np.isfinite(costs), costs, np.inf)))
-        if not np.isfinite(costs[i]):
+        cands = np.zeros((2, start.size))
+        cands[0] = start
+        costs = self._evaluate(cands).tolist()
+        i = _cheapest(costs)
+        if i is None:
             i = 1
-        U, J = cands[i].copy(), float(costs[i])
+        U, J = cands[i], costs[i]
         self._Z = self._cache[0][i]
         self.last_costs = [J]
         it = 0
@@ -391,17 +521,33 @@ class Mpc(IcmController):
             if d is None:
                 break
             trial = U + self.alphas[:, None] * d
-            tc = self._evaluate(trial)
-            i = int(np.argmin(np.where(np.isfinite(tc), tc, np.inf)))
+            tc = self._evaluate(trial).tolist()
+            i = _cheapest(tc)
             it += 1
-            if not tc[i] < J:
+            if i is None or not tc[i] < J:
                 break                       # no decrease: keep the iterate
-            U, J_old, J = trial[i], J, float(tc[i])
+            U, J_old, J = trial[i], J, tc[i]
             self._Z = self._cache[0][i]
             self.last_costs.append(J)
             if J_old - J <= m.tolerance * max(J_old, 1e-12):
                 break
-        return U, J, it
+            if i == 0 and self._exact is not None and self._same_quadratic(i, self._exact):
+                break                       # the full step reached the quadratic's minimum
+        return U.copy(), J, it
+
+    def _same_quadratic(self, i: int, kind: str) -> bool:
+        """
+        Tell whether the cost around row i is the quadratic of the constant system ``kind``.
+
+        So it is where the reference's Jacobian is of the same constant kind and no
+        potential is active: a full Gauss-Newton step of that system then lands on the
+        minimum of the very function (gradient zero), and the next step's convergence test
+        is known to pass.
+        """
+        rr, e = self._cache[6], self._cache[7]
+        if rr is not None and e[i].any():
+            return False
+        return self._ref_jacobian(i)[0] == kind
 
     def costates(self, i: int = 0) -> Tuple[np.ndarray, np.ndarray]:
         """
@@ -452,6 +598,21 @@ class Mpc(IcmController):
             U, J, it = self.solve(x, target)
         hor = np.empty((self.n + 1, 4))
         hor[0] = x
-        hor[1:] = self._Z.T                 # the prediction of U, from the last evaluation
+        hor[1:] = self._Z.reshape(4, self.n).T   # the prediction of U, last evaluation
         self._U = U
         return IcmStep(hor[1].copy(), hor, J, it)
+
+
+def _spd_solve(H: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Solve H x = b for a symmetric positive definite H (LAPACK dposv; LU if it fails)."""
+    _, x, info = _dposv(H, b)
+    return x if info == 0 else np.linalg.solve(H, b)
+
+
+def _cheapest(costs) -> Optional[int]:
+    """Return the index of the smallest finite cost (the first of equals), None if none."""
+    best, i = math.inf, None
+    for j, c in enumerate(costs):
+        if c < best:                # False for NaN and inf
+            best, i = c, j
+    return i

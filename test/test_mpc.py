@@ -81,6 +81,91 @@ def test_gradient_and_costates_match_finite_differences():
     np.testing.assert_allclose(dH, fd, rtol=1e-5, atol=1e-7)
 
 
+class PositionTracking(Mpc):
+    """A reference independent of the prediction plus a position term (as the route's)."""
+
+    def velocity_reference(self, pos, target):
+        shape = pos.shape[:-2] + (self.n, 2)
+        return np.broadcast_to(np.array([0.8, -0.3]), shape), np.zeros(shape + (2,))
+
+    def position_reference(self, x0, target):
+        k = np.arange(1, self.n + 1)[:, None] * self.dt
+        return x0[:2] + k * np.array([0.8, -0.3]), np.array([40.0, 25.0])
+
+
+GN_CASES = {    # (controller class, state, target, kind of dv_d/dp, potentials active)
+    'unsaturated': (Mpc, [0.2, 0.1, 0.0, 0.0], [0.25, 0.12], 'lin', False),
+    'saturated': (Mpc, [0.2, 0.1, 0.5, 0.0], [2.5, 1.2], 'full', False),
+    'saturated near bl+': (Mpc, list(BL_PLUS + [0.25, -0.1]) + [1.0, 0.5], [2.0, 1.1],
+                           'full', True),
+    'unsaturated near bl+': (Mpc, list(BL_PLUS + [0.2, -0.08]) + [0.0, 0.0],
+                             list(BL_PLUS + [0.3, -0.1]), 'lin', True),
+    'position reference': (PositionTracking, [0.3, -0.4, 0.2, 0.1], [1.0, 0.0], 'zero',
+                           False),
+    'position reference near bl+': (PositionTracking, list(BL_PLUS + [0.2, -0.08]) + [0.0, 0.0],
+                                    [2.0, 1.1], 'zero', True),
+}
+
+
+@pytest.mark.parametrize('case', sorted(GN_CASES))
+def test_gauss_newton_step_of_every_kind(case):
+    """
+    The step's gradient is dJ/dU, its matrix the Gauss-Newton one, whichever path it takes.
+
+    The constant systems (reference Jacobian 'lin' or 'zero', no potential active) use a
+    cached inverse; the others build and solve H. Both are checked against finite
+    differences and against H = J' J + r I formed here from a finite-difference Jacobian
+    of the residuals' model (the step must solve H d = -g).
+    """
+    cls, x, target, kind, active = GN_CASES[case]
+    mpc = cls(CFG)
+    x, target = np.asarray(x, dtype=float), np.asarray(target, dtype=float)
+    rng = np.random.default_rng(7)
+    U = rng.normal(0.0, 0.1, 2 * CFG.mpc.horizon)
+    fd = numeric_gradient(mpc, x, target, U)
+    mpc.cost(x, target, U)
+    assert mpc._ref_jacobian(0)[0] == kind
+    assert bool(mpc._cache[-1].any()) is active
+    d, g = mpc._gn_step(U, 0)
+    np.testing.assert_allclose(g, fd, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(mpc.gradient(U), fd, rtol=1e-5, atol=1e-6)
+    # the direction solves H d = -g with H from the residual Jacobian J_t (+ J_p) (+ position)
+    n = mpc.n
+    Jt = mpc._tracking_jacobian(mpc._jacobian(0))
+    H = Jt.T @ Jt + mpc.r * np.eye(2 * n)
+    if mpc._pref is not None:
+        H += mpc._position_hessian(mpc._pref[1])
+    act = mpc._potential_active(0)
+    if act is not None:
+        k, _, _, ep, et = act
+        Jp = np.concatenate([ep[:, None] * mpc.Tp[k], et[:, None] * mpc.Tp[k]], axis=1)
+        H += 2.0 * Jp.T @ Jp
+    np.testing.assert_allclose(H @ d, -g, rtol=1e-8, atol=1e-9 * np.abs(g).max())
+    # a descent direction; and the same point solved again gives the same step
+    assert g @ d < 0.0
+    d2, _ = mpc._gn_step(U, 0)
+    np.testing.assert_array_equal(d, d2)
+
+
+@settings(max_examples=150, deadline=None)
+@given(st.floats(-3.0, 3.0), st.floats(-1.5, 1.5), st.floats(-2.0, 2.0), st.floats(-2.0, 2.0),
+       st.floats(-3.0, 3.0), st.floats(-1.5, 1.5), st.floats(0.0, 8.0), st.integers(1, 5))
+def test_potential_skip_is_conservative(phi, theta, dphi, dtheta, tphi, ttheta, scale, rows):
+    """Whenever a predicted point lies inside a region, the bounding-box test lets it in."""
+    mpc = Mpc(CFG)
+    x, target = np.array([phi, theta, dphi, dtheta]), np.array([tphi, ttheta])
+    mpc.prepare(x, target)
+    U = np.random.default_rng(rows).normal(0.0, scale, (rows, 2 * mpc.n))
+    Z = mpc._zfree + U @ mpc.MT
+    n = mpc.n
+    if not mpc._pphi.size:
+        return
+    d2 = ((Z[:, :n, None] - mpc._pphi) / CFG.mpc.a) ** 2 + \
+        ((Z[:, n:2 * n, None] - mpc._pth) / CFG.mpc.b) ** 2
+    if (d2 < mpc._r0 ** 2).any():
+        assert mpc._near(Z[:, :2 * n])
+
+
 # ---------------------------------------------------------------------- reference
 def test_velocity_reference_is_eq_18_to_22():
     """v_eq = -(q11/q33, q22/q44)(p - p_d), scaled to at most rdot_max, with its Jacobian."""
