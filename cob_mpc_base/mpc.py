@@ -82,6 +82,8 @@ Override hooks for subclasses (e.g. the route-following MPC in route.py):
 * ``velocity_reference(pos, target) -> (v_d, dv_d/dp)``: pos (..., N, 2) predicted
   positions at k = 1..N; returns the reference rates (..., N, 2) and their Jacobian
   (..., N, 2, 2) (zeros if the reference does not depend on the prediction).
+* ``state_velocity_reference(x0, target) -> None | v_d (N, 2)``: a reference of the state
+  only (zero Jacobian), set once per cycle instead of ``velocity_reference``.
 * ``position_reference(x0, target) -> None | (p_ref (N, 2), w (2,))``: an optional
   position tracking term 1/2 sum_k w (p_k - p_ref,k)^2 (default None: position weights 0).
 * ``potential_points(x0, target) -> (points (M, 2), r0 (M,))``: the singular points and
@@ -159,7 +161,9 @@ class Mpc(IcmController):
                              np.column_stack([zero, zero, one, zero]),
                              np.column_stack([zero, zero, zero, one])])
         # the own reference's Jacobian is only needed for the accepted iterate (lazily)
-        self._own_vref = type(self).velocity_reference is Mpc.velocity_reference
+        self._own_vref = (type(self).velocity_reference is Mpc.velocity_reference
+                          and type(self).state_velocity_reference
+                          is Mpc.state_velocity_reference)
         self._pp_key, self._pp_val = None, None
         self.alphas = LINE_SEARCH.copy()
         self.last_costs = []          # cost after each iteration of the last solve
@@ -188,6 +192,17 @@ class Mpc(IcmController):
         jac = (veq[..., :, None] * veq[..., None, :]) * (k[..., None, None] * g) \
             - s[..., None, None] * self._diag_g
         return vd, jac
+
+    def state_velocity_reference(self, x0: np.ndarray, target: np.ndarray
+                                 ) -> Optional[np.ndarray]:
+        """
+        Return None, or v_d (N, 2) when the reference depends on the state only.
+
+        A subclass whose reference does not depend on the predicted positions (its
+        Jacobian is zero) returns it here once per cycle; ``velocity_reference`` is then
+        not called by the solver. The default reference depends on the prediction: None.
+        """
+        return None
 
     def position_reference(self, x0: np.ndarray, target: np.ndarray
                            ) -> Optional[Tuple[np.ndarray, np.ndarray]]:
@@ -245,6 +260,9 @@ class Mpc(IcmController):
                                               r0.tolist())]
             self._boxes_of = pts
         self._pref = self.position_reference(x, target)
+        vs = None if self._own_vref else self.state_velocity_reference(x, target)
+        self._vd_state = None if vs is None else \
+            np.ascontiguousarray(np.asarray(vs, dtype=float).T).ravel()
         if self._pref is None:
             self._pref_flat = self._w_rep = None
             self._wkey = None
@@ -290,6 +308,8 @@ class Mpc(IcmController):
                 parts = (veq, inv)
                 s = np.minimum(inv, 1.0)
                 vd = (veq.reshape(-1, 2, n) * s[:, None, :]).reshape(-1, n2)
+        elif self._vd_state is not None:
+            vd = self._vd_state                             # a function of the state only
         else:
             P3 = P.reshape(-1, 2, n).transpose(0, 2, 1)
             vd3, jac = self.velocity_reference(P3, self._target)
@@ -351,6 +371,8 @@ class Mpc(IcmController):
         if jac is not None:
             ji = jac[i]
             return ('full', ji) if ji.any() else ('zero', None)
+        if parts is None:                   # ``state_velocity_reference``
+            return 'zero', None
         veq, inv = parts
         if inv is None:
             return 'lin', None
@@ -594,7 +616,10 @@ class Mpc(IcmController):
     def step(self, x: np.ndarray, target: np.ndarray) -> IcmStep:
         """Solve one cycle; x_next is the state after the first input is applied."""
         x = np.asarray(x, dtype=float)
-        with np.errstate(over='ignore', invalid='ignore'):
+        if self.paper:                      # may diverge: overflows are expected there
+            with np.errstate(over='ignore', invalid='ignore'):
+                U, J, it = self.solve(x, target)
+        else:                               # bounded by construction (module docstring)
             U, J, it = self.solve(x, target)
         hor = np.empty((self.n + 1, 4))
         hor[0] = x

@@ -93,6 +93,27 @@ class PositionTracking(Mpc):
         return x0[:2] + k * np.array([0.8, -0.3]), np.array([40.0, 25.0])
 
 
+class StatePositionTracking(PositionTracking):
+    """The same reference declared as a function of the state (``state_velocity_reference``)."""
+
+    def velocity_reference(self, pos, target):
+        raise AssertionError('not called when state_velocity_reference gives the reference')
+
+    def state_velocity_reference(self, x0, target):
+        return np.tile([0.8, -0.3], (self.n, 1))
+
+
+def test_state_velocity_reference_is_the_same_problem():
+    """Declaring the reference a function of the state changes nothing but the cost of it."""
+    a, b = PositionTracking(CFG), StatePositionTracking(CFG)
+    xa = xb = np.array([0.3, -0.4, 0.2, 0.1])
+    for _ in range(40):
+        ra, rb = a.step(xa, np.array([1.0, 0.0])), b.step(xb, np.array([1.0, 0.0]))
+        np.testing.assert_allclose(rb.horizon, ra.horizon, rtol=1e-9, atol=1e-12)
+        assert rb.iterations == ra.iterations
+        xa, xb = ra.x_next, rb.x_next
+
+
 GN_CASES = {    # (controller class, state, target, kind of dv_d/dp, potentials active)
     'unsaturated': (Mpc, [0.2, 0.1, 0.0, 0.0], [0.25, 0.12], 'lin', False),
     'saturated': (Mpc, [0.2, 0.1, 0.5, 0.0], [2.5, 1.2], 'full', False),
@@ -102,6 +123,8 @@ GN_CASES = {    # (controller class, state, target, kind of dv_d/dp, potentials 
                              list(BL_PLUS + [0.3, -0.1]), 'lin', True),
     'position reference': (PositionTracking, [0.3, -0.4, 0.2, 0.1], [1.0, 0.0], 'zero',
                            False),
+    'state reference': (StatePositionTracking, [0.3, -0.4, 0.2, 0.1], [1.0, 0.0], 'zero',
+                        False),
     'position reference near bl+': (PositionTracking, list(BL_PLUS + [0.2, -0.08]) + [0.0, 0.0],
                                     [2.0, 1.1], 'zero', True),
 }
