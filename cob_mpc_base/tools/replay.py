@@ -199,7 +199,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('bag', help='rosbag2 directory, .mcap or .db3 file, or ROS 1 .bag')
     p.add_argument('--topic', help='velocity topic (needed when the bag has several)')
     p.add_argument('--controller', choices=CONTROLLERS,
-                   help="ICM controller (default: the parameter file's, mpc)")
+                   help="ICM controller (default: the parameter file's, mpc_route)")
     p.add_argument('--out', help='output directory (default: ./<bag name>_replay)')
     p.add_argument('--storage', choices=bags.STORAGES, default='mcap',
                    help='storage of the output bag (default mcap)')
