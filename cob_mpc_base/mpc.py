@@ -148,6 +148,7 @@ class Mpc(IcmController):
         self._mpw = {}
         self._exact = None
         self._boxes, self._boxes_of = [], None
+        self._weights = {}            # (position weights, cost weights) per position weight
         self._const = {}              # constant Gauss-Newton systems (``_constant_system``)
         self._g_rep = np.repeat(self.gain, n)
         self._q_rep = np.repeat(self.qv, n)
@@ -269,8 +270,19 @@ class Mpc(IcmController):
         else:
             pref, w = self._pref
             self._pref_flat = np.ascontiguousarray(np.asarray(pref, dtype=float).T).ravel()
-            self._w_rep = np.repeat(np.asarray(w, dtype=float), n)
             self._wkey = (float(w[0]), float(w[1]))
+        weights = self._weights.get(self._wkey)
+        if weights is None:                     # per position weight, not per cycle
+            w_rep = None if self._wkey is None else np.repeat(self._wkey, n)
+            parts = ([] if w_rep is None else [0.5 * w_rep]) + [self._hq_rep,
+                                                                np.full(2 * n, self.hr)]
+            weights = self._weights[self._wkey] = (w_rep, np.concatenate(parts))
+        self._w_rep, self._wvec = weights
+        # the residuals of a reference of the state only are z - z_ref: one subtraction
+        self._zref = None
+        if self._vd_state is not None:
+            self._zref = self._vd_state if self._pref is None else \
+                np.concatenate((self._pref_flat, self._vd_state))
 
     def warm_start(self) -> np.ndarray:
         """Return the previous solution shifted by one step (zeros at the first cycle)."""
@@ -295,27 +307,36 @@ class Mpc(IcmController):
         """
         n, n2 = self.n, 2 * self.n
         Z = self._zfree + U @ self.MT                       # (B, 4N)
-        P, V = Z[:, :n2], Z[:, n2:]
+        P = Z[:, :n2]
         jac = parts = None
-        if self._own_vref:
-            veq = (self._tgt_rep - P) * self._g_rep
-            sq = veq[:, :n] * veq[:, :n] + veq[:, n:] * veq[:, n:]
-            if sq.max() <= self._rdot2:
-                vd = veq
-                parts = (veq, None)
+        # residuals X = ([p - p_ref,] v - v_d, u), cost 1/2 X' diag(2 wvec) X per row
+        if self._zref is not None:                          # a reference of the state only
+            if self._pref is None:
+                X = np.concatenate((Z[:, n2:] - self._zref, U), axis=1)
             else:
-                inv = self.rdot_max / np.sqrt(sq + 1e-300)
-                parts = (veq, inv)
-                s = np.minimum(inv, 1.0)
-                vd = (veq.reshape(-1, 2, n) * s[:, None, :]).reshape(-1, n2)
-        elif self._vd_state is not None:
-            vd = self._vd_state                             # a function of the state only
+                X = np.concatenate((Z - self._zref, U), axis=1)
         else:
-            P3 = P.reshape(-1, 2, n).transpose(0, 2, 1)
-            vd3, jac = self.velocity_reference(P3, self._target)
-            vd = np.asarray(vd3).transpose(0, 2, 1).reshape(-1, n2)
-        ev = V - vd
-        cost = (ev * ev) @ self._hq_rep + self.hr * (U * U).sum(axis=1)
+            if self._own_vref:
+                veq = (self._tgt_rep - P) * self._g_rep
+                sq = veq[:, :n] * veq[:, :n] + veq[:, n:] * veq[:, n:]
+                if sq.max() <= self._rdot2:
+                    vd = veq
+                    parts = (veq, None)
+                else:
+                    inv = self.rdot_max / np.sqrt(sq + 1e-300)
+                    parts = (veq, inv)
+                    s = np.minimum(inv, 1.0)
+                    vd = (veq.reshape(-1, 2, n) * s[:, None, :]).reshape(-1, n2)
+            else:
+                P3 = P.reshape(-1, 2, n).transpose(0, 2, 1)
+                vd3, jac = self.velocity_reference(P3, self._target)
+                vd = np.asarray(vd3).transpose(0, 2, 1).reshape(-1, n2)
+            if self._pref is None:
+                X = np.concatenate((Z[:, n2:] - vd, U), axis=1)
+            else:
+                X = np.concatenate((P - self._pref_flat, Z[:, n2:] - vd, U), axis=1)
+        ev = X[:, n2:2 * n2] if self._pref is not None else X[:, :n2]
+        cost = (X * X) @ self._wvec
         e = self._no_e
         dpa = dqb = rr = None
         if self._boxes and self._near(P):
@@ -326,9 +347,6 @@ class Mpc(IcmController):
                 rr = np.sqrt(np.maximum(d2, R_FLOOR * R_FLOOR))
                 e = np.maximum(1.0 / rr - self._ir0, 0.0) * self.sk   # > 0 inside r0_i
                 cost = cost + (e * e).sum(axis=(1, 2))
-        if self._pref is not None:
-            ep = P - self._pref_flat
-            cost = cost + 0.5 * ((ep * ep) @ self._w_rep)
         self._cache = (Z, jac, parts, ev, dpa, dqb, rr, e)
         return cost
 
