@@ -67,8 +67,9 @@ Solvers (``cfg.mpc.solver``; ``paper=True`` forces ``pmp``):
   step lands where J is still that quadratic, the minimum is reached and the iterations
   end without another convergence test (``_same_quadratic``). The (B, N, M) distances to
   the singular points are only formed when the predicted positions' bounding box meets a
-  region's (``_near``); the active potential residuals alone enter J_p. Otherwise H is
-  built and solved by Cholesky (LAPACK dposv).
+  region's (``_near``), and not at all for the rest of a solve once no input as cheap
+  as the current J can reach a region (``_out_of_reach``); the active potential residuals
+  alone enter J_p. Otherwise H is built and solved by Cholesky (LAPACK dposv).
 * ``pmp`` (paper mode). The paper's gradient descent from the discrete Pontryagin
   principle: costates backwards, lambda_N = dPhi/dx_N, lambda_k = dL/dx_k + A' lambda_{k+1},
   then u_k <- u_k - K (r u_k + B' lambda_{k+1}) with K = ``pmp_step``, exactly
@@ -148,6 +149,8 @@ class Mpc(IcmController):
         self._mpw = {}
         self._exact = None
         self._boxes, self._boxes_of = [], None
+        self._skip_pot = False
+        self._tp_reach = float(np.linalg.norm(self.Tp, axis=1).max())
         self._weights = {}            # (position weights, cost weights) per position weight
         self._const = {}              # constant Gauss-Newton systems (``_constant_system``)
         self._g_rep = np.repeat(self.gain, n)
@@ -246,6 +249,7 @@ class Mpc(IcmController):
         target = np.asarray(target, dtype=float)
         n = self.n
         self._x0, self._target = x, target
+        self._skip_pot = False
         self._zfree = self.Kx @ x
         self._tgt_rep = target.repeat(n)
         pts, r0 = self.potential_points(x, target)
@@ -339,7 +343,7 @@ class Mpc(IcmController):
         cost = (X * X) @ self._wvec
         e = self._no_e
         dpa = dqb = rr = None
-        if self._boxes and self._near(P):
+        if self._boxes and not self._skip_pot and self._near(P):
             dpa = Z[:, :n, None] * self.ia - self._pphi_a       # (B, N, M), in units of a
             dqb = Z[:, n:n2, None] * self.ib - self._pth_b
             d2 = dpa * dpa + dqb * dqb
@@ -349,6 +353,28 @@ class Mpc(IcmController):
                 cost = cost + (e * e).sum(axis=(1, 2))
         self._cache = (Z, jac, parts, ev, dpa, dqb, rr, e)
         return cost
+
+    def _out_of_reach(self, J: float) -> bool:
+        """
+        Tell whether no input sequence as cheap as J can reach a repulsive region.
+
+        J >= 1/2 r |U|^2 without the potentials, and p_k = p_free,k + Tp[k] u per axis, so
+        a row whose cost (computed without the potentials) is at most J stays within
+        |Tp[N-1]| sqrt(2 J / r) of the free trajectory, a straight segment from x0. When
+        that box misses every region's box, the potentials are exactly zero on every such
+        row and the rest of the solve leaves them out: a row computed cheaper than J
+        then has its true cost, and a dearer one is rejected whatever its potentials.
+        """
+        x = self._x0.tolist()
+        reach = self._tp_reach * math.sqrt(2.0 * max(J, 0.0) / self.r)
+        t1, tn = self.dt, self.n * self.dt
+        alo, ahi = sorted((x[0] + t1 * x[2], x[0] + tn * x[2]))
+        blo, bhi = sorted((x[1] + t1 * x[3], x[1] + tn * x[3]))
+        alo, ahi, blo, bhi = alo - reach, ahi + reach, blo - reach, bhi + reach
+        for plo, phi, tlo, thi in self._boxes:
+            if plo < ahi and phi > alo and tlo < bhi and thi > blo:
+                return False
+        return True
 
     def _near(self, P: np.ndarray) -> bool:
         """
@@ -555,6 +581,7 @@ class Mpc(IcmController):
         U, J = cands[i], costs[i]
         self._Z = self._cache[0][i]
         self.last_costs = [J]
+        self._skip_pot = bool(self._boxes) and self._out_of_reach(J)
         it = 0
         while it < m.max_iterations:
             d, _ = self._gn_step(U, i, m.tolerance * J)

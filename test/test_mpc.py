@@ -189,6 +189,30 @@ def test_potential_skip_is_conservative(phi, theta, dphi, dtheta, tphi, ttheta, 
         assert mpc._near(Z[:, :2 * n])
 
 
+@settings(max_examples=150, deadline=None)
+@given(st.floats(-3.0, 3.0), st.floats(-1.5, 1.5), st.floats(-3.0, 3.0), st.floats(-3.0, 3.0),
+       st.floats(-3.0, 3.0), st.floats(-1.5, 1.5), st.floats(0.0, 3.0), st.integers(0, 99))
+def test_out_of_reach_is_conservative(phi, theta, dphi, dtheta, tphi, ttheta, cost, seed):
+    """When the solver leaves the potentials out, no input as cheap as J reaches a region."""
+    mpc = Mpc(CFG)
+    x, target = np.array([phi, theta, dphi, dtheta]), np.array([tphi, ttheta])
+    mpc.prepare(x, target)
+    if not mpc._boxes or not mpc._out_of_reach(cost):
+        return
+    n, bound = mpc.n, np.sqrt(2.0 * cost / mpc.r)
+    rng = np.random.default_rng(seed)
+    U = rng.normal(size=(20, 2 * n))
+    worst = np.zeros((4, 2 * n))                     # the directions that reach furthest
+    for j, (axis, sign) in enumerate(((0, 1), (0, -1), (1, 1), (1, -1))):
+        worst[j, axis * n:(axis + 1) * n] = sign * mpc.Tp[-1]
+    U = np.vstack([U, worst])
+    U *= bound / np.linalg.norm(U, axis=1, keepdims=True)    # 1/2 r |U|^2 = J exactly
+    Z = mpc._zfree + U @ mpc.MT
+    d2 = ((Z[:, :n, None] - mpc._pphi) / CFG.mpc.a) ** 2 + \
+        ((Z[:, n:2 * n, None] - mpc._pth) / CFG.mpc.b) ** 2
+    assert not (d2 < mpc._r0 ** 2).any()
+
+
 # ---------------------------------------------------------------------- reference
 def test_velocity_reference_is_eq_18_to_22():
     """v_eq = -(q11/q33, q22/q44)(p - p_d), scaled to at most rdot_max, with its Jacobian."""
