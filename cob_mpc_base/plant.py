@@ -19,7 +19,6 @@ from typing import Optional, Sequence
 
 import numpy as np
 
-from .odometry import integrate_pose
 from .params import Geometry, Limits
 
 MAX_SETPOINT_PERIOD = 0.1      # s: setpoints further apart than this count as this far
@@ -39,6 +38,23 @@ class PlantState:
     residual: float
 
 
+def _list_property(name: str, doc: str) -> property:
+    """
+    Make an array attribute stored as the list of floats ``_<name>``.
+
+    The plant steps with scalar math on lists (see ``Plant.advance``); reading the
+    attribute returns a new array, assigning it stores a copy.
+    """
+    attr = '_' + name
+
+    def get(self) -> np.ndarray:
+        return np.array(getattr(self, attr))
+
+    def put(self, value) -> None:
+        setattr(self, attr, np.asarray(value, dtype=float).ravel().tolist())
+    return property(get, put, doc=doc)
+
+
 class Plant:
     """The wheel modules and the base they carry."""
 
@@ -50,19 +66,28 @@ class Plant:
         self._ax, self._ay = geometry.axes[:, 0].tolist(), geometry.axes[:, 1].tolist()
         n = geometry.n
         self.t = 0.0
-        self.steer = np.zeros(n) if steer is None else np.asarray(steer, float).copy()
+        # the state is kept as lists of floats (see ``advance``); the array attributes
+        # (steer, steer_rate, ...) are properties that copy them out
+        self.steer = np.zeros(n) if steer is None else steer
         self.steer_rate = np.zeros(n)
         self.drive_pos = np.zeros(n)
         self.drive_rate = np.zeros(n)
-        self.pose = np.asarray(pose, dtype=float).copy()
+        self.pose = pose
         self.twist = np.zeros(3)
         self.residual = 0.0
         self.kp = float(position_gain)
         self.noise_steer, self.noise_rate = float(noise_steer), float(noise_rate)
         self.rng = np.random.default_rng(seed)
         self._queue = deque()          # (time it takes effect, steer, steer_rate, drive_rate)
-        self._active = (self.steer.copy(), np.zeros(n), np.zeros(n))
+        self._active = (list(self._steer), [0.0] * n, [0.0] * n)
         self._since, self._period = 0.0, 0.02
+
+    steer = _list_property('steer', 'Steer angles [rad] (a copy).')
+    steer_rate = _list_property('steer_rate', 'Steer rates [rad/s] (a copy).')
+    drive_pos = _list_property('drive_pos', 'Drive positions [rad] (a copy).')
+    drive_rate = _list_property('drive_rate', 'Drive rates [rad/s] (a copy).')
+    pose = _list_property('pose', 'Base pose x, y, yaw in the world (a copy).')
+    twist = _list_property('twist', 'Base twist vx, vy, w in base_link (a copy).')
 
     def command(self, steer, steer_rate, drive_rate, t: Optional[float] = None) -> bool:
         """Queue a setpoint (sent at time t, default now). Malformed input is refused."""
@@ -72,10 +97,11 @@ class Plant:
                          for v in (steer, steer_rate, drive_rate))
         except (ValueError, TypeError):
             return False
-        ok = np.isfinite(sr).all() and np.isfinite(dr).all()
-        if not ok:
+        sr, dr = sr.tolist(), dr.tolist()
+        if not (all(map(math.isfinite, sr)) and all(map(math.isfinite, dr))):
             return False
-        s = np.where(np.isfinite(s), s, np.nan)      # NaN position: follow the rate only
+        nan = math.nan                                # NaN position: follow the rate only
+        s = [v if math.isfinite(v) else nan for v in s.tolist()]
         self._queue.append(((self.t if t is None else t) + self.delay - 1e-9, s, sr, dr))
         return True
 
@@ -96,7 +122,7 @@ class Plant:
             gap = self.t - self._since
             self._since = self.t
             self._period = min(max(gap, self.dt), MAX_SETPOINT_PERIOD)
-        s_cmd, sr_cmd, dr_cmd = (v.tolist() for v in self._active)
+        s_cmd, sr_cmd, dr_cmd = self._active
         # A setpoint's angle is where the wheel is to be one setpoint period after it took
         # effect, its rate how to get there: the position loop pulls towards that moving
         # point (as a servo drive interpolating its setpoints), not to the end point early.
@@ -105,8 +131,8 @@ class Plant:
         kp, two_pi, pi = self.kp, 2.0 * math.pi, math.pi
         smax, dmax = lim.steer_rate, lim.drive_rate
         ds, dd = lim.steer_acc * dt, lim.drive_acc * dt
-        steer, srate = self.steer.tolist(), self.steer_rate.tolist()
-        dpos, drate = self.drive_pos.tolist(), self.drive_rate.tolist()
+        steer, srate = self._steer, self._steer_rate          # updated in place
+        dpos, drate = self._drive_pos, self._drive_rate
         f, radius, e = g.f, g.radius, g.offset
         n = g.n
         scx = scy = srr = sbx = sby = sm = 0.0
@@ -138,19 +164,34 @@ class Plant:
         vy = (sby - scx * w) / n
         res = sum((vx - w * cy[i] - bx[i]) ** 2 + (vy + w * cx[i] - by[i]) ** 2
                   for i in range(n))
-        self.steer, self.steer_rate = np.array(steer), np.array(srate)
-        self.drive_pos, self.drive_rate = np.array(dpos), np.array(drate)
-        self.twist, self.residual = np.array([vx, vy, w]), math.sqrt(res / n)
-        self.pose = integrate_pose(self.pose.tolist(), (vx, vy, w), dt)
+        self._twist, self.residual = [vx, vy, w], math.sqrt(res / n)
+        # odometry.integrate_pose, on lists
+        x, y, yaw = self._pose
+        mid = yaw + 0.5 * w * dt
+        c, s = math.cos(mid), math.sin(mid)
+        self._pose = [x + (c * vx - s * vy) * dt, y + (s * vx + c * vy) * dt, yaw + w * dt]
         self.t += dt
+
+    def sample(self, noisy: bool = True) -> tuple:
+        """
+        Return the fields of ``state`` as floats and new lists of floats (no arrays).
+
+        Measurement noise is added when configured, with the same random draws as ``state``.
+        """
+        steer, sr, dr = list(self._steer), list(self._steer_rate), list(self._drive_rate)
+        if noisy and self.noise_steer > 0:
+            noise = self.rng.normal(0.0, self.noise_steer, len(steer)).tolist()
+            steer = [v + e for v, e in zip(steer, noise)]
+        if noisy and self.noise_rate > 0:
+            noise = self.rng.normal(0.0, self.noise_rate, len(sr)).tolist()
+            sr = [v + e for v, e in zip(sr, noise)]
+            noise = self.rng.normal(0.0, self.noise_rate, len(dr)).tolist()
+            dr = [v + e for v, e in zip(dr, noise)]
+        return (self.t, steer, sr, list(self._drive_pos), dr, list(self._pose),
+                list(self._twist), self.residual)
 
     def state(self, noisy: bool = True) -> PlantState:
         """Return the current state; measurement noise is added when configured."""
-        steer, sr, dr = self.steer.copy(), self.steer_rate.copy(), self.drive_rate.copy()
-        if noisy and self.noise_steer > 0:
-            steer += self.rng.normal(0.0, self.noise_steer, steer.shape)
-        if noisy and self.noise_rate > 0:
-            sr += self.rng.normal(0.0, self.noise_rate, sr.shape)
-            dr += self.rng.normal(0.0, self.noise_rate, dr.shape)
-        return PlantState(self.t, steer, sr, self.drive_pos.copy(), dr, self.pose.copy(),
-                          self.twist.copy(), self.residual)
+        t, steer, sr, dpos, dr, pose, twist, res = self.sample(noisy)
+        return PlantState(t, np.array(steer), np.array(sr), np.array(dpos), np.array(dr),
+                          np.array(pose), np.array(twist), res)

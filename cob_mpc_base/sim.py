@@ -101,36 +101,43 @@ def simulate(cfg: Config, events: Sequence[Command], duration: Optional[float] =
     times = np.arange(k_total) * dt
     cmds = command_at(events, times, cfg.cmd_vel_timeout)
     n = g.n
-    rec = {k: np.zeros((k_total,) + s) for k, s in (
-        ('steer', (n,)), ('steer_rate', (n,)), ('drive_rate', (n,)), ('icm', (5,)),
-        ('target', (3,)), ('scale', ()), ('clearance', ()), ('solve_ms', ()),
-        ('iterations', ()), ('aligning', ()), ('limited', ()))}
-    ps = {k: np.zeros((2 * k_total,) + s) for k, s in (
-        ('plant_t', ()), ('plant_steer', (n,)), ('plant_steer_rate', (n,)),
-        ('plant_drive_pos', (n,)), ('plant_drive_rate', (n,)), ('pose', (3,)),
-        ('twist', (3,)), ('residual', ()))}
+    # rows are collected in lists of floats and stacked at the end: cheaper than writing
+    # into preallocated arrays row by row
+    shapes = {'steer': (n,), 'steer_rate': (n,), 'drive_rate': (n,), 'icm': (5,),
+              'target': (3,), 'scale': (), 'clearance': (), 'solve_ms': (),
+              'iterations': (), 'aligning': (), 'limited': ()}
+    rec = {k: [] for k in shapes}
+    plant_shapes = (('plant_t', ()), ('plant_steer', (n,)), ('plant_steer_rate', (n,)),
+                    ('plant_drive_pos', (n,)), ('plant_drive_rate', (n,)), ('pose', (3,)),
+                    ('twist', (3,)), ('residual', ()))
+    samples = []
+    twists = [None if np.isnan(c).any() else tuple(c.tolist()) for c in cmds]
     next_report = 1.0
     for k in range(k_total):
-        c = cmds[k]
-        out = bc.update(None if np.isnan(c).any() else c)
+        out = bc.update(twists[k])
         w = out.command
         plant.command(w.steer, w.steer_rate, w.drive_rate)
-        rec['steer'][k], rec['steer_rate'][k], rec['drive_rate'][k] = \
-            w.steer, w.steer_rate, w.drive_rate
-        rec['icm'][k] = (bc.x[0], bc.x[1], bc.x[2], bc.x[3], bc.rho)
-        rec['target'][k] = out.target
-        rec['scale'][k], rec['clearance'][k] = out.scale, out.clearance
-        rec['solve_ms'][k], rec['iterations'][k] = out.solve_ms, out.iterations
-        rec['aligning'][k], rec['limited'][k] = out.aligning, out.limited
-        for j in (2 * k, 2 * k + 1):
-            st = plant.step()
-            ps['plant_t'][j] = st.t
-            ps['plant_steer'][j], ps['plant_steer_rate'][j] = st.steer, st.steer_rate
-            ps['plant_drive_pos'][j], ps['plant_drive_rate'][j] = st.drive_pos, st.drive_rate
-            ps['pose'][j], ps['twist'][j], ps['residual'][j] = st.pose, st.twist, st.residual
+        rec['steer'].append(w.steer.tolist())
+        rec['steer_rate'].append(w.steer_rate.tolist())
+        rec['drive_rate'].append(w.drive_rate.tolist())
+        rec['icm'].append(bc.x.tolist() + [bc.rho])
+        rec['target'].append(out.target.tolist())
+        rec['scale'].append(out.scale)
+        rec['clearance'].append(out.clearance)
+        rec['solve_ms'].append(out.solve_ms)
+        rec['iterations'].append(out.iterations)
+        rec['aligning'].append(out.aligning)
+        rec['limited'].append(out.limited)
+        for _ in range(2):
+            plant.advance()
+            samples.append(plant.sample())
         if progress is not None and times[k] >= next_report:
             progress(float(times[k]), float(duration))
             next_report += 1.0
+    rec = {k: np.array(v, dtype=float).reshape((k_total,) + shapes[k]) for k, v in rec.items()}
+    cols = list(zip(*samples)) if samples else [()] * len(plant_shapes)
+    ps = {k: np.array(col, dtype=float).reshape((2 * k_total,) + shape)
+          for (k, shape), col in zip(plant_shapes, cols)}
     rec['aligning'] = rec['aligning'].astype(bool)
     rec['limited'] = rec['limited'].astype(bool)
     return RunLog(cfg=cfg, t=times, cmd=cmds, events=list(events), **rec, **ps)
