@@ -89,6 +89,35 @@ def ab_and_rates(geom: Geometry, phi, theta, dphi, dtheta):
     return a, b, rate
 
 
+def lookahead_rates(geom: Geometry, states, rho: float):
+    """
+    Return the steer rates and contact speeds along predicted states (K, 4) at one rho.
+
+    Both (K, n). For the pipeline's lookahead, every control period: one pass with as few
+    numpy calls as the formulas allow (the arrays are tiny, so each call's overhead is what
+    counts). The steer rates are those of ``ab_and_rates``, bit for bit (the same
+    operations). The contact speed is that of ``contact_speed`` at the heading
+    beta = atan2(b, a): the steering axis moves with rho (a, b), along its own heading
+    that is rho |(a, b)|, plus w e for the offset.
+    """
+    st = np.asarray(states, dtype=float)
+    phi, theta, dphi, dtheta = st[:, 0:1], st[:, 1:2], st[:, 2:3], st[:, 3:4]
+    x, y, d = geom.axes[:, 0], geom.axes[:, 1], geom.d_max
+    c, s = np.cos(theta), np.sin(theta)
+    cp, sp = np.cos(phi), np.sin(phi)
+    ccp, csp = c * cp, c * sp
+    a = ccp - s * y / d
+    b = csp + s * x / d
+    # -da: with da as in ab_and_rates, a*db - b*da == a*db + b*(-da) exactly
+    nda = csp * dphi + (s * cp + c * y / d) * dtheta
+    db = ccp * dphi + (c * x / d - s * sp) * dtheta
+    n2 = a * a + b * b
+    num = a * db + b * nda
+    sing = n2 < SINGULAR_EPS
+    rate = np.where(sing, 0.0, num / np.where(sing, 1.0, n2)) if sing.any() else num / n2
+    return rate, rho * np.sqrt(n2) + rho * s / d * geom.offset
+
+
 def steer_rate_gradient(geom: Geometry, phi, theta):
     """Return d beta_i / d(phi, theta): two arrays (..., n), the heading Jacobian."""
     a, b = wheel_ab(geom, phi, theta)
@@ -110,7 +139,7 @@ class WheelCommand:
 
     def rates(self) -> np.ndarray:
         """All joint rates, steer joints first."""
-        return np.r_[self.steer_rate, self.drive_rate]
+        return np.concatenate((self.steer_rate, self.drive_rate))
 
 
 def contact_speed(geom: Geometry, phi, theta, rho, beta):
@@ -227,6 +256,6 @@ def icm_from_steer(geom: Geometry, steer) -> Tuple[float, float, float]:
 
 
 __all__ = ['wheel_ab', 'wheel_ab_jacobian', 'steer_angles', 'steer_rates',
-           'steer_rate_gradient', 'WheelCommand', 'contact_speed', 'drive_rates', 'inverse',
-           'inverse_twist', 'contact_points', 'rigid_fit', 'forward', 'icm_from_steer',
-           'TWO_PI']
+           'lookahead_rates', 'steer_rate_gradient', 'WheelCommand', 'contact_speed',
+           'drive_rates', 'inverse', 'inverse_twist', 'contact_points', 'rigid_fit', 'forward',
+           'icm_from_steer', 'TWO_PI']

@@ -137,6 +137,7 @@ class BaseController:
         self._inv_rate = 1.0 / (RATE_MARGIN * lim.rate_vector(g.n))
         self._inv_acc = 1.0 / (ACC_MARGIN * lim.acc_vector(g.n) * self.cfg.period)
         self._k_steps = np.arange(self.cfg.mpc.horizon + 200, dtype=float)
+        self._recovery_key = None
         self._steer_limits = g.has_steer_limits
         self._axes = [tuple(p) for p in g.axes.tolist()]
         self._limit_key = None
@@ -320,16 +321,14 @@ class BaseController:
         s_cap = 1.0
         if horizon is not None and len(horizon) > 1:
             h = horizon[1:]
-            srs = kin.ab_and_rates(g, h[:, 0], h[:, 1], h[:, 2], h[:, 3])[2]
+            srs, vc = kin.lookahead_rates(g, h, r1)
             sr = np.maximum(np.abs(srs).max(axis=1), 1e-9)
-            k = self._k_steps[:len(h)]
             # the ICM controller's steering budget (if any) joins the hardware limit here:
             # the whole motion is slowed in time, early, where a wheel would steer faster
             budget = min(lim.steer_rate, self.icm.steer_rate_budget or lim.steer_rate)
-            s_k = (RATE_MARGIN * budget + k * ACC_MARGIN * lim.steer_acc * dt) / sr
-            s_cap = min(1.0, float(s_k.min()))
+            s_cap = min(1.0, float((self._rate_recovery(budget, len(h)) / sr).min()))
             if len(h) > 2:
-                s_cap = min(s_cap, self._acc_cap(h, srs, r1))
+                s_cap = min(s_cap, self._acc_cap(srs, vc))
         fast = self._evaluate_scale(s_cap, x1, r1)
         if fast is not None:
             return s_cap, fast
@@ -362,19 +361,34 @@ class BaseController:
             cmd.steer = self._fold(cmd.steer)
         return float(S[i]), cmd
 
-    def _acc_cap(self, h: np.ndarray, srs: np.ndarray, rho: float) -> float:
+    def _rate_recovery(self, budget: float, k: int) -> np.ndarray:
         """
-        Return the largest time scale keeping the accelerations along the horizon h.
+        Return the steer rate each of k lookahead steps may use at full time scale.
 
+        The rate budget plus what the acceleration limit adds over the steps before it
+        (cached: it depends on the limits and the budget only).
+        """
+        key = (budget, k)
+        if self._recovery_key != key:
+            lim, dt = self.cfg.limits, self.cfg.period
+            steps = self._k_steps[:k]
+            self._recovery_key = key
+            self._recovery = RATE_MARGIN * budget + steps * ACC_MARGIN * lim.steer_acc * dt
+        return self._recovery
+
+    def _acc_cap(self, srs: np.ndarray, vc: np.ndarray) -> float:
+        """
+        Return the largest time scale keeping the accelerations along the horizon.
+
+        srs, vc: the steer rates and contact speeds along the horizon (``lookahead_rates``).
         Slowed down in time by s, the predicted steer rates change by s^2 times as much per
         period; the drive rates by s times the change of the contact speed plus s^2 times
         f times that of the steer rates (coupling). Braking early for what the horizon
         shows, as the rate cap does, keeps a fast pass near a singular point feasible.
         """
         g, lim, dt = self.cfg.geometry, self.cfg.limits, self.cfg.period
-        a, b = kin.wheel_ab(g, h[:, 0], h[:, 1])
-        vc = kin.contact_speed(g, h[:, 0], h[:, 1], rho, np.arctan2(b, a)) / g.radius
-        d_s, d_v = np.diff(srs, axis=0), np.diff(vc, axis=0)
+        vc = vc / g.radius
+        d_s, d_v = srs[1:] - srs[:-1], vc[1:] - vc[:-1]
         a_s, a_d = ACC_MARGIN * lim.steer_acc * dt, ACC_MARGIN * lim.drive_acc * dt
         if np.abs(d_s).max() <= a_s and np.abs(d_v + g.f * d_s).max() <= a_d:
             return 1.0                                   # the common case: no braking
