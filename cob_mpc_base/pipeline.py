@@ -138,6 +138,10 @@ class BaseController:
         self._inv_acc = 1.0 / (ACC_MARGIN * lim.acc_vector(g.n) * self.cfg.period)
         self._k_steps = np.arange(self.cfg.mpc.horizon + 200, dtype=float)
         self._recovery_key = None
+        self._clr_pts = None
+        self._scalar_limits = (RATE_MARGIN * lim.steer_rate, RATE_MARGIN * lim.drive_rate,
+                               ACC_MARGIN * lim.steer_acc * self.cfg.period,
+                               ACC_MARGIN * lim.drive_acc * self.cfg.period)
         self._steer_limits = g.has_steer_limits
         self._axes = [tuple(p) for p in g.axes.tolist()]
         self._limit_key = None
@@ -148,7 +152,7 @@ class BaseController:
     @property
     def at_rest(self) -> bool:
         """Tell whether the setpoints are all zero rates."""
-        return bool(np.all(self.last.rates() == 0.0))
+        return not (self.last.steer_rate.any() or self.last.drive_rate.any())
 
     # ------------------------------------------------------------ target choice
     def choose_target(self, twist: Sequence[float]) -> np.ndarray:
@@ -162,7 +166,7 @@ class BaseController:
         is made again only when the command changes.
         """
         cfg = self.cfg
-        key = tuple(float(v) for v in twist)
+        key = tuple(map(float, twist))
         if key == self._target_key:
             return self.target
         self._target_key = key
@@ -213,11 +217,12 @@ class BaseController:
             return self._align(limited)
         t0 = time.perf_counter()
         self.target = self.choose_target(twist)
+        x = self.x.tolist()
         settled = self.target[2] == 0.0 and self.rho == 0.0 and self.rho_dot == 0.0
-        if settled and not self.x[2:].any() and self.at_rest:
+        if settled and x[2] == 0.0 and x[3] == 0.0 and self.at_rest:
             # at rest and told to stay: nothing to solve, the setpoints stay what they are
             self.icm.reset()
-            return Output(self.last, float(self.x[0]), float(self.x[1]), 0.0,
+            return Output(self.last, x[0], x[1], 0.0,
                           self.target.copy(), 1.0, math.inf, 1e3 * (time.perf_counter() - t0),
                           0, 0.0, False, limited)
         self.icm.rho_context = (float(self.rho), float(self.rho_dot), float(self.target[2]))
@@ -235,7 +240,9 @@ class BaseController:
         rho_goal = self._rho_goal(res.horizon)
         r1, rd1 = self._rho_step(rho_goal)
         s, cmd = self._desaturate(x1, r1, rd1, res.horizon)
-        self.x = np.concatenate([self.x[:2] + s * (x1[:2] - self.x[:2]), s * x1[2:]])
+        x1 = x1.tolist()                                # (after: desaturation may blend it)
+        self.x = np.array([x[0] + s * (x1[0] - x[0]), x[1] + s * (x1[1] - x[1]),
+                           s * x1[2], s * x1[3]])
         self.rho = self.rho + s * (r1 - self.rho)
         self.rho_dot = s * rd1
         self._settle()
@@ -244,14 +251,28 @@ class BaseController:
             self.x[2:], self.rho_dot = 0.0, 0.0
         self.last = cmd
         solve_ms = 1e3 * (time.perf_counter() - t0)
-        pts = self.icm.points_near(self.x[0], self.x[0])
-        clr = float(clearance(self.x[0], self.x[1], pts[:, :2], cfg.mpc.a, cfg.mpc.b)) \
-            if abs(self.rho) > cfg.rho_epsilon else math.inf
-        return Output(cmd, float(self.x[0]), float(self.x[1]), float(self.rho),
+        phi, theta = self.x.tolist()[:2]
+        clr = self._clearance(phi, theta) if abs(self.rho) > cfg.rho_epsilon else math.inf
+        return Output(cmd, phi, theta, float(self.rho),
                       self.target.copy(), float(s), clr, solve_ms, res.iterations,
                       float(res.cost), False, limited)
 
     # ------------------------------------------------------------ pieces
+    def _clearance(self, phi: float, theta: float) -> float:
+        """
+        Return ``potentials.clearance`` of (phi, theta) to the singular points near it.
+
+        The same numbers with fewer numpy calls per period: the point columns are kept
+        while the ICM controller's point set stays the same, and the square root is taken
+        of the smallest squared distance only.
+        """
+        pts = self.icm.points_near(phi, phi)
+        if pts is not self._clr_pts:
+            self._clr_pts, self._clr_cols = pts, (pts[:, 0].copy(), pts[:, 1].copy())
+        p, t = self._clr_cols
+        m = self.cfg.mpc
+        return math.sqrt(float((((phi - p) / m.a) ** 2 + ((theta - t) / m.b) ** 2).min()))
+
     def _rho_goal(self, horizon: Optional[np.ndarray]) -> float:
         """
         Return the rho the filter aims at now: the command's, projected and capped.
@@ -263,8 +284,8 @@ class BaseController:
         catches up), but a speed the base already has is kept while it turns.
         Capped: the drives stay within limits along the predicted path.
         """
-        p, t = self.x[0], self.x[1]
-        pd, td, rd = self.target[0], self.target[1], float(self.target[2])
+        p, t = self.x.tolist()[:2]
+        pd, td, rd = self.target.tolist()
         cos_g = math.cos(t) * math.cos(td) * math.cos(p - pd) + math.sin(t) * math.sin(td)
         keep = abs(self.rho) / abs(rd) if self.rho * rd > 0.0 else 0.0
         goal = rd * min(1.0, max(cos_g, keep, 0.0))
@@ -301,7 +322,8 @@ class BaseController:
 
     @staticmethod
     def _finite(cmd: kin.WheelCommand) -> bool:
-        return math.isfinite(float(cmd.steer.sum() + cmd.steer_rate.sum() + cmd.drive_rate.sum()))
+        return math.isfinite(sum(cmd.steer.tolist()) + sum(cmd.steer_rate.tolist())
+                             + sum(cmd.drive_rate.tolist()))
 
     def _desaturate(self, x1, r1, rd1, horizon):
         """
@@ -405,7 +427,7 @@ class BaseController:
         Scalar math per wheel (the same formulas as ``_evaluate_scales``): the common case
         costs a few microseconds instead of a few dozen numpy calls.
         """
-        g, lim = self.cfg.geometry, self.cfg.limits
+        g = self.cfg.geometry
         x0, x1 = self.x.tolist(), x1.tolist()
         s, r0, r1 = float(s), float(self.rho), float(r1)
         phi = x0[0] + s * (x1[0] - x0[0])
@@ -417,30 +439,31 @@ class BaseController:
         d = g.d_max
         vx, vy, w = rho * c * cp, rho * c * sp, rho * sn / d
         prev = self.last.steer.tolist()
-        last = self.last.rates().tolist()
-        n = g.n
-        rmax_s = RATE_MARGIN * lim.steer_rate
-        rmax_d = RATE_MARGIN * lim.drive_rate
-        amax_s = ACC_MARGIN * lim.steer_acc * self.cfg.period
-        amax_d = ACC_MARGIN * lim.drive_acc * self.cfg.period
-        beta, srs, drs = [0.0] * n, [0.0] * n, [0.0] * n
+        last_s, last_d = self.last.steer_rate.tolist(), self.last.drive_rate.tolist()
+        rmax_s, rmax_d, amax_s, amax_d = self._scalar_limits
+        ccp, csp, scp, ssp = c * cp, c * sp, sn * cp, sn * sp
+        da0, db0 = -c * sp * dphi, ccp * dphi
+        pi, two_pi, eps = math.pi, 2 * math.pi, kin.SINGULAR_EPS
+        beta, srs, drs = [], [], []
         for i, (x, y) in enumerate(self._axes):
-            a = c * cp - sn * y / d
-            b = c * sp + sn * x / d
+            a = ccp - sn * y / d
+            b = csp + sn * x / d
             n2 = a * a + b * b
-            if n2 < kin.SINGULAR_EPS:
+            if n2 < eps:
                 return None
-            da = -c * sp * dphi - (sn * cp + c * y / d) * dth
-            db = c * cp * dphi + (c * x / d - sn * sp) * dth
+            da = da0 - (scp + c * y / d) * dth
+            db = db0 + (c * x / d - ssp) * dth
             sr = (a * db - b * da) / n2
             bt = math.atan2(b, a)
-            bt = prev[i] + (bt - prev[i] + math.pi) % (2 * math.pi) - math.pi
+            bt = prev[i] + (bt - prev[i] + pi) % two_pi - pi
             vc = (vx - w * y) * math.cos(bt) + (vy + w * x) * math.sin(bt) + w * offset
             dr = vc / radius + f * sr
-            if abs(sr) > rmax_s or abs(dr) > rmax_d or abs(sr - last[i]) > amax_s \
-                    or abs(dr - last[n + i]) > amax_d:
+            if abs(sr) > rmax_s or abs(dr) > rmax_d or abs(sr - last_s[i]) > amax_s \
+                    or abs(dr - last_d[i]) > amax_d:
                 return None
-            beta[i], srs[i], drs[i] = bt, sr, dr
+            beta.append(bt)
+            srs.append(sr)
+            drs.append(dr)
         cmd = kin.WheelCommand(np.array(beta), np.array(srs), np.array(drs))
         if self._steer_limits:
             cmd.steer = self._fold(cmd.steer)
