@@ -131,39 +131,47 @@ class Plant:
         kp, two_pi, pi = self.kp, 2.0 * math.pi, math.pi
         smax, dmax = lim.steer_rate, lim.drive_rate
         ds, dd = lim.steer_acc * dt, lim.drive_acc * dt
-        steer, srate = self._steer, self._steer_rate          # updated in place
-        dpos, drate = self._drive_pos, self._drive_rate
+        half_dt = 0.5 * dt
         f, radius, e = g.f, g.radius, g.offset
         n = g.n
         scx = scy = srr = sbx = sby = sm = 0.0
-        cx, cy, bx, by = [0.0] * n, [0.0] * n, [0.0] * n, [0.0] * n
-        for i in range(n):
-            err = s_cmd[i] + sr_cmd[i] * lead - steer[i]
+        steer, srate, dpos, drate, fit = [], [], [], [], []
+        # clipping written as conditionals: the same values as min(max(v, -m), m), cheaper
+        for sc, src, drc, st0, sr0, dp0, dr0, ax, ay in zip(
+                s_cmd, sr_cmd, dr_cmd, self._steer, self._steer_rate, self._drive_pos,
+                self._drive_rate, self._ax, self._ay):
+            err = sc + src * lead - st0
             err = 0.0 if err != err else (err + pi) % two_pi - pi
-            want = min(max(sr_cmd[i] + kp * err, -smax), smax)
-            sr = srate[i] + min(max(want - srate[i], -ds), ds)
-            want = min(max(dr_cmd[i], -dmax), dmax)
-            dr = drate[i] + min(max(want - drate[i], -dd), dd)
-            steer[i] += 0.5 * dt * (srate[i] + sr)
-            dpos[i] += 0.5 * dt * (drate[i] + dr)
-            srate[i], drate[i] = sr, dr
-            cb, sb = math.cos(steer[i]), math.sin(steer[i])
+            want = src + kp * err
+            want = smax if want > smax else -smax if want < -smax else want
+            dv = want - sr0
+            sr = sr0 + (ds if dv > ds else -ds if dv < -ds else dv)
+            want = dmax if drc > dmax else -dmax if drc < -dmax else drc
+            dv = want - dr0
+            dr = dr0 + (dd if dv > dd else -dd if dv < -dd else dv)
+            st = st0 + half_dt * (sr0 + sr)
+            steer.append(st)
+            srate.append(sr)
+            dpos.append(dp0 + half_dt * (dr0 + dr))
+            drate.append(dr)
+            cb, sb = math.cos(st), math.sin(st)
             vc = radius * (dr - f * sr)
-            cx[i] = self._ax[i] + e * sb
-            cy[i] = self._ay[i] - e * cb
-            bx[i], by[i] = vc * cb, vc * sb
-            scx += cx[i]
-            scy += cy[i]
-            srr += cx[i] * cx[i] + cy[i] * cy[i]
-            sbx += bx[i]
-            sby += by[i]
-            sm += cx[i] * by[i] - cy[i] * bx[i]
+            cx, cy = ax + e * sb, ay - e * cb
+            bx, by = vc * cb, vc * sb
+            fit.append((cx, cy, bx, by))
+            scx += cx
+            scy += cy
+            srr += cx * cx + cy * cy
+            sbx += bx
+            sby += by
+            sm += cx * by - cy * bx
+        self._steer, self._steer_rate, self._drive_pos, self._drive_rate = \
+            steer, srate, dpos, drate
         # least-squares twist, as kinematics.rigid_fit
         w = (sm - (scx * sby - scy * sbx) / n) / (srr - (scx * scx + scy * scy) / n)
         vx = (sbx + scy * w) / n
         vy = (sby - scx * w) / n
-        res = sum((vx - w * cy[i] - bx[i]) ** 2 + (vy + w * cx[i] - by[i]) ** 2
-                  for i in range(n))
+        res = sum([(vx - w * cy - bx) ** 2 + (vy + w * cx - by) ** 2 for cx, cy, bx, by in fit])
         self._twist, self.residual = [vx, vy, w], math.sqrt(res / n)
         # odometry.integrate_pose, on lists
         x, y, yaw = self._pose
