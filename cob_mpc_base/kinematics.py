@@ -89,20 +89,43 @@ def ab_and_rates(geom: Geometry, phi, theta, dphi, dtheta):
     return a, b, rate
 
 
+_LOOKAHEAD_CONSTANTS: dict = {}
+
+
+def _lookahead_constants(geom: Geometry, k: int):
+    """
+    Return x, y tiled over k states and d_max, offset, SINGULAR_EPS as 0-d arrays.
+
+    Cached per geometry object and k: numpy operations on equal-sized flat arrays (and on
+    0-d arrays rather than Python floats) have the least overhead.
+    """
+    key = (id(geom), k)
+    hit = _LOOKAHEAD_CONSTANTS.get(key)
+    if hit is None or hit[0] is not geom:
+        if len(_LOOKAHEAD_CONSTANTS) > 64:
+            _LOOKAHEAD_CONSTANTS.clear()
+        x, y = np.tile(geom.axes[:, 0], k), np.tile(geom.axes[:, 1], k)
+        hit = (geom, x, y) + tuple(np.array(float(v)) for v in (geom.d_max, geom.offset,
+                                                                  SINGULAR_EPS))
+        _LOOKAHEAD_CONSTANTS[key] = hit
+    return hit[1:]
+
+
 def lookahead_rates(geom: Geometry, states, rho: float):
     """
     Return the steer rates and contact speeds along predicted states (K, 4) at one rho.
 
-    Both (K, n). For the pipeline's lookahead, every control period: one pass with as few
-    numpy calls as the formulas allow (the arrays are tiny, so each call's overhead is what
-    counts). The steer rates are those of ``ab_and_rates``, bit for bit (the same
-    operations). The contact speed is that of ``contact_speed`` at the heading
-    beta = atan2(b, a): the steering axis moves with rho (a, b), along its own heading
-    that is rho |(a, b)|, plus w e for the offset.
+    Both (K, n). For the pipeline's lookahead, every control period, so written for few
+    and cheap numpy calls (the arrays are tiny: each call's overhead is what counts): the
+    states are repeated per wheel into flat arrays, constants cached. The steer rates are
+    those of ``ab_and_rates``, bit for bit (the same operations). The contact speed is
+    that of ``contact_speed`` at the heading beta = atan2(b, a): the steering axis moves
+    with rho (a, b), along its own heading that is rho |(a, b)|, plus w e for the offset.
     """
     st = np.asarray(states, dtype=float)
-    phi, theta, dphi, dtheta = st[:, 0:1], st[:, 1:2], st[:, 2:3], st[:, 3:4]
-    x, y, d = geom.axes[:, 0], geom.axes[:, 1], geom.d_max
+    k, n = len(st), geom.n
+    x, y, d, offset, eps = _lookahead_constants(geom, k)
+    phi, theta, dphi, dtheta = np.repeat(st.T, n, axis=1)
     c, s = np.cos(theta), np.sin(theta)
     cp, sp = np.cos(phi), np.sin(phi)
     ccp, csp = c * cp, c * sp
@@ -113,9 +136,10 @@ def lookahead_rates(geom: Geometry, states, rho: float):
     db = ccp * dphi + (c * x / d - s * sp) * dtheta
     n2 = a * a + b * b
     num = a * db + b * nda
-    sing = n2 < SINGULAR_EPS
+    sing = n2 < eps
     rate = np.where(sing, 0.0, num / np.where(sing, 1.0, n2)) if sing.any() else num / n2
-    return rate, rho * np.sqrt(n2) + rho * s / d * geom.offset
+    vc = rho * np.sqrt(n2) + rho * s / d * offset
+    return rate.reshape(k, n), vc.reshape(k, n)
 
 
 def steer_rate_gradient(geom: Geometry, phi, theta):
