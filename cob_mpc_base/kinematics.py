@@ -105,8 +105,8 @@ def _lookahead_constants(geom: Geometry, k: int):
         if len(_LOOKAHEAD_CONSTANTS) > 64:
             _LOOKAHEAD_CONSTANTS.clear()
         x, y = np.tile(geom.axes[:, 0], k), np.tile(geom.axes[:, 1], k)
-        hit = (geom, x, y) + tuple(np.array(float(v)) for v in (geom.d_max, geom.offset,
-                                                                  SINGULAR_EPS))
+        scalars = (geom.d_max, geom.offset, SINGULAR_EPS)
+        hit = (geom, x, y) + tuple(np.array(float(v)) for v in scalars)
         _LOOKAHEAD_CONSTANTS[key] = hit
     return hit[1:]
 
