@@ -106,35 +106,29 @@ def simulate(cfg: Config, events: Sequence[Command], duration: Optional[float] =
     shapes = {'steer': (n,), 'steer_rate': (n,), 'drive_rate': (n,), 'icm': (5,),
               'target': (3,), 'scale': (), 'clearance': (), 'solve_ms': (),
               'iterations': (), 'aligning': (), 'limited': ()}
-    rec = {k: [] for k in shapes}
     plant_shapes = (('plant_t', ()), ('plant_steer', (n,)), ('plant_steer_rate', (n,)),
                     ('plant_drive_pos', (n,)), ('plant_drive_rate', (n,)), ('pose', (3,)),
                     ('twist', (3,)), ('residual', ()))
-    samples = []
+    rows, samples = [], []
     twists = [None if np.isnan(c).any() else tuple(c.tolist()) for c in cmds]
     next_report = 1.0
     for k in range(k_total):
         out = bc.update(twists[k])
         w = out.command
         plant.command(w.steer, w.steer_rate, w.drive_rate)
-        rec['steer'].append(w.steer.tolist())
-        rec['steer_rate'].append(w.steer_rate.tolist())
-        rec['drive_rate'].append(w.drive_rate.tolist())
-        rec['icm'].append(bc.x.tolist() + [bc.rho])
-        rec['target'].append(out.target.tolist())
-        rec['scale'].append(out.scale)
-        rec['clearance'].append(out.clearance)
-        rec['solve_ms'].append(out.solve_ms)
-        rec['iterations'].append(out.iterations)
-        rec['aligning'].append(out.aligning)
-        rec['limited'].append(out.limited)
-        for _ in range(2):
-            plant.advance()
-            samples.append(plant.sample())
+        rows.append((w.steer.tolist(), w.steer_rate.tolist(), w.drive_rate.tolist(),
+                     bc.x.tolist() + [bc.rho], out.target.tolist(), out.scale, out.clearance,
+                     out.solve_ms, out.iterations, out.aligning, out.limited))
+        plant.advance()
+        samples.append(plant.sample())
+        plant.advance()
+        samples.append(plant.sample())
         if progress is not None and times[k] >= next_report:
             progress(float(times[k]), float(duration))
             next_report += 1.0
-    rec = {k: np.array(v, dtype=float).reshape((k_total,) + shapes[k]) for k, v in rec.items()}
+    cols = list(zip(*rows)) if rows else [()] * len(shapes)
+    rec = {k: np.array(col, dtype=float).reshape((k_total,) + shape)
+           for (k, shape), col in zip(shapes.items(), cols)}
     cols = list(zip(*samples)) if samples else [()] * len(plant_shapes)
     ps = {k: np.array(col, dtype=float).reshape((2 * k_total,) + shape)
           for (k, shape), col in zip(plant_shapes, cols)}
