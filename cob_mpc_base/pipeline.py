@@ -138,7 +138,7 @@ class BaseController:
         self._inv_acc = 1.0 / (ACC_MARGIN * lim.acc_vector(g.n) * self.cfg.period)
         self._k_steps = np.arange(self.cfg.mpc.horizon + 200, dtype=float)
         self._recovery_key = None
-        self._clr_pts = None
+        self._clr_key = None
         self._scalar_limits = (RATE_MARGIN * lim.steer_rate, RATE_MARGIN * lim.drive_rate,
                                ACC_MARGIN * lim.steer_acc * self.cfg.period,
                                ACC_MARGIN * lim.drive_acc * self.cfg.period)
@@ -263,12 +263,13 @@ class BaseController:
         Return ``potentials.clearance`` of (phi, theta) to the singular points near it.
 
         The same numbers with fewer numpy calls per period: the point columns are kept
-        while the ICM controller's point set stays the same, and the square root is taken
-        of the smallest squared distance only.
+        while phi stays between the same multiples of pi (the range ``points_near`` picks
+        the points by), and the square root is taken of the smallest squared distance only.
         """
-        pts = self.icm.points_near(phi, phi)
-        if pts is not self._clr_pts:
-            self._clr_pts, self._clr_cols = pts, (pts[:, 0].copy(), pts[:, 1].copy())
+        key = (self.icm, math.floor(phi / math.pi), math.ceil(phi / math.pi))
+        if key != self._clr_key:           # the point set changes with these (points_near)
+            pts = self.icm.points_near(phi, phi)
+            self._clr_key, self._clr_cols = key, (pts[:, 0].copy(), pts[:, 1].copy())
         p, t = self._clr_cols
         m = self.cfg.mpc
         return math.sqrt(float((((phi - p) / m.a) ** 2 + ((theta - t) / m.b) ** 2).min()))
@@ -344,10 +345,12 @@ class BaseController:
         if horizon is not None and len(horizon) > 1:
             h = horizon[1:]
             srs, vc = kin.lookahead_rates(g, h, r1)
-            sr = np.maximum(np.abs(srs).max(axis=1), 1e-9)
             # the ICM controller's steering budget (if any) joins the hardware limit here:
-            # the whole motion is slowed in time, early, where a wheel would steer faster
+            # the whole motion is slowed in time, early, where a wheel would steer faster;
+            # min_k R_k / max(max_i |sr_ki|, 1e-9) taken over all (k, i) at once (the same
+            # number: the division is monotonic)
             budget = min(lim.steer_rate, self.icm.steer_rate_budget or lim.steer_rate)
+            sr = np.maximum(np.abs(srs.ravel()), 1e-9)
             s_cap = min(1.0, float((self._rate_recovery(budget, len(h)) / sr).min()))
             if len(h) > 2:
                 s_cap = min(s_cap, self._acc_cap(srs, vc))
@@ -387,15 +390,17 @@ class BaseController:
         """
         Return the steer rate each of k lookahead steps may use at full time scale.
 
-        The rate budget plus what the acceleration limit adds over the steps before it
-        (cached: it depends on the limits and the budget only).
+        The rate budget plus what the acceleration limit adds over the steps before it,
+        repeated for each wheel: shape (k * n,) (cached: it depends on the limits and the
+        budget only).
         """
         key = (budget, k)
         if self._recovery_key != key:
             lim, dt = self.cfg.limits, self.cfg.period
             steps = self._k_steps[:k]
             self._recovery_key = key
-            self._recovery = RATE_MARGIN * budget + steps * ACC_MARGIN * lim.steer_acc * dt
+            per_step = RATE_MARGIN * budget + steps * ACC_MARGIN * lim.steer_acc * dt
+            self._recovery = np.repeat(per_step, self.cfg.geometry.n)
         return self._recovery
 
     def _acc_cap(self, srs: np.ndarray, vc: np.ndarray) -> float:
@@ -409,11 +414,13 @@ class BaseController:
         shows, as the rate cap does, keeps a fast pass near a singular point feasible.
         """
         g, lim, dt = self.cfg.geometry, self.cfg.limits, self.cfg.period
-        vc = vc / g.radius
-        d_s, d_v = srs[1:] - srs[:-1], vc[1:] - vc[:-1]
+        n = g.n
+        srs, vc = srs.ravel(), vc.ravel() / g.radius     # flat: step k at [k n, (k + 1) n)
+        d_s, d_v = srs[n:] - srs[:-n], vc[n:] - vc[:-n]
         a_s, a_d = ACC_MARGIN * lim.steer_acc * dt, ACC_MARGIN * lim.drive_acc * dt
         if np.abs(d_s).max() <= a_s and np.abs(d_v + g.f * d_s).max() <= a_d:
             return 1.0                                   # the common case: no braking
+        d_s, d_v = d_s.reshape(-1, n), d_v.reshape(-1, n)
         S = np.linspace(1.0, 0.0, SCALE_STEPS)[:, None, None]
         steer_ok = (S * S * np.abs(d_s) <= a_s).all(axis=(1, 2))
         drive_ok = (np.abs(S * d_v + S * S * g.f * d_s) <= a_d).all(axis=(1, 2))
@@ -445,7 +452,7 @@ class BaseController:
         da0, db0 = -c * sp * dphi, ccp * dphi
         pi, two_pi, eps = math.pi, 2 * math.pi, kin.SINGULAR_EPS
         beta, srs, drs = [], [], []
-        for i, (x, y) in enumerate(self._axes):
+        for (x, y), prev_i, last_si, last_di in zip(self._axes, prev, last_s, last_d):
             a = ccp - sn * y / d
             b = csp + sn * x / d
             n2 = a * a + b * b
@@ -455,11 +462,11 @@ class BaseController:
             db = db0 + (c * x / d - ssp) * dth
             sr = (a * db - b * da) / n2
             bt = math.atan2(b, a)
-            bt = prev[i] + (bt - prev[i] + pi) % two_pi - pi
+            bt = prev_i + (bt - prev_i + pi) % two_pi - pi
             vc = (vx - w * y) * math.cos(bt) + (vy + w * x) * math.sin(bt) + w * offset
             dr = vc / radius + f * sr
-            if abs(sr) > rmax_s or abs(dr) > rmax_d or abs(sr - last_s[i]) > amax_s \
-                    or abs(dr - last_d[i]) > amax_d:
+            if abs(sr) > rmax_s or abs(dr) > rmax_d or abs(sr - last_si) > amax_s \
+                    or abs(dr - last_di) > amax_d:
                 return None
             beta.append(bt)
             srs.append(sr)
