@@ -339,21 +339,8 @@ class BaseController:
         one closest to the cap taken, then scales above the cap, then the step blended
         towards coasting on (the least overloaded as the very last resort).
         """
-        cfg, g = self.cfg, self.cfg.geometry
-        lim, dt = cfg.limits, cfg.period
-        s_cap = 1.0
-        if horizon is not None and len(horizon) > 1:
-            h = horizon[1:]
-            srs, vc = kin.lookahead_rates(g, h, r1)
-            # the ICM controller's steering budget (if any) joins the hardware limit here:
-            # the whole motion is slowed in time, early, where a wheel would steer faster;
-            # min_k R_k / max(max_i |sr_ki|, 1e-9) taken over all (k, i) at once (the same
-            # number: the division is monotonic)
-            budget = min(lim.steer_rate, self.icm.steer_rate_budget or lim.steer_rate)
-            sr = np.maximum(np.abs(srs.ravel()), 1e-9)
-            s_cap = min(1.0, float((self._rate_recovery(budget, len(h)) / sr).min()))
-            if len(h) > 2:
-                s_cap = min(s_cap, self._acc_cap(srs, vc))
+        dt = self.cfg.period
+        s_cap = self._lookahead_cap(horizon, r1)
         fast = self._evaluate_scale(s_cap, x1, r1)
         if fast is not None:
             return s_cap, fast
@@ -385,6 +372,29 @@ class BaseController:
         if self._steer_limits:
             cmd.steer = self._fold(cmd.steer)
         return float(S[i]), cmd
+
+    def _lookahead_cap(self, horizon: Optional[np.ndarray], rho: float) -> float:
+        """
+        Return the time scale the predicted horizon allows now (1 without a horizon).
+
+        The steer rate cap: step k may need at most its rate budget plus what the
+        acceleration limit lets the scale recover in k steps; and ``_acc_cap``.
+        """
+        if horizon is None or len(horizon) < 2:
+            return 1.0
+        g, lim = self.cfg.geometry, self.cfg.limits
+        h = horizon[1:]
+        srs, vc = kin.lookahead_rates(g, h, rho)
+        # the ICM controller's steering budget (if any) joins the hardware limit here:
+        # the whole motion is slowed in time, early, where a wheel would steer faster;
+        # min_k R_k / max(max_i |sr_ki|, 1e-9) taken over all (k, i) at once (the same
+        # number: the division is monotonic)
+        budget = min(lim.steer_rate, self.icm.steer_rate_budget or lim.steer_rate)
+        sr = np.maximum(np.abs(srs.ravel()), 1e-9)
+        s_cap = min(1.0, float((self._rate_recovery(budget, len(h)) / sr).min()))
+        if len(h) > 2:
+            s_cap = min(s_cap, self._acc_cap(srs, vc))
+        return s_cap
 
     def _rate_recovery(self, budget: float, k: int) -> np.ndarray:
         """
