@@ -31,6 +31,7 @@ SCALE_STEPS = 41          # candidate time scales evaluated by the desaturation
 RATE_MARGIN = 0.995       # fraction of each rate limit the setpoints may use
 ACC_MARGIN = 0.98         # fraction of each acceleration limit per period
 SPEED_MARGIN = 0.9        # fraction of the drive rate limit a commanded speed may use
+_PATH_SAMPLES = np.linspace(0.0, 1.0, 17)[:, None, None]   # where path_costs samples a path
 
 
 @dataclass
@@ -188,8 +189,7 @@ class BaseController:
         route = getattr(self.icm, 'route_cost', None)
         if route is not None:
             return np.array([route(self.x[:2], gl) for gl in goals])
-        s = np.linspace(0.0, 1.0, 17)[:, None, None]
-        path = self.x[:2] + s * (goals - self.x[:2])          # (17, C, 2)
+        path = self.x[:2] + _PATH_SAMPLES * (goals - self.x[:2])          # (17, C, 2)
         beta = kin.steer_angles(self.cfg.geometry, path[..., 0], path[..., 1])
         steer = np.abs(wrap(np.diff(beta, axis=0))).sum(axis=0).max(axis=-1)
         return steer + 0.05 * np.hypot(*(goals - self.x[:2]).T)
