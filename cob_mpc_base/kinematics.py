@@ -89,6 +89,59 @@ def ab_and_rates(geom: Geometry, phi, theta, dphi, dtheta):
     return a, b, rate
 
 
+_LOOKAHEAD_CONSTANTS: dict = {}
+
+
+def _lookahead_constants(geom: Geometry, k: int):
+    """
+    Return x, y tiled over k states and d_max, offset, SINGULAR_EPS as 0-d arrays.
+
+    Cached per geometry object and k: numpy operations on equal-sized flat arrays (and on
+    0-d arrays rather than Python floats) have the least overhead.
+    """
+    key = (id(geom), k)
+    hit = _LOOKAHEAD_CONSTANTS.get(key)
+    if hit is None or hit[0] is not geom:
+        if len(_LOOKAHEAD_CONSTANTS) > 64:
+            _LOOKAHEAD_CONSTANTS.clear()
+        x, y = np.tile(geom.axes[:, 0], k), np.tile(geom.axes[:, 1], k)
+        scalars = (geom.d_max, geom.offset, SINGULAR_EPS)
+        hit = (geom, x, y) + tuple(np.array(float(v)) for v in scalars)
+        _LOOKAHEAD_CONSTANTS[key] = hit
+    return hit[1:]
+
+
+def lookahead_rates(geom: Geometry, states, rho: float):
+    """
+    Return the steer rates and contact speeds along predicted states (K, 4) at one rho.
+
+    Both (K, n). For the pipeline's lookahead, every control period, so written for few
+    and cheap numpy calls (the arrays are tiny: each call's overhead is what counts): the
+    states are repeated per wheel into flat arrays, constants cached. The steer rates are
+    those of ``ab_and_rates``, bit for bit (the same operations). The contact speed is
+    that of ``contact_speed`` at the heading beta = atan2(b, a): the steering axis moves
+    with rho (a, b), along its own heading that is rho |(a, b)|, plus w e for the offset.
+    """
+    st = np.asarray(states, dtype=float)
+    k, n = len(st), geom.n
+    x, y, d, offset, eps = _lookahead_constants(geom, k)
+    phi, theta, dphi, dtheta = np.repeat(st.T, n, axis=1)
+    c, s = np.cos(theta), np.sin(theta)
+    cp, sp = np.cos(phi), np.sin(phi)
+    ccp, csp = c * cp, c * sp
+    a = ccp - s * y / d
+    b = csp + s * x / d
+    # -da: with da as in ab_and_rates, a*db - b*da == a*db + b*(-da) exactly
+    nda = csp * dphi + (s * cp + c * y / d) * dtheta
+    db = ccp * dphi + (c * x / d - s * sp) * dtheta
+    n2 = a * a + b * b
+    num = a * db + b * nda
+    sing = n2 < eps
+    rate = np.where(sing, 0.0, num / np.where(sing, 1.0, n2)) if sing.any() else num / n2
+    vc = rho * np.sqrt(n2) + rho * s / d * offset
+    return rate.reshape(k, n), vc.reshape(k, n)
+
+
 def steer_rate_gradient(geom: Geometry, phi, theta):
     """Return d beta_i / d(phi, theta): two arrays (..., n), the heading Jacobian."""
     a, b = wheel_ab(geom, phi, theta)
@@ -110,7 +163,7 @@ class WheelCommand:
 
     def rates(self) -> np.ndarray:
         """All joint rates, steer joints first."""
-        return np.r_[self.steer_rate, self.drive_rate]
+        return np.concatenate((self.steer_rate, self.drive_rate))
 
 
 def contact_speed(geom: Geometry, phi, theta, rho, beta):
@@ -227,6 +280,6 @@ def icm_from_steer(geom: Geometry, steer) -> Tuple[float, float, float]:
 
 
 __all__ = ['wheel_ab', 'wheel_ab_jacobian', 'steer_angles', 'steer_rates',
-           'steer_rate_gradient', 'WheelCommand', 'contact_speed', 'drive_rates', 'inverse',
-           'inverse_twist', 'contact_points', 'rigid_fit', 'forward', 'icm_from_steer',
-           'TWO_PI']
+           'lookahead_rates', 'steer_rate_gradient', 'WheelCommand', 'contact_speed',
+           'drive_rates', 'inverse', 'inverse_twist', 'contact_points', 'rigid_fit', 'forward',
+           'icm_from_steer', 'TWO_PI']

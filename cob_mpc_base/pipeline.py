@@ -31,6 +31,7 @@ SCALE_STEPS = 41          # candidate time scales evaluated by the desaturation
 RATE_MARGIN = 0.995       # fraction of each rate limit the setpoints may use
 ACC_MARGIN = 0.98         # fraction of each acceleration limit per period
 SPEED_MARGIN = 0.9        # fraction of the drive rate limit a commanded speed may use
+_PATH_SAMPLES = np.linspace(0.0, 1.0, 17)[:, None, None]   # where path_costs samples a path
 
 
 @dataclass
@@ -137,6 +138,11 @@ class BaseController:
         self._inv_rate = 1.0 / (RATE_MARGIN * lim.rate_vector(g.n))
         self._inv_acc = 1.0 / (ACC_MARGIN * lim.acc_vector(g.n) * self.cfg.period)
         self._k_steps = np.arange(self.cfg.mpc.horizon + 200, dtype=float)
+        self._recovery_key = None
+        self._clr_key = None
+        self._scalar_limits = (RATE_MARGIN * lim.steer_rate, RATE_MARGIN * lim.drive_rate,
+                               ACC_MARGIN * lim.steer_acc * self.cfg.period,
+                               ACC_MARGIN * lim.drive_acc * self.cfg.period)
         self._steer_limits = g.has_steer_limits
         self._axes = [tuple(p) for p in g.axes.tolist()]
         self._limit_key = None
@@ -147,7 +153,7 @@ class BaseController:
     @property
     def at_rest(self) -> bool:
         """Tell whether the setpoints are all zero rates."""
-        return bool(np.all(self.last.rates() == 0.0))
+        return not (self.last.steer_rate.any() or self.last.drive_rate.any())
 
     # ------------------------------------------------------------ target choice
     def choose_target(self, twist: Sequence[float]) -> np.ndarray:
@@ -161,7 +167,7 @@ class BaseController:
         is made again only when the command changes.
         """
         cfg = self.cfg
-        key = tuple(float(v) for v in twist)
+        key = tuple(map(float, twist))
         if key == self._target_key:
             return self.target
         self._target_key = key
@@ -183,8 +189,7 @@ class BaseController:
         route = getattr(self.icm, 'route_cost', None)
         if route is not None:
             return np.array([route(self.x[:2], gl) for gl in goals])
-        s = np.linspace(0.0, 1.0, 17)[:, None, None]
-        path = self.x[:2] + s * (goals - self.x[:2])          # (17, C, 2)
+        path = self.x[:2] + _PATH_SAMPLES * (goals - self.x[:2])          # (17, C, 2)
         beta = kin.steer_angles(self.cfg.geometry, path[..., 0], path[..., 1])
         steer = np.abs(wrap(np.diff(beta, axis=0))).sum(axis=0).max(axis=-1)
         return steer + 0.05 * np.hypot(*(goals - self.x[:2]).T)
@@ -212,11 +217,12 @@ class BaseController:
             return self._align(limited)
         t0 = time.perf_counter()
         self.target = self.choose_target(twist)
+        x = self.x.tolist()
         settled = self.target[2] == 0.0 and self.rho == 0.0 and self.rho_dot == 0.0
-        if settled and not self.x[2:].any() and self.at_rest:
+        if settled and x[2] == 0.0 and x[3] == 0.0 and self.at_rest:
             # at rest and told to stay: nothing to solve, the setpoints stay what they are
             self.icm.reset()
-            return Output(self.last, float(self.x[0]), float(self.x[1]), 0.0,
+            return Output(self.last, x[0], x[1], 0.0,
                           self.target.copy(), 1.0, math.inf, 1e3 * (time.perf_counter() - t0),
                           0, 0.0, False, limited)
         self.icm.rho_context = (float(self.rho), float(self.rho_dot), float(self.target[2]))
@@ -234,7 +240,9 @@ class BaseController:
         rho_goal = self._rho_goal(res.horizon)
         r1, rd1 = self._rho_step(rho_goal)
         s, cmd = self._desaturate(x1, r1, rd1, res.horizon)
-        self.x = np.concatenate([self.x[:2] + s * (x1[:2] - self.x[:2]), s * x1[2:]])
+        x1 = x1.tolist()                                # (after: desaturation may blend it)
+        self.x = np.array([x[0] + s * (x1[0] - x[0]), x[1] + s * (x1[1] - x[1]),
+                           s * x1[2], s * x1[3]])
         self.rho = self.rho + s * (r1 - self.rho)
         self.rho_dot = s * rd1
         self._settle()
@@ -243,14 +251,29 @@ class BaseController:
             self.x[2:], self.rho_dot = 0.0, 0.0
         self.last = cmd
         solve_ms = 1e3 * (time.perf_counter() - t0)
-        pts = self.icm.points_near(self.x[0], self.x[0])
-        clr = float(clearance(self.x[0], self.x[1], pts[:, :2], cfg.mpc.a, cfg.mpc.b)) \
-            if abs(self.rho) > cfg.rho_epsilon else math.inf
-        return Output(cmd, float(self.x[0]), float(self.x[1]), float(self.rho),
+        phi, theta = self.x.tolist()[:2]
+        clr = self._clearance(phi, theta) if abs(self.rho) > cfg.rho_epsilon else math.inf
+        return Output(cmd, phi, theta, float(self.rho),
                       self.target.copy(), float(s), clr, solve_ms, res.iterations,
                       float(res.cost), False, limited)
 
     # ------------------------------------------------------------ pieces
+    def _clearance(self, phi: float, theta: float) -> float:
+        """
+        Return ``potentials.clearance`` of (phi, theta) to the singular points near it.
+
+        The same numbers with fewer numpy calls per period: the point columns are kept
+        while phi stays between the same multiples of pi (the range ``points_near`` picks
+        the points by), and the square root is taken of the smallest squared distance only.
+        """
+        key = (self.icm, math.floor(phi / math.pi), math.ceil(phi / math.pi))
+        if key != self._clr_key:           # the point set changes with these (points_near)
+            pts = self.icm.points_near(phi, phi)
+            self._clr_key, self._clr_cols = key, (pts[:, 0].copy(), pts[:, 1].copy())
+        p, t = self._clr_cols
+        m = self.cfg.mpc
+        return math.sqrt(float((((phi - p) / m.a) ** 2 + ((theta - t) / m.b) ** 2).min()))
+
     def _rho_goal(self, horizon: Optional[np.ndarray]) -> float:
         """
         Return the rho the filter aims at now: the command's, projected and capped.
@@ -262,8 +285,8 @@ class BaseController:
         catches up), but a speed the base already has is kept while it turns.
         Capped: the drives stay within limits along the predicted path.
         """
-        p, t = self.x[0], self.x[1]
-        pd, td, rd = self.target[0], self.target[1], float(self.target[2])
+        p, t = self.x.tolist()[:2]
+        pd, td, rd = self.target.tolist()
         cos_g = math.cos(t) * math.cos(td) * math.cos(p - pd) + math.sin(t) * math.sin(td)
         keep = abs(self.rho) / abs(rd) if self.rho * rd > 0.0 else 0.0
         goal = rd * min(1.0, max(cos_g, keep, 0.0))
@@ -300,7 +323,8 @@ class BaseController:
 
     @staticmethod
     def _finite(cmd: kin.WheelCommand) -> bool:
-        return math.isfinite(float(cmd.steer.sum() + cmd.steer_rate.sum() + cmd.drive_rate.sum()))
+        return math.isfinite(sum(cmd.steer.tolist()) + sum(cmd.steer_rate.tolist())
+                             + sum(cmd.drive_rate.tolist()))
 
     def _desaturate(self, x1, r1, rd1, horizon):
         """
@@ -315,21 +339,8 @@ class BaseController:
         one closest to the cap taken, then scales above the cap, then the step blended
         towards coasting on (the least overloaded as the very last resort).
         """
-        cfg, g = self.cfg, self.cfg.geometry
-        lim, dt = cfg.limits, cfg.period
-        s_cap = 1.0
-        if horizon is not None and len(horizon) > 1:
-            h = horizon[1:]
-            srs = kin.ab_and_rates(g, h[:, 0], h[:, 1], h[:, 2], h[:, 3])[2]
-            sr = np.maximum(np.abs(srs).max(axis=1), 1e-9)
-            k = self._k_steps[:len(h)]
-            # the ICM controller's steering budget (if any) joins the hardware limit here:
-            # the whole motion is slowed in time, early, where a wheel would steer faster
-            budget = min(lim.steer_rate, self.icm.steer_rate_budget or lim.steer_rate)
-            s_k = (RATE_MARGIN * budget + k * ACC_MARGIN * lim.steer_acc * dt) / sr
-            s_cap = min(1.0, float(s_k.min()))
-            if len(h) > 2:
-                s_cap = min(s_cap, self._acc_cap(h, srs, r1))
+        dt = self.cfg.period
+        s_cap = self._lookahead_cap(horizon, r1)
         fast = self._evaluate_scale(s_cap, x1, r1)
         if fast is not None:
             return s_cap, fast
@@ -362,22 +373,64 @@ class BaseController:
             cmd.steer = self._fold(cmd.steer)
         return float(S[i]), cmd
 
-    def _acc_cap(self, h: np.ndarray, srs: np.ndarray, rho: float) -> float:
+    def _lookahead_cap(self, horizon: Optional[np.ndarray], rho: float) -> float:
         """
-        Return the largest time scale keeping the accelerations along the horizon h.
+        Return the time scale the predicted horizon allows now (1 without a horizon).
 
+        The steer rate cap: step k may need at most its rate budget plus what the
+        acceleration limit lets the scale recover in k steps; and ``_acc_cap``.
+        """
+        if horizon is None or len(horizon) < 2:
+            return 1.0
+        g, lim = self.cfg.geometry, self.cfg.limits
+        h = horizon[1:]
+        srs, vc = kin.lookahead_rates(g, h, rho)
+        # the ICM controller's steering budget (if any) joins the hardware limit here:
+        # the whole motion is slowed in time, early, where a wheel would steer faster;
+        # min_k R_k / max(max_i |sr_ki|, 1e-9) taken over all (k, i) at once (the same
+        # number: the division is monotonic)
+        budget = min(lim.steer_rate, self.icm.steer_rate_budget or lim.steer_rate)
+        sr = np.maximum(np.abs(srs.ravel()), 1e-9)
+        s_cap = min(1.0, float((self._rate_recovery(budget, len(h)) / sr).min()))
+        if len(h) > 2:
+            s_cap = min(s_cap, self._acc_cap(srs, vc))
+        return s_cap
+
+    def _rate_recovery(self, budget: float, k: int) -> np.ndarray:
+        """
+        Return the steer rate each of k lookahead steps may use at full time scale.
+
+        The rate budget plus what the acceleration limit adds over the steps before it,
+        repeated for each wheel: shape (k * n,) (cached: it depends on the limits and the
+        budget only).
+        """
+        key = (budget, k)
+        if self._recovery_key != key:
+            lim, dt = self.cfg.limits, self.cfg.period
+            steps = self._k_steps[:k]
+            self._recovery_key = key
+            per_step = RATE_MARGIN * budget + steps * ACC_MARGIN * lim.steer_acc * dt
+            self._recovery = np.repeat(per_step, self.cfg.geometry.n)
+        return self._recovery
+
+    def _acc_cap(self, srs: np.ndarray, vc: np.ndarray) -> float:
+        """
+        Return the largest time scale keeping the accelerations along the horizon.
+
+        srs, vc: the steer rates and contact speeds along the horizon (``lookahead_rates``).
         Slowed down in time by s, the predicted steer rates change by s^2 times as much per
         period; the drive rates by s times the change of the contact speed plus s^2 times
         f times that of the steer rates (coupling). Braking early for what the horizon
         shows, as the rate cap does, keeps a fast pass near a singular point feasible.
         """
         g, lim, dt = self.cfg.geometry, self.cfg.limits, self.cfg.period
-        a, b = kin.wheel_ab(g, h[:, 0], h[:, 1])
-        vc = kin.contact_speed(g, h[:, 0], h[:, 1], rho, np.arctan2(b, a)) / g.radius
-        d_s, d_v = np.diff(srs, axis=0), np.diff(vc, axis=0)
+        n = g.n
+        srs, vc = srs.ravel(), vc.ravel() / g.radius     # flat: step k at [k n, (k + 1) n)
+        d_s, d_v = srs[n:] - srs[:-n], vc[n:] - vc[:-n]
         a_s, a_d = ACC_MARGIN * lim.steer_acc * dt, ACC_MARGIN * lim.drive_acc * dt
         if np.abs(d_s).max() <= a_s and np.abs(d_v + g.f * d_s).max() <= a_d:
             return 1.0                                   # the common case: no braking
+        d_s, d_v = d_s.reshape(-1, n), d_v.reshape(-1, n)
         S = np.linspace(1.0, 0.0, SCALE_STEPS)[:, None, None]
         steer_ok = (S * S * np.abs(d_s) <= a_s).all(axis=(1, 2))
         drive_ok = (np.abs(S * d_v + S * S * g.f * d_s) <= a_d).all(axis=(1, 2))
@@ -391,7 +444,7 @@ class BaseController:
         Scalar math per wheel (the same formulas as ``_evaluate_scales``): the common case
         costs a few microseconds instead of a few dozen numpy calls.
         """
-        g, lim = self.cfg.geometry, self.cfg.limits
+        g = self.cfg.geometry
         x0, x1 = self.x.tolist(), x1.tolist()
         s, r0, r1 = float(s), float(self.rho), float(r1)
         phi = x0[0] + s * (x1[0] - x0[0])
@@ -403,30 +456,31 @@ class BaseController:
         d = g.d_max
         vx, vy, w = rho * c * cp, rho * c * sp, rho * sn / d
         prev = self.last.steer.tolist()
-        last = self.last.rates().tolist()
-        n = g.n
-        rmax_s = RATE_MARGIN * lim.steer_rate
-        rmax_d = RATE_MARGIN * lim.drive_rate
-        amax_s = ACC_MARGIN * lim.steer_acc * self.cfg.period
-        amax_d = ACC_MARGIN * lim.drive_acc * self.cfg.period
-        beta, srs, drs = [0.0] * n, [0.0] * n, [0.0] * n
-        for i, (x, y) in enumerate(self._axes):
-            a = c * cp - sn * y / d
-            b = c * sp + sn * x / d
+        last_s, last_d = self.last.steer_rate.tolist(), self.last.drive_rate.tolist()
+        rmax_s, rmax_d, amax_s, amax_d = self._scalar_limits
+        ccp, csp, scp, ssp = c * cp, c * sp, sn * cp, sn * sp
+        da0, db0 = -c * sp * dphi, ccp * dphi
+        pi, two_pi, eps = math.pi, 2 * math.pi, kin.SINGULAR_EPS
+        beta, srs, drs = [], [], []
+        for (x, y), prev_i, last_si, last_di in zip(self._axes, prev, last_s, last_d):
+            a = ccp - sn * y / d
+            b = csp + sn * x / d
             n2 = a * a + b * b
-            if n2 < kin.SINGULAR_EPS:
+            if n2 < eps:
                 return None
-            da = -c * sp * dphi - (sn * cp + c * y / d) * dth
-            db = c * cp * dphi + (c * x / d - sn * sp) * dth
+            da = da0 - (scp + c * y / d) * dth
+            db = db0 + (c * x / d - ssp) * dth
             sr = (a * db - b * da) / n2
             bt = math.atan2(b, a)
-            bt = prev[i] + (bt - prev[i] + math.pi) % (2 * math.pi) - math.pi
+            bt = prev_i + (bt - prev_i + pi) % two_pi - pi
             vc = (vx - w * y) * math.cos(bt) + (vy + w * x) * math.sin(bt) + w * offset
             dr = vc / radius + f * sr
-            if abs(sr) > rmax_s or abs(dr) > rmax_d or abs(sr - last[i]) > amax_s \
-                    or abs(dr - last[n + i]) > amax_d:
+            if abs(sr) > rmax_s or abs(dr) > rmax_d or abs(sr - last_si) > amax_s \
+                    or abs(dr - last_di) > amax_d:
                 return None
-            beta[i], srs[i], drs[i] = bt, sr, dr
+            beta.append(bt)
+            srs.append(sr)
+            drs.append(dr)
         cmd = kin.WheelCommand(np.array(beta), np.array(srs), np.array(drs))
         if self._steer_limits:
             cmd.steer = self._fold(cmd.steer)
