@@ -41,6 +41,7 @@ returned is never more expensive than the straight segment. A query is a few sma
 operations (no search), so replanning every cycle on a moving target is cheap.
 """
 
+import bisect
 from dataclasses import dataclass
 import functools
 import math
@@ -154,6 +155,25 @@ def nearest_rep(q, ref) -> Tuple[float, float]:
     if (p1 - rp) ** 2 + (t1 - rt) ** 2 < (p0 - rp) ** 2 + (t0 - rt) ** 2:
         return p1, t1
     return p0, t0
+
+
+def _interp1(x: float, xp: list, fp: list) -> float:
+    """
+    Return ``np.interp(x, xp, fp)`` for one float x and lists xp (ascending), fp.
+
+    The same interval choice (the last xp[j] <= x), end values and formula as numpy's, so
+    the result is bit for bit the same; a scalar call of np.interp costs ~1.5 us.
+    """
+    if x != x:
+        return x
+    j = bisect.bisect_right(xp, x) - 1
+    if j < 0:
+        return fp[0]
+    if j >= len(xp) - 1:
+        return fp[-1]
+    if xp[j] == x:
+        return fp[j]
+    return (fp[j + 1] - fp[j]) / (xp[j + 1] - xp[j]) * (x - xp[j]) + fp[j]
 
 
 class _Metric:
@@ -507,6 +527,7 @@ CONTACT_ACC = 0.45       # m/s^2: turning rate of a wheel's contact velocity (se
 REPLAN_DEVIATION = 0.3   # rad: the ICM further than this from its route -> plan again
 REPLAN_PERIOD = 25       # cycles: while the target moves, a full plan at least this often
 SMALL_MOVE = 0.05        # rad: a target moving less than this only moves the route's end
+SCALAR_SEGMENTS = 16     # _project: up to this many segments in plain floats (numpy above)
 
 
 @dataclass
@@ -529,6 +550,25 @@ class Profile:
     def duration(self) -> float:
         """Return the time the profile takes."""
         return float(self.t[-1])
+
+
+class _ProfileData:
+    """
+    A profile's samples as float lists and its segments, for ``RouteMpc``'s scalar paths.
+
+    The profile changes only when the route is planned, while ``_project`` and
+    ``_reference`` run every cycle on its (mostly few) samples, where plain floats are
+    much cheaper than numpy calls on tiny arrays (~1 us each).
+    """
+
+    def __init__(self, p: Profile):
+        pts = p.pts
+        d = pts[1:] - pts[:-1]
+        self.s, self.t = p.s.tolist(), p.t.tolist()
+        self.p0, self.p1 = pts[:, 0].tolist(), pts[:, 1].tolist()
+        self.d0, self.d1 = d[:, 0].tolist(), d[:, 1].tolist()
+        self.ll = np.maximum((d * d).sum(axis=1), 1e-18).tolist()
+        self.c0, self.c1 = np.ascontiguousarray(pts[:, 0]), np.ascontiguousarray(pts[:, 1])
 
 
 def _passes(ucap: np.ndarray, s: np.ndarray, accel: float) -> np.ndarray:
@@ -645,6 +685,8 @@ class RouteMpc(Mpc):
         self.contact_acc = CONTACT_ACC
         self._pts_cache = {}
         self._zero_jac = {}
+        self._pp_sel, self._pp_set, self._pp_val = None, None, None
+        self._pd_for, self._pd = None, None
         self._fresh = False
         # powers F^k of the rho filter's step (pipeline._rho_step) on (rho - goal, rho_dot)
         f, dt = cfg.rho_filter, self.dt
@@ -668,6 +710,8 @@ class RouteMpc(Mpc):
         self._since_plan = 0
         self._s0 = 0.0
         self._ref = None
+        self._ref_key = None
+        self._vview = None
         self._theta = 0.0
         self.plan_ms = 0.0
         self.replans = 0
@@ -733,8 +777,9 @@ class RouteMpc(Mpc):
         if self.route is None or self._plan_target is None:
             self._plan(x, target, True)
             return
-        moved = np.hypot(*(np.array(nearest_rep(target, self._plan_target))
-                           - self._plan_target))
+        pt = self._plan_target
+        q = nearest_rep(target, pt)
+        moved = math.hypot(q[0] - float(pt[0]), q[1] - float(pt[1]))
         if moved > 1e-9:
             small = moved < SMALL_MOVE and self._since_plan < REPLAN_PERIOD
             if not small:
@@ -757,7 +802,10 @@ class RouteMpc(Mpc):
         if len(p.s) < 2:
             self._s0 = 0.0
             return float(np.hypot(*(p.pts[0] - x[:2])))
-        lo = int(np.searchsorted(p.s, self._s0 - 0.1))
+        pd = self._profile_data()
+        lo = bisect.bisect_left(pd.s, self._s0 - 0.1)
+        if len(p.s) - 1 - lo <= SCALAR_SEGMENTS and lo < len(p.s) - 1:
+            return self._project_scalar(pd, lo, float(x[0]), float(x[1]))
         a, b = p.pts[lo:-1], p.pts[lo + 1:]
         d = b - a
         ll = np.maximum((d * d).sum(axis=1), 1e-18)
@@ -768,47 +816,108 @@ class RouteMpc(Mpc):
         self._s0 = float(p.s[lo + k] + u[k] * (p.s[lo + k + 1] - p.s[lo + k]))
         return float(math.sqrt(d2[k]))
 
+    def _project_scalar(self, pd: '_ProfileData', lo: int, x0: float, x1: float) -> float:
+        """
+        ``_project`` for a few segments, in plain floats (numpy's overhead dominates there).
+
+        The same operations in the same order as the vectorised version: bit for bit equal.
+        """
+        s, a0, a1, d0, d1, ll = pd.s, pd.p0, pd.p1, pd.d0, pd.d1, pd.ll
+        best, bu, bk = math.inf, 0.0, lo
+        for k in range(lo, len(s) - 1):
+            u = ((x0 - a0[k]) * d0[k] + (x1 - a1[k]) * d1[k]) / ll[k]
+            u = u if u > 0.0 else 0.0
+            u = u if u < 1.0 else 1.0
+            e0 = a0[k] + u * d0[k] - x0
+            e1 = a1[k] + u * d1[k] - x1
+            d2 = e0 * e0 + e1 * e1
+            if d2 < best:
+                best, bu, bk = d2, u, k
+        self._s0 = s[bk] + bu * (s[bk + 1] - s[bk])
+        return math.sqrt(best)
+
+    def _profile_data(self) -> '_ProfileData':
+        """Return the profile's ``_ProfileData``, made once per profile."""
+        p = self.profile
+        if self._pd_for is not p:
+            self._pd, self._pd_for = _ProfileData(p), p
+        return self._pd
+
     def _reference(self) -> None:
-        """Time-parametrised route over the horizon, from the state's projection on."""
+        """
+        Time-parametrised route over the horizon, from the state's projection on.
+
+        It depends on the profile and the projection s0 only: kept while both stay (at the
+        end of a route, or holding).
+        """
         p = self.profile
         n = self.n
+        key = (p, self._s0)
+        if self._ref_key is not None and self._ref_key[0] is p and self._ref_key[1] == key[1]:
+            return
+        self._ref_key = key
+        self._vview = None
         if len(p.s) < 2:
             self._ref = (np.repeat(p.pts[:1], n, axis=0), np.zeros((n, 2)))
             return
-        t0 = float(np.interp(self._s0, p.s, p.t))
+        pd = self._profile_data()
+        t0 = _interp1(self._s0, pd.s, pd.t)
         tk = t0 + self.kdt
         sk = np.interp(tk, p.t, p.s)
-        pref = np.column_stack([np.interp(sk, p.s, p.pts[:, 0]),
-                                np.interp(sk, p.s, p.pts[:, 1])])
-        j = np.clip(np.searchsorted(p.s, sk, side='right') - 1, 0, len(p.s) - 1)
+        pref = np.empty((n, 2))
+        pref[:, 0] = np.interp(sk, p.s, pd.c0)
+        pref[:, 1] = np.interp(sk, p.s, pd.c1)
+        # s[0] = 0 <= sk <= s[-1] (interpolated s), so j is within [0, len - 1]
+        j = p.s.searchsorted(sk, side='right') - 1
         vref = np.interp(sk, p.s, p.v)[:, None] * p.tangent[j]
         self._ref = (pref, vref)
 
     # ------------------------------------------------------------ MPC hooks
     def velocity_reference(self, pos: np.ndarray, target: np.ndarray
                            ) -> Tuple[np.ndarray, np.ndarray]:
-        """Return the route's velocity over the horizon (independent of the prediction)."""
+        """
+        Return the route's velocity over the horizon (independent of the prediction).
+
+        A batch (B, N, 2) gets a slice of one read-only broadcast view made once per
+        reference (the solver asks at every evaluation of a batch).
+        """
         vref = self._ref[1]
         shape = pos.shape[:-2] + vref.shape
         jac = self._zero_jac.get(shape)
         if jac is None:
             jac = self._zero_jac[shape] = np.zeros(shape + (2,))
-        return np.broadcast_to(vref, shape), jac
+        if len(shape) != 3:
+            return np.broadcast_to(vref, shape), jac
+        view = self._vview
+        if view is None or len(view) < shape[0]:
+            if vref.flags.c_contiguous:       # the view by hand: 0.7 us (broadcast_to: 2.5)
+                view = np.ndarray((max(8, shape[0]),) + vref.shape, vref.dtype, vref, 0,
+                                  (0,) + vref.strides)
+                view.flags.writeable = False
+            else:
+                view = np.broadcast_to(vref, (max(8, shape[0]),) + vref.shape)
+            self._vview = view
+        return view[:shape[0]], jac
 
     def position_reference(self, x0: np.ndarray, target: np.ndarray):
         """Return the route's time-parametrised positions over the horizon and weights."""
         return self._ref[0], self.w_pos
 
     def _points(self, phi_lo, phi_hi, theta_lo, theta_hi) -> np.ndarray:
+        return self._points_sorted(phi_lo, phi_hi, theta_lo, theta_hi)[0]
+
+    def _points_sorted(self, phi_lo, phi_hi, theta_lo, theta_hi):
+        """Return the points of the window (rounded out) and their phi, theta sorted (lists)."""
         key = (math.floor(phi_lo), math.ceil(phi_hi), math.floor(theta_lo),
                math.ceil(theta_hi))
-        pts = self._pts_cache.get(key)
-        if pts is None:
+        hit = self._pts_cache.get(key)
+        if hit is None:
             if len(self._pts_cache) > 64:
                 self._pts_cache.clear()
             pts = extended_points(self.cfg.geometry, key[0], key[1], key[2], key[3])
-            self._pts_cache[key] = pts
-        return pts
+            hit = self._pts_cache[key] = (pts, sorted(pts[:, 0].tolist()),
+                                          sorted(pts[:, 1].tolist()))
+        return hit
 
     def points_near(self, phi_lo: float, phi_hi: float) -> np.ndarray:
         """Singular points in extended coordinates near phi and the last state's theta."""
@@ -816,18 +925,32 @@ class RouteMpc(Mpc):
 
     def potential_points(self, x0: np.ndarray, target: np.ndarray
                          ) -> Tuple[np.ndarray, np.ndarray]:
-        """Return the singular points near the motion (mirrored copies too), faded radii."""
+        """
+        Return the singular points near the motion (mirrored copies too), faded radii.
+
+        The answer depends on the state only through which points fall inside the window:
+        with the point set's coordinates sorted, four bisections tell that, so the last
+        answer is kept while they and the target stay the same (like ``Mpc``'s cache).
+        """
         m = self.settings
+        x_0, x_1 = float(x0[0]), float(x0[1])
+        g_0, g_1 = float(target[0]), float(target[1])
         w = 1.2 + m.a * m.r0
-        lo, hi = min(x0[0], target[0]) - w, max(x0[0], target[0]) + w
-        tl = min(x0[1], target[1]) - 1.2 - m.b * m.r0
-        th = max(x0[1], target[1]) + 1.2 + m.b * m.r0
-        pts = self._points(lo, hi, tl, th)[:, :2]
+        lo, hi = min(x_0, g_0) - w, max(x_0, g_0) + w
+        tl = min(x_1, g_1) - 1.2 - m.b * m.r0
+        th = max(x_1, g_1) + 1.2 + m.b * m.r0
+        allp, sp, st = self._points_sorted(lo, hi, tl, th)
+        sel = (g_0, g_1, bisect.bisect_right(sp, lo), bisect.bisect_left(sp, hi),
+               bisect.bisect_right(st, tl), bisect.bisect_left(st, th))
+        if sel == self._pp_sel and allp is self._pp_set:
+            return self._pp_val
+        pts = allp[:, :2]
         pts = pts[(pts[:, 0] > lo) & (pts[:, 0] < hi) & (pts[:, 1] > tl) & (pts[:, 1] < th)]
         rt = np.sqrt(((target[0] - pts[:, 0]) / m.a) ** 2 + ((target[1] - pts[:, 1]) / m.b) ** 2)
         r0 = np.minimum(m.r0, rt / (1.0 + m.fade))
         keep = r0 > 1e-9           # a target on a singular point: that point's region is gone
-        return pts[keep], r0[keep]
+        self._pp_sel, self._pp_set, self._pp_val = sel, allp, (pts[keep], r0[keep])
+        return self._pp_val
 
     def warm_start(self) -> np.ndarray:
         """
