@@ -216,13 +216,15 @@ class _Metric:
         d = p1 - p0
         length = np.sqrt(d[:, 0] ** 2 + d[:, 1] ** 2)
         n = np.maximum(1, np.ceil(length / self.step - 1e-9).astype(int))
-        first = np.r_[0, np.cumsum(n + 1)[:-1]]           # index of each segment's p0
-        seg = np.repeat(np.arange(len(n)), n + 1)
+        n1 = n + 1
+        first = np.cumsum(n1) - n1                         # index of each segment's p0
+        seg = np.repeat(np.arange(len(n)), n1)
         t = (np.arange(len(seg)) - first[seg]) / n[seg]
         phi = p0[seg, 0] + t * d[seg, 0]
         theta = p0[seg, 1] + t * d[seg, 1]
         z = self.headings(phi, theta)
-        steer = np.abs(np.angle(z[1:] * np.conj(z[:-1]))).max(axis=-1)
+        w = z[1:] * np.conj(z[:-1])
+        steer = np.abs(np.arctan2(w.imag, w.real)).max(axis=-1)     # np.angle, less overhead
         step_len = (length / n)[seg[:-1]]
         cost = np.maximum(steer, self.kappa * step_len)
         last = first[1:] - 1                               # step from one segment to the next
@@ -248,6 +250,7 @@ class _Grid:
         if n_phi % 2:
             raise ValueError('n_phi must be even')
         self.n_phi, self.m = n_phi, n_phi // 2
+        self._around = {}
         self.h = TWO_PI / n_phi
         self.metric = _Metric(geom, kappa)
         j, k = np.meshgrid(np.arange(self.n_phi), np.arange(self.m), indexing='ij')
@@ -306,11 +309,18 @@ class _Grid:
         """
         j0 = int(math.floor(q[0] / self.h))
         k0 = int(math.floor((q[1] + math.pi / 2) / self.h - 0.5))
-        jj, kk = self._dj + j0, self._dk + k0
-        pos = np.empty((16, 2))
-        pos[:, 0] = jj * self.h
-        pos[:, 1] = -math.pi / 2 + (kk + 0.5) * self.h
-        return self.node(jj, kk), pos
+        hit = self._around.get((j0, k0))           # a function of the cell: kept (read-only)
+        if hit is None:
+            jj, kk = self._dj + j0, self._dk + k0
+            pos = np.empty((16, 2))
+            pos[:, 0] = jj * self.h
+            pos[:, 1] = -math.pi / 2 + (kk + 0.5) * self.h
+            nodes = self.node(jj, kk)
+            pos.flags.writeable = nodes.flags.writeable = False
+            if len(self._around) > 4096:
+                self._around.clear()
+            hit = self._around[(j0, k0)] = (nodes, pos)
+        return hit
 
     _dj = np.repeat(np.arange(-1, 3), 4)
     _dk = np.tile(np.arange(-1, 3), 4)
@@ -378,21 +388,26 @@ class RoutePlanner:
         Everything missing is costed in one batch. Returns ((start nodes, costs), (goal
         nodes, costs), (costs, steering) of the ``extra`` segments (p0, p1)).
         """
-        todo, p0, p1, got = [], [], [], []
+        todo, src, rep, p1, got = [], [], [], [], []
+        at = 0
         for q in (start, goal):
             hit = self._attach_cache.get(self._key(q))
             got.append(hit)
             if hit is None:
                 nodes, pos = self.grid.around(q)
-                todo.append((len(got) - 1, nodes, len(p0)))
-                p0.extend([q] * len(pos))
-                p1.extend(pos)
+                todo.append((len(got) - 1, nodes, at))
+                src.append(q)
+                rep.append(len(pos))
+                p1.append(pos)
+                at += len(pos)
         for a, b in extra:
-            p0.append(a)
-            p1.append(b)
-        if not p0:
+            src.append(a)
+            rep.append(1)
+            p1.append(np.reshape(np.asarray(b, dtype=float), (1, 2)))
+        if not src:
             return got[0], got[1], (np.zeros(0), np.zeros(0))
-        c, s = self.metric.segments(np.array(p0), np.array(p1))
+        c, s = self.metric.segments(np.repeat(np.array(src, dtype=float), rep, axis=0),
+                                    np.concatenate(p1))
         if len(self._attach_cache) > 256:
             self._attach_cache.clear()
         for i, nodes, at in todo:
@@ -413,8 +428,8 @@ class RoutePlanner:
 
     def _through_table(self, ns, cs, ng, cg):
         """Best (cost, start node, goal node) through the grid table."""
-        total = cs[:, None] + self.grid.dist[np.ix_(ns, ng)] + cg[None, :]
-        i, j = np.unravel_index(int(np.argmin(total)), total.shape)
+        total = cs[:, None] + self.grid.dist[ns[:, None], ng] + cg[None, :]
+        i, j = divmod(int(np.argmin(total)), total.shape[1])
         return float(total[i, j]), int(ns[i]), int(ng[j])
 
     def route_cost(self, start, goal) -> float:
@@ -600,24 +615,32 @@ def speed_profile(metric: _Metric, points: np.ndarray, steer_rate: float, speed:
     |acceleration| <= ``accel`` along the path, from v0 at the start to rest at the end.
     Time by the trapezoid rule.
     """
+    # (np.r_, np.vstack, np.diff, np.angle are avoided: called on a few samples per plan,
+    # their Python overhead was most of the cost)
     points = np.asarray(points, dtype=float)
-    seg = np.diff(points, axis=0)
+    seg = points[1:] - points[:-1]
     seg_len = np.hypot(seg[:, 0], seg[:, 1])
     keep = seg_len > 1e-12
-    if not keep.any():
-        z = np.zeros(1)
-        return Profile(points[:1].copy(), z, z, z.copy(), np.zeros((1, 2)), np.zeros(0))
-    points = np.vstack([points[:1], points[1:][keep]])
-    seg, seg_len = seg[keep], seg_len[keep]
+    if not keep.all():
+        if not keep.any():
+            z = np.zeros(1)
+            return Profile(points[:1].copy(), z, z, z.copy(), np.zeros((1, 2)), np.zeros(0))
+        points = np.concatenate([points[:1], points[1:][keep]])
+        seg, seg_len = seg[keep], seg_len[keep]
     n = np.maximum(1, np.ceil(seg_len / step).astype(int))
     which = np.repeat(np.arange(len(n)), n)
-    first = np.r_[0, np.cumsum(n)[:-1]]
+    first = np.cumsum(n) - n
     t_in = (np.arange(len(which)) - first[which]) / n[which]
-    pts = np.vstack([points[which] + t_in[:, None] * seg[which], points[-1:]])
+    pts = np.empty((len(which) + 1, 2))
+    pts[:-1] = points[which] + t_in[:, None] * seg[which]
+    pts[-1] = points[-1]
     ds = np.repeat(seg_len / n, n)
-    s = np.r_[0.0, np.cumsum(ds)]
+    s = np.empty(len(ds) + 1)
+    s[0] = 0.0
+    np.cumsum(ds, out=s[1:])
     z = metric.headings(pts[:, 0], pts[:, 1])
-    dbeta = np.abs(np.angle(z[1:] * np.conj(z[:-1])))            # (J, n)
+    w = z[1:] * np.conj(z[:-1])
+    dbeta = np.abs(np.arctan2(w.imag, w.real))                   # (J, n)
     density = dbeta.max(axis=1) / ds
     tan_step = seg[which] / seg_len[which, None]
     vcap_step = np.minimum(speed, steer_rate / np.maximum(density, 1e-9))
@@ -637,14 +660,21 @@ def speed_profile(metric: _Metric, points: np.ndarray, steer_rate: float, speed:
         vs = vcap_step
         if turn is not None and rho_step is not None:
             vs = np.minimum(vs, contact_acc / np.maximum(rho_step * turn, 1e-9))
-        vcap = np.minimum(np.r_[vs[0], np.minimum(vs[:-1], vs[1:]), 0.0], corner)
+        vcap = np.empty(len(s))
+        vcap[0], vcap[-1] = vs[0], 0.0
+        np.minimum(vs[:-1], vs[1:], out=vcap[1:-1])
+        np.minimum(vcap, corner, out=vcap)
         vcap[0] = min(vcap[0], max(0.0, v0))
         v = np.sqrt(np.maximum(_passes(vcap ** 2, s, accel), 0.0))
         dt = 2.0 * ds / np.maximum(v[:-1] + v[1:], 1e-9)
-        t = np.r_[0.0, np.cumsum(dt)]
+        t = np.empty(len(s))
+        t[0] = 0.0
+        np.cumsum(dt, out=t[1:])
         if turn is not None:
             rho_step = np.interp(0.5 * (t[:-1] + t[1:]), rho_t[0], rho_t[1])
-    tangent = np.vstack([tan_step, tan_step[-1:]])
+    tangent = np.empty((len(s), 2))
+    tangent[:-1] = tan_step
+    tangent[-1] = tan_step[-1]
     return Profile(pts, s, v, t, tangent, density)
 
 
@@ -750,8 +780,9 @@ class RouteMpc(Mpc):
                                      self.speed, self.accel, v0, corner_dv=self.corner_dv,
                                      rho_t=self._rho_prediction(),
                                      contact_acc=self.contact_acc)
-        seg = np.hypot(*np.diff(pts, axis=0).T) if len(pts) > 1 else np.zeros(0)
-        self._way_s = np.r_[0.0, np.cumsum(seg)]
+        d = pts[1:] - pts[:-1]
+        self._way_s = np.zeros(len(pts))
+        np.cumsum(np.hypot(d[:, 0], d[:, 1]), out=self._way_s[1:])
         self._s0 = 0.0
         self._fresh = True
         self.plan_ms = 1e3 * (time.perf_counter() - t0)
