@@ -176,6 +176,12 @@ def _interp1(x: float, xp: list, fp: list) -> float:
     return (fp[j + 1] - fp[j]) / (xp[j + 1] - xp[j]) * (x - xp[j]) + fp[j]
 
 
+def _length(pts: np.ndarray) -> float:
+    """Return the euclidean length of a polyline (K, 2) (np.linalg.norm's arithmetic)."""
+    d = pts[1:] - pts[:-1]
+    return float(np.sqrt((d * d).sum(axis=1)).sum())
+
+
 class _Metric:
     """
     The planner's metric: sampled steering along straight segments, vectorised.
@@ -474,7 +480,7 @@ class RoutePlanner:
             pts, c, s = self._shortcut(pts)
             if c < best_cost:
                 best, best_cost, best_steer = pts, c, s
-        length = float(np.linalg.norm(np.diff(best, axis=0), axis=1).sum())
+        length = _length(best)
         return Route(best, best_cost, best_steer, length, straight)
 
     def _node_path(self, a: int, b: int) -> list:
@@ -542,7 +548,7 @@ CONTACT_ACC = 0.45       # m/s^2: turning rate of a wheel's contact velocity (se
 REPLAN_DEVIATION = 0.3   # rad: the ICM further than this from its route -> plan again
 REPLAN_PERIOD = 25       # cycles: while the target moves, a full plan at least this often
 SMALL_MOVE = 0.05        # rad: a target moving less than this only moves the route's end
-SCALAR_SEGMENTS = 16     # _project: up to this many segments in plain floats (numpy above)
+SCALAR_SEGMENTS = 64     # _project: up to this many segments in plain floats (numpy above)
 
 
 @dataclass
@@ -583,7 +589,13 @@ class _ProfileData:
         self.p0, self.p1 = pts[:, 0].tolist(), pts[:, 1].tolist()
         self.d0, self.d1 = d[:, 0].tolist(), d[:, 1].tolist()
         self.ll = np.maximum((d * d).sum(axis=1), 1e-18).tolist()
-        self.c0, self.c1 = np.ascontiguousarray(pts[:, 0]), np.ascontiguousarray(pts[:, 1])
+        # per sample j: slopes over [s_j, s_j+1] of (phi, theta, v) as np.interp computes
+        # them (0 at the last sample, where np.interp returns the value itself), the values,
+        # the tangent: one gather per cycle interpolates all three (``_reference``)
+        f = np.column_stack([pts, p.v])
+        slope = np.zeros_like(f)
+        slope[:-1] = (f[1:] - f[:-1]) / (p.s[1:] - p.s[:-1])[:, None]
+        self.table = np.concatenate([slope, f, p.tangent], axis=1)
 
 
 def _passes(ucap: np.ndarray, s: np.ndarray, accel: float) -> np.ndarray:
@@ -593,9 +605,9 @@ def _passes(ucap: np.ndarray, s: np.ndarray, accel: float) -> np.ndarray:
     Forward u_j = min_k<=j (ucap_k + 2a (s_j - s_k)) and backward u_j = min_k>=j (ucap_k +
     2a (s_k - s_j)): two running minima, no loop.
     """
-    a2 = 2.0 * accel
-    u = a2 * s + np.minimum.accumulate(ucap - a2 * s)
-    return np.minimum(u, -a2 * s + np.minimum.accumulate((u + a2 * s)[::-1])[::-1])
+    a2s = 2.0 * accel * s                  # = (2 a) s; and (-2 a) s = -(2 a s) exactly
+    u = a2s + np.minimum.accumulate(ucap - a2s)
+    return np.minimum(u, np.minimum.accumulate((u + a2s)[::-1])[::-1] - a2s)
 
 
 def speed_profile(metric: _Metric, points: np.ndarray, steer_rate: float, speed: float,
@@ -765,8 +777,9 @@ class RouteMpc(Mpc):
             self.replans += 1
         else:
             ahead = self.route.points[1:-1][self._way_s[1:-1] > self._s0 + 1e-9]
-            pts = np.vstack([x[:2], ahead, nearest_rep(target, self.route.points[-1])])
-            length = float(np.linalg.norm(np.diff(pts, axis=0), axis=1).sum())
+            pts = np.concatenate([x[None, :2], ahead,
+                                  [nearest_rep(target, self.route.points[-1])]])
+            length = _length(pts)
             # cost and steering stay those of the last full plan (an estimate: not needed
             # to follow the route, and a full plan follows within REPLAN_PERIOD cycles)
             self.route = Route(pts, self.route.cost, self.route.steer, length,
@@ -893,15 +906,14 @@ class RouteMpc(Mpc):
             return
         pd = self._profile_data()
         t0 = _interp1(self._s0, pd.s, pd.t)
-        tk = t0 + self.kdt
-        sk = np.interp(tk, p.t, p.s)
-        pref = np.empty((n, 2))
-        pref[:, 0] = np.interp(sk, p.s, pd.c0)
-        pref[:, 1] = np.interp(sk, p.s, pd.c1)
-        # s[0] = 0 <= sk <= s[-1] (interpolated s), so j is within [0, len - 1]
+        sk = np.interp(t0 + self.kdt, p.t, p.s)
+        # np.interp(sk, s, .) of phi, theta and v at once, the same arithmetic: the interval
+        # j (the last s_j <= sk; s_0 = 0 <= sk, so 0 <= j <= len - 1), then
+        # slope_j (sk - s_j) + f_j; that j also picks the tangent
         j = p.s.searchsorted(sk, side='right') - 1
-        vref = np.interp(sk, p.s, p.v)[:, None] * p.tangent[j]
-        self._ref = (pref, vref)
+        g = pd.table[j]
+        r = g[:, 0:3] * (sk - p.s[j])[:, None] + g[:, 3:6]
+        self._ref = (r[:, :2], r[:, 2:3] * g[:, 6:8])
 
     # ------------------------------------------------------------ MPC hooks
     def velocity_reference(self, pos: np.ndarray, target: np.ndarray
