@@ -849,7 +849,9 @@ class RouteMpc(Mpc):
         pd = self._profile_data()
         lo = bisect.bisect_left(pd.s, self._s0 - 0.1)
         if len(p.s) - 1 - lo <= SCALAR_SEGMENTS and lo < len(p.s) - 1:
-            return self._project_scalar(pd, lo, float(x[0]), float(x[1]))
+            dist = self._project_scalar(pd, lo, float(x[0]), float(x[1]))
+            if dist is not None:
+                return dist
         a, b = p.pts[lo:-1], p.pts[lo + 1:]
         d = b - a
         ll = np.maximum((d * d).sum(axis=1), 1e-18)
@@ -860,11 +862,13 @@ class RouteMpc(Mpc):
         self._s0 = float(p.s[lo + k] + u[k] * (p.s[lo + k + 1] - p.s[lo + k]))
         return float(math.sqrt(d2[k]))
 
-    def _project_scalar(self, pd: '_ProfileData', lo: int, x0: float, x1: float) -> float:
+    def _project_scalar(self, pd: '_ProfileData', lo: int, x0: float, x1: float
+                        ) -> Optional[float]:
         """
         ``_project`` for a few segments, in plain floats (numpy's overhead dominates there).
 
         The same operations in the same order as the vectorised version: bit for bit equal.
+        None (nothing set) if no distance is finite: the vectorised version handles that.
         """
         s, a0, a1, d0, d1, ll = pd.s, pd.p0, pd.p1, pd.d0, pd.d1, pd.ll
         best, bu, bk = math.inf, 0.0, lo
@@ -877,6 +881,8 @@ class RouteMpc(Mpc):
             d2 = e0 * e0 + e1 * e1
             if d2 < best:
                 best, bu, bk = d2, u, k
+        if best == math.inf:
+            return None
         self._s0 = s[bk] + bu * (s[bk + 1] - s[bk])
         return math.sqrt(best)
 
@@ -985,7 +991,7 @@ class RouteMpc(Mpc):
         allp, sp, st = self._points_sorted(lo, hi, tl, th)
         sel = (g_0, g_1, bisect.bisect_right(sp, lo), bisect.bisect_left(sp, hi),
                bisect.bisect_right(st, tl), bisect.bisect_left(st, th))
-        if sel == self._pp_sel and allp is self._pp_set:
+        if sel == self._pp_sel and allp is self._pp_set and x_0 == x_0 and x_1 == x_1:
             return self._pp_val
         pts = allp[:, :2]
         pts = pts[(pts[:, 0] > lo) & (pts[:, 0] < hi) & (pts[:, 1] > tl) & (pts[:, 1] < th)]
