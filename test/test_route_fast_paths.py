@@ -114,3 +114,10 @@ def test_velocity_reference_is_the_broadcast_route_velocity(mpc):
         assert v.shape == shape and jac.shape == shape + (2,)
         assert np.array_equal(v, np.broadcast_to(vref, shape)) and not jac.any()
         assert not v.flags.writeable
+
+
+def test_length_is_the_sum_of_norms():
+    rng = np.random.default_rng(5)
+    for _ in range(500):
+        pts = rng.normal(size=(int(rng.integers(2, 30)), 2)) * rng.choice([1e-6, 1.0, 100.0])
+        assert rt._length(pts) == float(np.linalg.norm(np.diff(pts, axis=0), axis=1).sum())
