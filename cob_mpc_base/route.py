@@ -220,7 +220,7 @@ class _Metric:
         p0 = np.atleast_2d(np.asarray(p0, dtype=float))
         p1 = np.atleast_2d(np.asarray(p1, dtype=float))
         d = p1 - p0
-        length = np.sqrt(d[:, 0] ** 2 + d[:, 1] ** 2)
+        length = np.sqrt((d * d).sum(axis=1))             # d_phi^2 + d_theta^2
         n = np.maximum(1, np.ceil(length / self.step - 1e-9).astype(int))
         n1 = n + 1
         first = np.cumsum(n1) - n1                         # index of each segment's p0
@@ -397,11 +397,12 @@ class RoutePlanner:
         todo, src, rep, p1, got = [], [], [], [], []
         at = 0
         for q in (start, goal):
-            hit = self._attach_cache.get(self._key(q))
+            key = self._key(q)
+            hit = self._attach_cache.get(key)
             got.append(hit)
             if hit is None:
                 nodes, pos = self.grid.around(q)
-                todo.append((len(got) - 1, nodes, at))
+                todo.append((key, len(got) - 1, nodes, at))
                 src.append(q)
                 rep.append(len(pos))
                 p1.append(pos)
@@ -416,9 +417,9 @@ class RoutePlanner:
                                     np.concatenate(p1))
         if len(self._attach_cache) > 256:
             self._attach_cache.clear()
-        for i, nodes, at in todo:
+        for key, i, nodes, at in todo:
             got[i] = (nodes, np.where(self.grid.alive[nodes], c[at:at + len(nodes)], np.inf))
-            self._attach_cache[self._key((start, goal)[i])] = got[i]
+            self._attach_cache[key] = got[i]
         k = len(extra)
         return got[0], got[1], (c[len(c) - k:], s[len(s) - k:])
 
@@ -450,12 +451,13 @@ class RoutePlanner:
         answered from a cache.
         """
         start = np.asarray(start, dtype=float)
-        g_near = np.array(nearest_rep(goal, start))
-        key = self._key(start) + self._key(g_near)
+        gp, gt = nearest_rep(goal, start)
+        key = self._key(start) + self._key((gp, gt))
         hit = self._cost_cache.get(key)
         if hit is not None:
             return hit
-        near = np.hypot(*(g_near - start)) < NEAR_GOAL * self.grid.h
+        g_near = np.array([gp, gt])
+        near = np.hypot(gp - float(start[0]), gt - float(start[1])) < NEAR_GOAL * self.grid.h
         (ns, cs), (ng, cg), (c, _) = self._attachments(
             start, g_near, [(start, g_near)] if near else [])
         cost = self._through_table(ns, cs, ng, cg)[0]
@@ -823,7 +825,7 @@ class RouteMpc(Mpc):
             return
         pt = self._plan_target
         q = nearest_rep(target, pt)
-        moved = math.hypot(q[0] - float(pt[0]), q[1] - float(pt[1]))
+        moved = np.hypot(q[0] - float(pt[0]), q[1] - float(pt[1]))
         if moved > 1e-9:
             small = moved < SMALL_MOVE and self._since_plan < REPLAN_PERIOD
             if not small:
