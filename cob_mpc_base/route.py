@@ -41,6 +41,7 @@ returned is never more expensive than the straight segment. A query is a few sma
 operations (no search), so replanning every cycle on a moving target is cheap.
 """
 
+import bisect
 from dataclasses import dataclass
 import functools
 import math
@@ -156,6 +157,31 @@ def nearest_rep(q, ref) -> Tuple[float, float]:
     return p0, t0
 
 
+def _interp1(x: float, xp: list, fp: list) -> float:
+    """
+    Return ``np.interp(x, xp, fp)`` for one float x and lists xp (ascending), fp.
+
+    The same interval choice (the last xp[j] <= x), end values and formula as numpy's, so
+    the result is bit for bit the same; a scalar call of np.interp costs ~1.5 us.
+    """
+    if x != x:
+        return x
+    j = bisect.bisect_right(xp, x) - 1
+    if j < 0:
+        return fp[0]
+    if j >= len(xp) - 1:
+        return fp[-1]
+    if xp[j] == x:
+        return fp[j]
+    return (fp[j + 1] - fp[j]) / (xp[j + 1] - xp[j]) * (x - xp[j]) + fp[j]
+
+
+def _length(pts: np.ndarray) -> float:
+    """Return the euclidean length of a polyline (K, 2) (np.linalg.norm's arithmetic)."""
+    d = pts[1:] - pts[:-1]
+    return float(np.sqrt((d * d).sum(axis=1)).sum())
+
+
 class _Metric:
     """
     The planner's metric: sampled steering along straight segments, vectorised.
@@ -194,15 +220,17 @@ class _Metric:
         p0 = np.atleast_2d(np.asarray(p0, dtype=float))
         p1 = np.atleast_2d(np.asarray(p1, dtype=float))
         d = p1 - p0
-        length = np.sqrt(d[:, 0] ** 2 + d[:, 1] ** 2)
+        length = np.sqrt((d * d).sum(axis=1))             # d_phi^2 + d_theta^2
         n = np.maximum(1, np.ceil(length / self.step - 1e-9).astype(int))
-        first = np.r_[0, np.cumsum(n + 1)[:-1]]           # index of each segment's p0
-        seg = np.repeat(np.arange(len(n)), n + 1)
+        n1 = n + 1
+        first = np.cumsum(n1) - n1                         # index of each segment's p0
+        seg = np.repeat(np.arange(len(n)), n1)
         t = (np.arange(len(seg)) - first[seg]) / n[seg]
         phi = p0[seg, 0] + t * d[seg, 0]
         theta = p0[seg, 1] + t * d[seg, 1]
         z = self.headings(phi, theta)
-        steer = np.abs(np.angle(z[1:] * np.conj(z[:-1]))).max(axis=-1)
+        w = z[1:] * np.conj(z[:-1])
+        steer = np.abs(np.arctan2(w.imag, w.real)).max(axis=-1)     # np.angle, less overhead
         step_len = (length / n)[seg[:-1]]
         cost = np.maximum(steer, self.kappa * step_len)
         last = first[1:] - 1                               # step from one segment to the next
@@ -228,6 +256,7 @@ class _Grid:
         if n_phi % 2:
             raise ValueError('n_phi must be even')
         self.n_phi, self.m = n_phi, n_phi // 2
+        self._around = {}
         self.h = TWO_PI / n_phi
         self.metric = _Metric(geom, kappa)
         j, k = np.meshgrid(np.arange(self.n_phi), np.arange(self.m), indexing='ij')
@@ -286,11 +315,18 @@ class _Grid:
         """
         j0 = int(math.floor(q[0] / self.h))
         k0 = int(math.floor((q[1] + math.pi / 2) / self.h - 0.5))
-        jj, kk = self._dj + j0, self._dk + k0
-        pos = np.empty((16, 2))
-        pos[:, 0] = jj * self.h
-        pos[:, 1] = -math.pi / 2 + (kk + 0.5) * self.h
-        return self.node(jj, kk), pos
+        hit = self._around.get((j0, k0))           # a function of the cell: kept (read-only)
+        if hit is None:
+            jj, kk = self._dj + j0, self._dk + k0
+            pos = np.empty((16, 2))
+            pos[:, 0] = jj * self.h
+            pos[:, 1] = -math.pi / 2 + (kk + 0.5) * self.h
+            nodes = self.node(jj, kk)
+            pos.flags.writeable = nodes.flags.writeable = False
+            if len(self._around) > 4096:
+                self._around.clear()
+            hit = self._around[(j0, k0)] = (nodes, pos)
+        return hit
 
     _dj = np.repeat(np.arange(-1, 3), 4)
     _dk = np.tile(np.arange(-1, 3), 4)
@@ -358,26 +394,32 @@ class RoutePlanner:
         Everything missing is costed in one batch. Returns ((start nodes, costs), (goal
         nodes, costs), (costs, steering) of the ``extra`` segments (p0, p1)).
         """
-        todo, p0, p1, got = [], [], [], []
+        todo, src, rep, p1, got = [], [], [], [], []
+        at = 0
         for q in (start, goal):
-            hit = self._attach_cache.get(self._key(q))
+            key = self._key(q)
+            hit = self._attach_cache.get(key)
             got.append(hit)
             if hit is None:
                 nodes, pos = self.grid.around(q)
-                todo.append((len(got) - 1, nodes, len(p0)))
-                p0.extend([q] * len(pos))
-                p1.extend(pos)
+                todo.append((key, len(got) - 1, nodes, at))
+                src.append(q)
+                rep.append(len(pos))
+                p1.append(pos)
+                at += len(pos)
         for a, b in extra:
-            p0.append(a)
-            p1.append(b)
-        if not p0:
+            src.append(a)
+            rep.append(1)
+            p1.append(np.reshape(np.asarray(b, dtype=float), (1, 2)))
+        if not src:
             return got[0], got[1], (np.zeros(0), np.zeros(0))
-        c, s = self.metric.segments(np.array(p0), np.array(p1))
+        c, s = self.metric.segments(np.repeat(np.array(src, dtype=float), rep, axis=0),
+                                    np.concatenate(p1))
         if len(self._attach_cache) > 256:
             self._attach_cache.clear()
-        for i, nodes, at in todo:
+        for key, i, nodes, at in todo:
             got[i] = (nodes, np.where(self.grid.alive[nodes], c[at:at + len(nodes)], np.inf))
-            self._attach_cache[self._key((start, goal)[i])] = got[i]
+            self._attach_cache[key] = got[i]
         k = len(extra)
         return got[0], got[1], (c[len(c) - k:], s[len(s) - k:])
 
@@ -393,8 +435,8 @@ class RoutePlanner:
 
     def _through_table(self, ns, cs, ng, cg):
         """Best (cost, start node, goal node) through the grid table."""
-        total = cs[:, None] + self.grid.dist[np.ix_(ns, ng)] + cg[None, :]
-        i, j = np.unravel_index(int(np.argmin(total)), total.shape)
+        total = cs[:, None] + self.grid.dist[ns[:, None], ng] + cg[None, :]
+        i, j = divmod(int(np.argmin(total)), total.shape[1])
         return float(total[i, j]), int(ns[i]), int(ng[j])
 
     def route_cost(self, start, goal) -> float:
@@ -409,12 +451,13 @@ class RoutePlanner:
         answered from a cache.
         """
         start = np.asarray(start, dtype=float)
-        g_near = np.array(nearest_rep(goal, start))
-        key = self._key(start) + self._key(g_near)
+        gp, gt = nearest_rep(goal, start)
+        key = self._key(start) + self._key((gp, gt))
         hit = self._cost_cache.get(key)
         if hit is not None:
             return hit
-        near = np.hypot(*(g_near - start)) < NEAR_GOAL * self.grid.h
+        g_near = np.array([gp, gt])
+        near = np.hypot(gp - float(start[0]), gt - float(start[1])) < NEAR_GOAL * self.grid.h
         (ns, cs), (ng, cg), (c, _) = self._attachments(
             start, g_near, [(start, g_near)] if near else [])
         cost = self._through_table(ns, cs, ng, cg)[0]
@@ -439,7 +482,7 @@ class RoutePlanner:
             pts, c, s = self._shortcut(pts)
             if c < best_cost:
                 best, best_cost, best_steer = pts, c, s
-        length = float(np.linalg.norm(np.diff(best, axis=0), axis=1).sum())
+        length = _length(best)
         return Route(best, best_cost, best_steer, length, straight)
 
     def _node_path(self, a: int, b: int) -> list:
@@ -507,6 +550,7 @@ CONTACT_ACC = 0.45       # m/s^2: turning rate of a wheel's contact velocity (se
 REPLAN_DEVIATION = 0.3   # rad: the ICM further than this from its route -> plan again
 REPLAN_PERIOD = 25       # cycles: while the target moves, a full plan at least this often
 SMALL_MOVE = 0.05        # rad: a target moving less than this only moves the route's end
+SCALAR_SEGMENTS = 64     # _project: up to this many segments in plain floats (numpy above)
 
 
 @dataclass
@@ -531,6 +575,31 @@ class Profile:
         return float(self.t[-1])
 
 
+class _ProfileData:
+    """
+    A profile's samples as float lists and its segments, for ``RouteMpc``'s scalar paths.
+
+    The profile changes only when the route is planned, while ``_project`` and
+    ``_reference`` run every cycle on its (mostly few) samples, where plain floats are
+    much cheaper than numpy calls on tiny arrays (~1 us each).
+    """
+
+    def __init__(self, p: Profile):
+        pts = p.pts
+        d = pts[1:] - pts[:-1]
+        self.s, self.t = p.s.tolist(), p.t.tolist()
+        self.p0, self.p1 = pts[:, 0].tolist(), pts[:, 1].tolist()
+        self.d0, self.d1 = d[:, 0].tolist(), d[:, 1].tolist()
+        self.ll = np.maximum((d * d).sum(axis=1), 1e-18).tolist()
+        # per sample j: slopes over [s_j, s_j+1] of (phi, theta, v) as np.interp computes
+        # them (0 at the last sample, where np.interp returns the value itself), the values,
+        # the tangent: one gather per cycle interpolates all three (``_reference``)
+        f = np.column_stack([pts, p.v])
+        slope = np.zeros_like(f)
+        slope[:-1] = (f[1:] - f[:-1]) / (p.s[1:] - p.s[:-1])[:, None]
+        self.table = np.concatenate([slope, f, p.tangent], axis=1)
+
+
 def _passes(ucap: np.ndarray, s: np.ndarray, accel: float) -> np.ndarray:
     """
     Squared speeds u <= ucap with |du/ds| <= 2 accel (accelerating from u[0], braking).
@@ -538,9 +607,9 @@ def _passes(ucap: np.ndarray, s: np.ndarray, accel: float) -> np.ndarray:
     Forward u_j = min_k<=j (ucap_k + 2a (s_j - s_k)) and backward u_j = min_k>=j (ucap_k +
     2a (s_k - s_j)): two running minima, no loop.
     """
-    a2 = 2.0 * accel
-    u = a2 * s + np.minimum.accumulate(ucap - a2 * s)
-    return np.minimum(u, -a2 * s + np.minimum.accumulate((u + a2 * s)[::-1])[::-1])
+    a2s = 2.0 * accel * s                  # = (2 a) s; and (-2 a) s = -(2 a s) exactly
+    u = a2s + np.minimum.accumulate(ucap - a2s)
+    return np.minimum(u, np.minimum.accumulate((u + a2s)[::-1])[::-1] - a2s)
 
 
 def speed_profile(metric: _Metric, points: np.ndarray, steer_rate: float, speed: float,
@@ -560,24 +629,32 @@ def speed_profile(metric: _Metric, points: np.ndarray, steer_rate: float, speed:
     |acceleration| <= ``accel`` along the path, from v0 at the start to rest at the end.
     Time by the trapezoid rule.
     """
+    # (np.r_, np.vstack, np.diff, np.angle are avoided: called on a few samples per plan,
+    # their Python overhead was most of the cost)
     points = np.asarray(points, dtype=float)
-    seg = np.diff(points, axis=0)
+    seg = points[1:] - points[:-1]
     seg_len = np.hypot(seg[:, 0], seg[:, 1])
     keep = seg_len > 1e-12
-    if not keep.any():
-        z = np.zeros(1)
-        return Profile(points[:1].copy(), z, z, z.copy(), np.zeros((1, 2)), np.zeros(0))
-    points = np.vstack([points[:1], points[1:][keep]])
-    seg, seg_len = seg[keep], seg_len[keep]
+    if not keep.all():
+        if not keep.any():
+            z = np.zeros(1)
+            return Profile(points[:1].copy(), z, z, z.copy(), np.zeros((1, 2)), np.zeros(0))
+        points = np.concatenate([points[:1], points[1:][keep]])
+        seg, seg_len = seg[keep], seg_len[keep]
     n = np.maximum(1, np.ceil(seg_len / step).astype(int))
     which = np.repeat(np.arange(len(n)), n)
-    first = np.r_[0, np.cumsum(n)[:-1]]
+    first = np.cumsum(n) - n
     t_in = (np.arange(len(which)) - first[which]) / n[which]
-    pts = np.vstack([points[which] + t_in[:, None] * seg[which], points[-1:]])
+    pts = np.empty((len(which) + 1, 2))
+    pts[:-1] = points[which] + t_in[:, None] * seg[which]
+    pts[-1] = points[-1]
     ds = np.repeat(seg_len / n, n)
-    s = np.r_[0.0, np.cumsum(ds)]
+    s = np.empty(len(ds) + 1)
+    s[0] = 0.0
+    np.cumsum(ds, out=s[1:])
     z = metric.headings(pts[:, 0], pts[:, 1])
-    dbeta = np.abs(np.angle(z[1:] * np.conj(z[:-1])))            # (J, n)
+    w = z[1:] * np.conj(z[:-1])
+    dbeta = np.abs(np.arctan2(w.imag, w.real))                   # (J, n)
     density = dbeta.max(axis=1) / ds
     tan_step = seg[which] / seg_len[which, None]
     vcap_step = np.minimum(speed, steer_rate / np.maximum(density, 1e-9))
@@ -597,14 +674,21 @@ def speed_profile(metric: _Metric, points: np.ndarray, steer_rate: float, speed:
         vs = vcap_step
         if turn is not None and rho_step is not None:
             vs = np.minimum(vs, contact_acc / np.maximum(rho_step * turn, 1e-9))
-        vcap = np.minimum(np.r_[vs[0], np.minimum(vs[:-1], vs[1:]), 0.0], corner)
+        vcap = np.empty(len(s))
+        vcap[0], vcap[-1] = vs[0], 0.0
+        np.minimum(vs[:-1], vs[1:], out=vcap[1:-1])
+        np.minimum(vcap, corner, out=vcap)
         vcap[0] = min(vcap[0], max(0.0, v0))
         v = np.sqrt(np.maximum(_passes(vcap ** 2, s, accel), 0.0))
         dt = 2.0 * ds / np.maximum(v[:-1] + v[1:], 1e-9)
-        t = np.r_[0.0, np.cumsum(dt)]
+        t = np.empty(len(s))
+        t[0] = 0.0
+        np.cumsum(dt, out=t[1:])
         if turn is not None:
             rho_step = np.interp(0.5 * (t[:-1] + t[1:]), rho_t[0], rho_t[1])
-    tangent = np.vstack([tan_step, tan_step[-1:]])
+    tangent = np.empty((len(s), 2))
+    tangent[:-1] = tan_step
+    tangent[-1] = tan_step[-1]
     return Profile(pts, s, v, t, tangent, density)
 
 
@@ -645,6 +729,8 @@ class RouteMpc(Mpc):
         self.contact_acc = CONTACT_ACC
         self._pts_cache = {}
         self._zero_jac = {}
+        self._pp_sel, self._pp_set, self._pp_val = None, None, None
+        self._pd_for, self._pd = None, None
         self._fresh = False
         # powers F^k of the rho filter's step (pipeline._rho_step) on (rho - goal, rho_dot)
         f, dt = cfg.rho_filter, self.dt
@@ -668,6 +754,8 @@ class RouteMpc(Mpc):
         self._since_plan = 0
         self._s0 = 0.0
         self._ref = None
+        self._ref_key = None
+        self._vview = None
         self._theta = 0.0
         self.plan_ms = 0.0
         self.replans = 0
@@ -691,8 +779,9 @@ class RouteMpc(Mpc):
             self.replans += 1
         else:
             ahead = self.route.points[1:-1][self._way_s[1:-1] > self._s0 + 1e-9]
-            pts = np.vstack([x[:2], ahead, nearest_rep(target, self.route.points[-1])])
-            length = float(np.linalg.norm(np.diff(pts, axis=0), axis=1).sum())
+            pts = np.concatenate([x[None, :2], ahead,
+                                  [nearest_rep(target, self.route.points[-1])]])
+            length = _length(pts)
             # cost and steering stay those of the last full plan (an estimate: not needed
             # to follow the route, and a full plan follows within REPLAN_PERIOD cycles)
             self.route = Route(pts, self.route.cost, self.route.steer, length,
@@ -706,8 +795,9 @@ class RouteMpc(Mpc):
                                      self.speed, self.accel, v0, corner_dv=self.corner_dv,
                                      rho_t=self._rho_prediction(),
                                      contact_acc=self.contact_acc)
-        seg = np.hypot(*np.diff(pts, axis=0).T) if len(pts) > 1 else np.zeros(0)
-        self._way_s = np.r_[0.0, np.cumsum(seg)]
+        d = pts[1:] - pts[:-1]
+        self._way_s = np.zeros(len(pts))
+        np.cumsum(np.hypot(d[:, 0], d[:, 1]), out=self._way_s[1:])
         self._s0 = 0.0
         self._fresh = True
         self.plan_ms = 1e3 * (time.perf_counter() - t0)
@@ -733,8 +823,9 @@ class RouteMpc(Mpc):
         if self.route is None or self._plan_target is None:
             self._plan(x, target, True)
             return
-        moved = np.hypot(*(np.array(nearest_rep(target, self._plan_target))
-                           - self._plan_target))
+        pt = self._plan_target
+        q = nearest_rep(target, pt)
+        moved = np.hypot(q[0] - float(pt[0]), q[1] - float(pt[1]))
         if moved > 1e-9:
             small = moved < SMALL_MOVE and self._since_plan < REPLAN_PERIOD
             if not small:
@@ -757,7 +848,12 @@ class RouteMpc(Mpc):
         if len(p.s) < 2:
             self._s0 = 0.0
             return float(np.hypot(*(p.pts[0] - x[:2])))
-        lo = int(np.searchsorted(p.s, self._s0 - 0.1))
+        pd = self._profile_data()
+        lo = bisect.bisect_left(pd.s, self._s0 - 0.1)
+        if len(p.s) - 1 - lo <= SCALAR_SEGMENTS and lo < len(p.s) - 1:
+            dist = self._project_scalar(pd, lo, float(x[0]), float(x[1]))
+            if dist is not None:
+                return dist
         a, b = p.pts[lo:-1], p.pts[lo + 1:]
         d = b - a
         ll = np.maximum((d * d).sum(axis=1), 1e-18)
@@ -768,47 +864,111 @@ class RouteMpc(Mpc):
         self._s0 = float(p.s[lo + k] + u[k] * (p.s[lo + k + 1] - p.s[lo + k]))
         return float(math.sqrt(d2[k]))
 
+    def _project_scalar(self, pd: '_ProfileData', lo: int, x0: float, x1: float
+                        ) -> Optional[float]:
+        """
+        ``_project`` for a few segments, in plain floats (numpy's overhead dominates there).
+
+        The same operations in the same order as the vectorised version: bit for bit equal.
+        None (nothing set) if no distance is finite: the vectorised version handles that.
+        """
+        s, a0, a1, d0, d1, ll = pd.s, pd.p0, pd.p1, pd.d0, pd.d1, pd.ll
+        best, bu, bk = math.inf, 0.0, lo
+        for k in range(lo, len(s) - 1):
+            u = ((x0 - a0[k]) * d0[k] + (x1 - a1[k]) * d1[k]) / ll[k]
+            u = u if u > 0.0 else 0.0
+            u = u if u < 1.0 else 1.0
+            e0 = a0[k] + u * d0[k] - x0
+            e1 = a1[k] + u * d1[k] - x1
+            d2 = e0 * e0 + e1 * e1
+            if d2 < best:
+                best, bu, bk = d2, u, k
+        if best == math.inf:
+            return None
+        self._s0 = s[bk] + bu * (s[bk + 1] - s[bk])
+        return math.sqrt(best)
+
+    def _profile_data(self) -> '_ProfileData':
+        """Return the profile's ``_ProfileData``, made once per profile."""
+        p = self.profile
+        if self._pd_for is not p:
+            self._pd, self._pd_for = _ProfileData(p), p
+        return self._pd
+
     def _reference(self) -> None:
-        """Time-parametrised route over the horizon, from the state's projection on."""
+        """
+        Time-parametrised route over the horizon, from the state's projection on.
+
+        It depends on the profile and the projection s0 only: kept while both stay (at the
+        end of a route, or holding).
+        """
         p = self.profile
         n = self.n
+        key = (p, self._s0)
+        if self._ref_key is not None and self._ref_key[0] is p and self._ref_key[1] == key[1]:
+            return
+        self._ref_key = key
+        self._vview = None
         if len(p.s) < 2:
             self._ref = (np.repeat(p.pts[:1], n, axis=0), np.zeros((n, 2)))
             return
-        t0 = float(np.interp(self._s0, p.s, p.t))
-        tk = t0 + self.kdt
-        sk = np.interp(tk, p.t, p.s)
-        pref = np.column_stack([np.interp(sk, p.s, p.pts[:, 0]),
-                                np.interp(sk, p.s, p.pts[:, 1])])
-        j = np.clip(np.searchsorted(p.s, sk, side='right') - 1, 0, len(p.s) - 1)
-        vref = np.interp(sk, p.s, p.v)[:, None] * p.tangent[j]
-        self._ref = (pref, vref)
+        pd = self._profile_data()
+        t0 = _interp1(self._s0, pd.s, pd.t)
+        sk = np.interp(t0 + self.kdt, p.t, p.s)
+        # np.interp(sk, s, .) of phi, theta and v at once, the same arithmetic: the interval
+        # j (the last s_j <= sk; s_0 = 0 <= sk, so 0 <= j <= len - 1), then
+        # slope_j (sk - s_j) + f_j; that j also picks the tangent
+        j = p.s.searchsorted(sk, side='right') - 1
+        g = pd.table[j]
+        r = g[:, 0:3] * (sk - p.s[j])[:, None] + g[:, 3:6]
+        self._ref = (r[:, :2], r[:, 2:3] * g[:, 6:8])
 
     # ------------------------------------------------------------ MPC hooks
     def velocity_reference(self, pos: np.ndarray, target: np.ndarray
                            ) -> Tuple[np.ndarray, np.ndarray]:
-        """Return the route's velocity over the horizon (independent of the prediction)."""
+        """
+        Return the route's velocity over the horizon (independent of the prediction).
+
+        A batch (B, N, 2) gets a slice of one read-only broadcast view made once per
+        reference (the solver asks at every evaluation of a batch).
+        """
         vref = self._ref[1]
         shape = pos.shape[:-2] + vref.shape
         jac = self._zero_jac.get(shape)
         if jac is None:
             jac = self._zero_jac[shape] = np.zeros(shape + (2,))
-        return np.broadcast_to(vref, shape), jac
+        if len(shape) != 3:
+            return np.broadcast_to(vref, shape), jac
+        view = self._vview
+        if view is None or len(view) < shape[0]:
+            if vref.flags.c_contiguous:       # the view by hand: 0.7 us (broadcast_to: 2.5)
+                view = np.ndarray((max(8, shape[0]),) + vref.shape, vref.dtype, vref, 0,
+                                  (0,) + vref.strides)
+                view.flags.writeable = False
+            else:
+                view = np.broadcast_to(vref, (max(8, shape[0]),) + vref.shape)
+            self._vview = view
+        return view[:shape[0]], jac
 
     def position_reference(self, x0: np.ndarray, target: np.ndarray):
         """Return the route's time-parametrised positions over the horizon and weights."""
         return self._ref[0], self.w_pos
 
     def _points(self, phi_lo, phi_hi, theta_lo, theta_hi) -> np.ndarray:
+        return self._points_sorted(phi_lo, phi_hi, theta_lo, theta_hi)[0]
+
+    def _points_sorted(self, phi_lo, phi_hi, theta_lo, theta_hi):
+        """Return the points of the window (rounded out) and their phi, theta sorted (lists)."""
         key = (math.floor(phi_lo), math.ceil(phi_hi), math.floor(theta_lo),
                math.ceil(theta_hi))
-        pts = self._pts_cache.get(key)
-        if pts is None:
+        hit = self._pts_cache.get(key)
+        if hit is None:
             if len(self._pts_cache) > 64:
                 self._pts_cache.clear()
             pts = extended_points(self.cfg.geometry, key[0], key[1], key[2], key[3])
-            self._pts_cache[key] = pts
-        return pts
+            hit = self._pts_cache[key] = (pts, sorted(pts[:, 0].tolist()),
+                                          sorted(pts[:, 1].tolist()))
+        return hit
 
     def points_near(self, phi_lo: float, phi_hi: float) -> np.ndarray:
         """Singular points in extended coordinates near phi and the last state's theta."""
@@ -816,18 +976,32 @@ class RouteMpc(Mpc):
 
     def potential_points(self, x0: np.ndarray, target: np.ndarray
                          ) -> Tuple[np.ndarray, np.ndarray]:
-        """Return the singular points near the motion (mirrored copies too), faded radii."""
+        """
+        Return the singular points near the motion (mirrored copies too), faded radii.
+
+        The answer depends on the state only through which points fall inside the window:
+        with the point set's coordinates sorted, four bisections tell that, so the last
+        answer is kept while they and the target stay the same (like ``Mpc``'s cache).
+        """
         m = self.settings
+        x_0, x_1 = float(x0[0]), float(x0[1])
+        g_0, g_1 = float(target[0]), float(target[1])
         w = 1.2 + m.a * m.r0
-        lo, hi = min(x0[0], target[0]) - w, max(x0[0], target[0]) + w
-        tl = min(x0[1], target[1]) - 1.2 - m.b * m.r0
-        th = max(x0[1], target[1]) + 1.2 + m.b * m.r0
-        pts = self._points(lo, hi, tl, th)[:, :2]
+        lo, hi = min(x_0, g_0) - w, max(x_0, g_0) + w
+        tl = min(x_1, g_1) - 1.2 - m.b * m.r0
+        th = max(x_1, g_1) + 1.2 + m.b * m.r0
+        allp, sp, st = self._points_sorted(lo, hi, tl, th)
+        sel = (g_0, g_1, bisect.bisect_right(sp, lo), bisect.bisect_left(sp, hi),
+               bisect.bisect_right(st, tl), bisect.bisect_left(st, th))
+        if sel == self._pp_sel and allp is self._pp_set and x_0 == x_0 and x_1 == x_1:
+            return self._pp_val
+        pts = allp[:, :2]
         pts = pts[(pts[:, 0] > lo) & (pts[:, 0] < hi) & (pts[:, 1] > tl) & (pts[:, 1] < th)]
         rt = np.sqrt(((target[0] - pts[:, 0]) / m.a) ** 2 + ((target[1] - pts[:, 1]) / m.b) ** 2)
         r0 = np.minimum(m.r0, rt / (1.0 + m.fade))
         keep = r0 > 1e-9           # a target on a singular point: that point's region is gone
-        return pts[keep], r0[keep]
+        self._pp_sel, self._pp_set, self._pp_val = sel, allp, (pts[keep], r0[keep])
+        return self._pp_val
 
     def warm_start(self) -> np.ndarray:
         """
