@@ -924,6 +924,10 @@ class RouteMpc(Mpc):
         self._ref = (r[:, :2], r[:, 2:3] * g[:, 6:8])
 
     # ------------------------------------------------------------ MPC hooks
+    def state_velocity_reference(self, x0: np.ndarray, target: np.ndarray) -> np.ndarray:
+        """Return the route's velocity over the horizon: a function of the state only."""
+        return self._ref[1]
+
     def velocity_reference(self, pos: np.ndarray, target: np.ndarray
                            ) -> Tuple[np.ndarray, np.ndarray]:
         """
