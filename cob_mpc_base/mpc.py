@@ -88,7 +88,9 @@ Override hooks for subclasses (e.g. the route-following MPC in route.py):
 * ``position_reference(x0, target) -> None | (p_ref (N, 2), w (2,))``: an optional
   position tracking term 1/2 sum_k w (p_k - p_ref,k)^2 (default None: position weights 0).
 * ``potential_points(x0, target) -> (points (M, 2), r0 (M,))``: the singular points and
-  their faded radii.
+  their faded radii. Return the same array objects while the answer is the same (both
+  implementations cache it) and never change them in place: what the solver derives
+  from them is kept while the same objects come back.
 * ``warm_start() -> U (2N,)``: the first guess (default: the shifted last solution).
 """
 
@@ -148,7 +150,7 @@ class Mpc(IcmController):
         self.rI = self.r * np.eye(2 * n)
         self._mpw = {}
         self._exact = None
-        self._boxes, self._boxes_of = [], None
+        self._boxes, self._boxes_of, self._r0 = [], None, None
         self._skip_pot = False
         self._tp_reach = float(np.linalg.norm(self.Tp, axis=1).max())
         self._weights = {}            # (position weights, cost weights) per position weight
@@ -253,12 +255,12 @@ class Mpc(IcmController):
         self._zfree = self.Kx @ x
         self._tgt_rep = target.repeat(n)
         pts, r0 = self.potential_points(x, target)
-        self._pphi, self._pth = pts[:, 0], pts[:, 1]
-        self._pphi_a, self._pth_b = pts[:, 0] * self.ia, pts[:, 1] * self.ib
-        self._r0 = r0
-        self._ir0 = 1.0 / r0
-        self._r0sq = r0 * r0
-        if self._boxes_of is not pts:           # per point set, not per cycle
+        if self._boxes_of is not pts or self._r0 is not r0:   # per point set, not per cycle
+            self._pphi, self._pth = pts[:, 0], pts[:, 1]
+            self._pphi_a, self._pth_b = pts[:, 0] * self.ia, pts[:, 1] * self.ib
+            self._r0 = r0
+            self._ir0 = 1.0 / r0
+            self._r0sq = r0 * r0
             m = self.settings
             self._boxes = [(p - m.a * r, p + m.a * r, t - m.b * r, t + m.b * r)
                            for p, t, r in zip(pts[:, 0].tolist(), pts[:, 1].tolist(),
@@ -352,6 +354,7 @@ class Mpc(IcmController):
                 e = np.maximum(1.0 / rr - self._ir0, 0.0) * self.sk   # > 0 inside r0_i
                 cost = cost + (e * e).sum(axis=(1, 2))
         self._cache = (Z, jac, parts, ev, dpa, dqb, rr, e)
+        self._X = X
         return cost
 
     def _out_of_reach(self, J: float) -> bool:
@@ -485,17 +488,26 @@ class Mpc(IcmController):
         return self.MT @ gz + self.r * U
 
     def _constant_system(self, kind: str):
-        """Return (J_t', H, H^-1) of a constant reference Jacobian (cached per weight)."""
+        """
+        Return (A, H, H^-1) of a constant reference Jacobian (cached per position weight).
+
+        With the residual vector X of ``_evaluate`` ([p - p_ref,] v - v_d, u) and its
+        constant Jacobian J_X, the gradient is g = A X with A = 2 J_X' diag(wvec) and
+        the Gauss-Newton matrix H = A J_X (= J_t' J_t + r I + the position term).
+        """
         key = (kind, self._wkey)
         hit = self._const.get(key)
         if hit is None:
             n = self.n
             D = self._jac_lin_n if kind == 'lin' else np.zeros((n, 2, 2))
-            Jt = self._tracking_jacobian(D)
-            H = Jt.T @ Jt + self.rI
+            rows = [self._tracking_jacobian(D) / self.sq_rows, np.eye(2 * n)]
             if self._pref is not None:
-                H = H + self._position_hessian(self._pref[1])
-            hit = self._const[key] = (np.ascontiguousarray(Jt.T), H, np.linalg.inv(H))
+                rows.insert(0, self.MpT.T)
+            JX = np.vstack(rows)
+            A = np.ascontiguousarray(2.0 * JX.T * self._wvec)
+            H = A @ JX
+            H = 0.5 * (H + H.T)
+            hit = self._const[key] = (A, H, np.linalg.inv(H))
         return hit
 
     def _tracking_jacobian(self, D: np.ndarray) -> np.ndarray:
@@ -522,13 +534,15 @@ class Mpc(IcmController):
         n = self.n
         Z, ev = self._cache[0], self._cache[3]
         kind, D = self._ref_jacobian(i)
-        rt = self._sq_rep * ev[i]
         if kind == 'full':
             Jt = self._tracking_jacobian(D)
             JtT, H, Hinv = Jt.T, None, None
+            g = JtT @ (self._sq_rep * ev[i]) + self.r * U
+            if self._pref is not None:
+                g += self.MpT @ (self._w_rep * (Z[i, :2 * n] - self._pref_flat))
         else:
-            JtT, H, Hinv = self._constant_system(kind)
-        g = JtT @ rt + self.r * U
+            A, H, Hinv = self._constant_system(kind)
+            g = A @ self._X[i]              # tracking, position and input terms at once
         act = self._potential_active(i)
         if act is not None:
             k, _, e, ep, et = act
@@ -536,8 +550,6 @@ class Mpc(IcmController):
             Tk = self.Tp[k]
             Jp = np.concatenate([ep[:, None] * Tk, et[:, None] * Tk], axis=1)
             g += 2.0 * (e @ Jp)
-        if self._pref is not None:
-            g += self.MpT @ (self._w_rep * (Z[i, :2 * n] - self._pref_flat))
         if stop is not None and 0.5 * float(g @ g) / self.r <= stop:
             return None, g          # no step can lower J by more than ``stop`` (H >= r I)
         if act is None and Hinv is not None:
