@@ -596,8 +596,19 @@ class Mpc(IcmController):
         self._skip_pot = bool(self._boxes) and self._out_of_reach(J)
         it = 0
         while it < m.max_iterations:
-            d, _ = self._gn_step(U, i, m.tolerance * J)
+            d, g = self._gn_step(U, i, m.tolerance * J)
             if d is None:
+                break
+            if self._exact == 'zero' and self._vd_state is not None and \
+                    (self._skip_pot or not self._boxes):
+                # J is exactly the quadratic 1/2 X' W X with X affine in U on every input
+                # as cheap as J (a reference of the state only, no potential in reach):
+                # the Gauss-Newton step is Newton's and lands on its minimum, where
+                # J = J + g'd + d'Hd/2 = J + g'd/2 (H d = -g). No line search is needed.
+                it += 1
+                U, J = U + d, J + 0.5 * float(g @ d)
+                self._Z = self._Z + d @ self.MT
+                self.last_costs.append(J)
                 break
             trial = U + self.alphas[:, None] * d
             tc = self._evaluate(trial).tolist()

@@ -114,6 +114,19 @@ def test_state_velocity_reference_is_the_same_problem():
         xa, xb = ra.x_next, rb.x_next
 
 
+def test_exact_newton_step_of_a_state_reference():
+    """A reference of the state only, no potential in reach: one step to the minimum."""
+    mpc = StatePositionTracking(CFG)
+    x, target = np.array([0.3, 0.3, 0.75, -0.25]), np.array([1.0, 0.0])
+    U0 = np.random.default_rng(5).normal(0.0, 0.3, 2 * mpc.n)
+    U, J, it = mpc.solve(x, target, U0)
+    assert it == 1 and mpc._boxes and mpc._skip_pot     # regions near, none in reach
+    assert J == pytest.approx(mpc.cost(x, target, U), rel=1e-12)     # the analytic cost
+    assert np.abs(mpc.gradient(U)).max() < 1e-9                      # at the minimum
+    np.testing.assert_allclose(mpc.predict(x, U)[1:], mpc._Z.reshape(4, mpc.n).T, atol=1e-12)
+    assert J <= mpc.cost(x, target, U0) and J <= mpc.cost(x, target, np.zeros_like(U))
+
+
 GN_CASES = {    # (controller class, state, target, kind of dv_d/dp, potentials active)
     'unsaturated': (Mpc, [0.2, 0.1, 0.0, 0.0], [0.25, 0.12], 'lin', False),
     'saturated': (Mpc, [0.2, 0.1, 0.5, 0.0], [2.5, 1.2], 'full', False),
