@@ -20,6 +20,7 @@ demo: venv
 bench: venv
 	mkdir -p bench_out
 	$(PY) bench/solver.py --json bench_out/solver.json
+	$(PY) bench/replay.py --json bench_out/replay.json
 
 compare: venv
 	$(VENV)/bin/cob_mpc_compare --out compare_out

@@ -1,0 +1,28 @@
+"""The benchmark scripts run and report what they promise (their figures are not tested)."""
+
+import json
+from pathlib import Path
+import subprocess
+import sys
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_replay_benchmark_reports_each_controller(tmp_path):
+    """bench/replay.py: the figures per controller, ratios to the first, the machine."""
+    out = tmp_path / 'replay.json'
+    done = subprocess.run([sys.executable, str(ROOT / 'bench' / 'replay.py'), '--repeat', '1',
+                           '--controllers', 'mpc_route,mpc', '--json', str(out)],
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    doc = json.loads(out.read_text())
+    assert list(doc['controllers']) == ['mpc_route', 'mpc']
+    for c, f in doc['controllers'].items():
+        assert f['realtime_factor_min'] <= f['realtime_factor_median'] \
+            <= f['realtime_factor_max'], c
+        assert f['realtime_factor_median'] > 1.0 and f['us_per_cycle_median'] > 0.0
+        assert f['limit_violations'] == 0 and f['nonfinite'] == 0
+        assert f['ticks'] == 1475                  # 27.5 s of commands + 2 s tail at 50 Hz
+    assert doc['controllers']['mpc_route']['time_vs_first'] == 1.0
+    assert doc['machine']['cores'] >= 1
+    assert 'mpc_route' in done.stdout and 'rtf median' in done.stdout
