@@ -6,6 +6,7 @@ from cob_mpc_base.metrics import reversals
 from cob_mpc_base.mpc import Mpc
 from cob_mpc_base.params import default_config
 from cob_mpc_base.pf import PotentialField
+from cob_mpc_base.potentials import potential
 from cob_mpc_base.scenarios import design_points
 from cob_mpc_base.twist_space import singular_copies, singular_points
 from hypothesis import given, HealthCheck, settings, strategies as st
@@ -376,6 +377,26 @@ def segment_distance(p0, p1, q):
     d = p1 - p0
     s = np.clip(np.dot(q - p0, d) / np.dot(d, d), 0.0, 1.0)
     return float(np.hypot(*(p0 + s * d - q)))
+
+
+def test_pf_scalar_horizon_is_the_numpy_formula():
+    """PotentialField.step's float integration is ``advance`` (potentials.py) to rounding."""
+    pf = PotentialField(CFG)
+    rng = np.random.default_rng(11)
+    active = 0
+    for j in range(300):
+        near = SING[j % len(SING)] + rng.normal(0.0, 0.15, 2)     # often inside a region
+        x = np.r_[near, rng.normal(0.0, 1.5, 2)]
+        target = np.r_[rng.uniform(-3.0, 3.0), rng.uniform(-1.5, 1.5)]
+        pts = pf.points_near(min(x[0], target[0]), max(x[0], target[0]))
+        p = CFG.pf
+        active += bool(potential(x[0], x[1], pts[:, :2], p.eta, p.d0, p.a, p.b)[0] > 0.0)
+        res = pf.step(x, target)
+        hor = [x]
+        for _ in range(CFG.mpc.horizon):
+            hor.append(pf.advance(hor[-1], target, pts))
+        np.testing.assert_allclose(res.horizon, np.array(hor), rtol=1e-12, atol=1e-12)
+    assert active > 100
 
 
 def test_pf_oscillates_near_a_potential_and_mpc_does_not():
