@@ -384,49 +384,76 @@ class BaseController:
             return 1.0
         g, lim = self.cfg.geometry, self.cfg.limits
         h = horizon[1:]
-        srs, vc = kin.lookahead_rates(g, h, rho)
+        k, n = len(h), g.n
+        srs, vc = kin.lookahead_table(g, h, rho)     # flat: step j at [j n, (j + 1) n)
         # the ICM controller's steering budget (if any) joins the hardware limit here:
-        # the whole motion is slowed in time, early, where a wheel would steer faster;
+        # the whole motion is slowed in time, early, where a wheel would steer faster
+        budget = min(lim.steer_rate, self.icm.steer_rate_budget or lim.steer_rate)
+        recovery, bounds = self._rate_recovery(budget, k)
+        if k > 2:
+            vc = vc / g.radius
+            d_s, d_v = srs[n:] - srs[:-n], vc[n:] - vc[:-n]
+            if bounds is not None and (np.abs(np.concatenate(
+                    (srs, d_s, d_v + g.f * d_s))) <= bounds).all():
+                # the common case, in one comparison: no steer rate above its budget
+                # (then R_k / max(|sr|, 1e-9) >= 1: the rate cap is 1 exactly) and no
+                # acceleration over its limit (``_acc_scale`` would return 1)
+                return 1.0
         # min_k R_k / max(max_i |sr_ki|, 1e-9) taken over all (k, i) at once (the same
         # number: the division is monotonic)
-        budget = min(lim.steer_rate, self.icm.steer_rate_budget or lim.steer_rate)
-        sr = np.maximum(np.abs(srs.ravel()), 1e-9)
-        s_cap = min(1.0, float((self._rate_recovery(budget, len(h)) / sr).min()))
-        if len(h) > 2:
-            s_cap = min(s_cap, self._acc_cap(srs, vc))
+        sr = np.maximum(np.abs(srs), 1e-9)
+        s_cap = min(1.0, float((recovery / sr).min()))
+        if k > 2:
+            s_cap = min(s_cap, self._acc_scale(d_s, d_v))
         return s_cap
 
-    def _rate_recovery(self, budget: float, k: int) -> np.ndarray:
+    def _rate_recovery(self, budget: float, k: int):
         """
         Return the steer rate each of k lookahead steps may use at full time scale.
 
         The rate budget plus what the acceleration limit adds over the steps before it,
-        repeated for each wheel: shape (k * n,) (cached: it depends on the limits and the
-        budget only).
+        repeated for each wheel: shape (k * n,); and the bounds of the common-case test
+        in ``_lookahead_cap``: these rates, then the steer and the drive acceleration
+        limits per period for the (k - 1) n differences each (None where a rate is below
+        1e-9: then the test would not be exact). Cached: they depend on the limits and
+        the budget only.
         """
         key = (budget, k)
         if self._recovery_key != key:
-            lim, dt = self.cfg.limits, self.cfg.period
+            lim, dt, n = self.cfg.limits, self.cfg.period, self.cfg.geometry.n
             steps = self._k_steps[:k]
             self._recovery_key = key
             per_step = RATE_MARGIN * budget + steps * ACC_MARGIN * lim.steer_acc * dt
-            self._recovery = np.repeat(per_step, self.cfg.geometry.n)
-        return self._recovery
+            self._recovery = np.repeat(per_step, n)
+            a_s, a_d = ACC_MARGIN * lim.steer_acc * dt, ACC_MARGIN * lim.drive_acc * dt
+            bounds = np.concatenate((self._recovery, np.full((k - 1) * n, a_s),
+                                     np.full((k - 1) * n, a_d)))
+            self._recovery_bounds = bounds if self._recovery.min() >= 1e-9 else None
+        return self._recovery, self._recovery_bounds
 
     def _acc_cap(self, srs: np.ndarray, vc: np.ndarray) -> float:
         """
         Return the largest time scale keeping the accelerations along the horizon.
 
         srs, vc: the steer rates and contact speeds along the horizon (``lookahead_rates``).
-        Slowed down in time by s, the predicted steer rates change by s^2 times as much per
-        period; the drive rates by s times the change of the contact speed plus s^2 times
-        f times that of the steer rates (coupling). Braking early for what the horizon
-        shows, as the rate cap does, keeps a fast pass near a singular point feasible.
+        """
+        n = self.cfg.geometry.n
+        srs, vc = srs.ravel(), vc.ravel() / self.cfg.geometry.radius
+        return self._acc_scale(srs[n:] - srs[:-n], vc[n:] - vc[:-n])
+
+    def _acc_scale(self, d_s: np.ndarray, d_v: np.ndarray) -> float:
+        """
+        Return the largest time scale keeping the accelerations along the horizon.
+
+        d_s, d_v: the changes of the steer rates and of the contact speeds / radius from
+        one lookahead step to the next, flat (step k at [k n, (k + 1) n)). Slowed down in
+        time by s, the predicted steer rates change by s^2 times as much per period; the
+        drive rates by s times the change of the contact speed plus s^2 times f times
+        that of the steer rates (coupling). Braking early for what the horizon shows, as
+        the rate cap does, keeps a fast pass near a singular point feasible.
         """
         g, lim, dt = self.cfg.geometry, self.cfg.limits, self.cfg.period
         n = g.n
-        srs, vc = srs.ravel(), vc.ravel() / g.radius     # flat: step k at [k n, (k + 1) n)
-        d_s, d_v = srs[n:] - srs[:-n], vc[n:] - vc[:-n]
         a_s, a_d = ACC_MARGIN * lim.steer_acc * dt, ACC_MARGIN * lim.drive_acc * dt
         if np.abs(d_s).max() <= a_s and np.abs(d_v + g.f * d_s).max() <= a_d:
             return 1.0                                   # the common case: no braking
