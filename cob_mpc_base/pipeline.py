@@ -262,17 +262,22 @@ class BaseController:
         """
         Return ``potentials.clearance`` of (phi, theta) to the singular points near it.
 
-        The same numbers with fewer numpy calls per period: the point columns are kept
-        while phi stays between the same multiples of pi (the range ``points_near`` picks
-        the points by), and the square root is taken of the smallest squared distance only.
+        The same numbers, cheaper per period: the points are kept while phi stays between
+        the same multiples of pi (the range ``points_near`` picks the points by), as
+        floats: for the few points (eight on four wheels) scalar math is cheaper than
+        numpy's per-call overhead (x * x is numpy's ``** 2``), and the square root is taken
+        of the smallest squared distance only.
         """
         key = (self.icm, math.floor(phi / math.pi), math.ceil(phi / math.pi))
         if key != self._clr_key:           # the point set changes with these (points_near)
             pts = self.icm.points_near(phi, phi)
-            self._clr_key, self._clr_cols = key, (pts[:, 0].copy(), pts[:, 1].copy())
-        p, t = self._clr_cols
+            self._clr_key, self._clr_pts = key, [tuple(p) for p in pts[:, :2].tolist()]
         m = self.cfg.mpc
-        return math.sqrt(float((((phi - p) / m.a) ** 2 + ((theta - t) / m.b) ** 2).min()))
+        a, b = m.a, m.b
+        d2 = [((phi - p) / a) * ((phi - p) / a) + ((theta - t) / b) * ((theta - t) / b)
+              for p, t in self._clr_pts]
+        # (phi is finite: math.floor took it; a NaN theta gives NaN, as numpy's min does)
+        return math.sqrt(min(d2)) if theta == theta else math.nan
 
     def _rho_goal(self, horizon: Optional[np.ndarray]) -> float:
         """
