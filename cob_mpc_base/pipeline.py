@@ -241,8 +241,8 @@ class BaseController:
         r1, rd1 = self._rho_step(rho_goal)
         s, cmd = self._desaturate(x1, r1, rd1, res.horizon)
         x1 = x1.tolist()                                # (after: desaturation may blend it)
-        self.x = np.array([x[0] + s * (x1[0] - x[0]), x[1] + s * (x1[1] - x[1]),
-                           s * x1[2], s * x1[3]])
+        phi, theta = x[0] + s * (x1[0] - x[0]), x[1] + s * (x1[1] - x[1])
+        self.x = np.array([phi, theta, s * x1[2], s * x1[3]])
         self.rho = self.rho + s * (r1 - self.rho)
         self.rho_dot = s * rd1
         self._settle()
@@ -251,7 +251,7 @@ class BaseController:
             self.x[2:], self.rho_dot = 0.0, 0.0
         self.last = cmd
         solve_ms = 1e3 * (time.perf_counter() - t0)
-        phi, theta = self.x.tolist()[:2]
+        # (phi, theta are self.x[:2]: _settle and the fallback change the rates only)
         clr = self._clearance(phi, theta) if abs(self.rho) > cfg.rho_epsilon else math.inf
         return Output(cmd, phi, theta, float(self.rho),
                       self.target.copy(), float(s), clr, solve_ms, res.iterations,

@@ -97,12 +97,23 @@ class Plant:
                          for v in (steer, steer_rate, drive_rate))
         except (ValueError, TypeError):
             return False
-        sr, dr = sr.tolist(), dr.tolist()
-        if not (all(map(math.isfinite, sr)) and all(map(math.isfinite, dr))):
+        return self.command_lists(s.tolist(), sr.tolist(), dr.tolist(), t)
+
+    def command_lists(self, steer: list, steer_rate: list, drive_rate: list,
+                      t: Optional[float] = None) -> bool:
+        """
+        Queue a setpoint given as lists of n floats each (what ``command`` makes of it).
+
+        For callers that hold the setpoint as lists already (the simulation loop, which
+        logs them too): no conversion. The lists are kept (not copied) until the setpoint
+        is replaced, so they must not be changed afterwards. Non-finite rates are refused.
+        """
+        if not (all(map(math.isfinite, steer_rate)) and all(map(math.isfinite, drive_rate))):
             return False
         nan = math.nan                                # NaN position: follow the rate only
-        s = [v if math.isfinite(v) else nan for v in s.tolist()]
-        self._queue.append(((self.t if t is None else t) + self.delay - 1e-9, s, sr, dr))
+        s = [v if math.isfinite(v) else nan for v in steer]
+        self._queue.append(((self.t if t is None else t) + self.delay - 1e-9, s, steer_rate,
+                            drive_rate))
         return True
 
     def step(self) -> PlantState:

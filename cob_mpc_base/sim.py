@@ -115,8 +115,14 @@ def simulate(cfg: Config, events: Sequence[Command], duration: Optional[float] =
     for k in range(k_total):
         out = bc.update(twists[k])
         w = out.command
-        plant.command(w.steer, w.steer_rate, w.drive_rate)
-        rows.append((w.steer.tolist(), w.steer_rate.tolist(), w.drive_rate.tolist(),
+        # the setpoint as lists once, for the plant and the log (neither changes them)
+        steer, steer_rate, drive_rate = w.steer.tolist(), w.steer_rate.tolist(), \
+            w.drive_rate.tolist()
+        if len(steer) != n or len(steer_rate) != n or len(drive_rate) != n:
+            plant.command(w.steer, w.steer_rate, w.drive_rate)      # refused, as before
+        else:
+            plant.command_lists(steer, steer_rate, drive_rate)
+        rows.append((steer, steer_rate, drive_rate,
                      bc.x.tolist() + [bc.rho], out.target.tolist(), out.scale, out.clearance,
                      out.solve_ms, out.iterations, out.aligning, out.limited))
         plant.advance()
