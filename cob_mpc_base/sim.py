@@ -6,6 +6,7 @@ older than ``cmd_vel_timeout`` is no command (the controller stops the base), ex
 the ROS node treats ``cmd_vel``. Used by the comparison, the bag replay and the tests.
 """
 
+from array import array
 from dataclasses import dataclass, field
 from typing import Callable, Dict, List, Optional, Sequence, Tuple
 
@@ -77,6 +78,21 @@ def hold_schedule(targets: Sequence[Tuple[Sequence[float], float]], rate: float 
     return events
 
 
+def _columns(buf: array, rows: int, shapes: Dict[str, Tuple[int, ...]]
+             ) -> Dict[str, np.ndarray]:
+    """Split a flat buffer of ``rows`` rows into contiguous arrays, one per field."""
+    widths = [int(np.prod(shape)) for shape in shapes.values()]
+    table = np.frombuffer(buf, dtype=float)
+    if table.size != rows * sum(widths):
+        raise ValueError('log rows of the wrong length')
+    table = table.reshape(rows, sum(widths))
+    out, i = {}, 0
+    for (name, shape), width in zip(shapes.items(), widths):
+        out[name] = table[:, i:i + width].reshape((rows,) + shape).copy()
+        i += width
+    return out
+
+
 def simulate(cfg: Config, events: Sequence[Command], duration: Optional[float] = None,
              controller: Optional[str] = None, plant_steer: Optional[Sequence[float]] = None,
              progress: Optional[Callable[[float, float], None]] = None,
@@ -101,15 +117,17 @@ def simulate(cfg: Config, events: Sequence[Command], duration: Optional[float] =
     times = np.arange(k_total) * dt
     cmds = command_at(events, times, cfg.cmd_vel_timeout)
     n = g.n
-    # rows are collected in lists of floats and stacked at the end: cheaper than writing
-    # into preallocated arrays row by row
+    # Rows are appended as floats to flat array.array buffers and split into columns at
+    # the end: cheaper than writing into preallocated arrays row by row, and, unlike
+    # keeping lists of lists, it leaves nothing per row the garbage collector tracks (the
+    # rows' lists made it run every few dozen cycles, which cost more than the logging)
     shapes = {'steer': (n,), 'steer_rate': (n,), 'drive_rate': (n,), 'icm': (5,),
               'target': (3,), 'scale': (), 'clearance': (), 'solve_ms': (),
               'iterations': (), 'aligning': (), 'limited': ()}
-    plant_shapes = (('plant_t', ()), ('plant_steer', (n,)), ('plant_steer_rate', (n,)),
-                    ('plant_drive_pos', (n,)), ('plant_drive_rate', (n,)), ('pose', (3,)),
-                    ('twist', (3,)), ('residual', ()))
-    rows, samples = [], []
+    plant_shapes = {'plant_t': (), 'plant_steer': (n,), 'plant_steer_rate': (n,),
+                    'plant_drive_pos': (n,), 'plant_drive_rate': (n,), 'pose': (3,),
+                    'twist': (3,), 'residual': ()}
+    rows, samples = array('d'), array('d')
     twists = [None if np.isnan(c).any() else tuple(c.tolist()) for c in cmds]
     next_report = 1.0
     for k in range(k_total):
@@ -122,22 +140,20 @@ def simulate(cfg: Config, events: Sequence[Command], duration: Optional[float] =
             plant.command(w.steer, w.steer_rate, w.drive_rate)      # refused, as before
         else:
             plant.command_lists(steer, steer_rate, drive_rate)
-        rows.append((steer, steer_rate, drive_rate,
-                     bc.x.tolist() + [bc.rho], out.target.tolist(), out.scale, out.clearance,
-                     out.solve_ms, out.iterations, out.aligning, out.limited))
+        rows.fromlist([*steer, *steer_rate, *drive_rate, *bc.x.tolist(), bc.rho,
+                       *out.target.tolist(), out.scale, out.clearance, out.solve_ms,
+                       out.iterations, out.aligning, out.limited])
         plant.advance()
-        samples.append(plant.sample())
+        t, st, sr, dpos, dr, pose, twist, res = plant.sample()
+        samples.fromlist([t, *st, *sr, *dpos, *dr, *pose, *twist, res])
         plant.advance()
-        samples.append(plant.sample())
+        t, st, sr, dpos, dr, pose, twist, res = plant.sample()
+        samples.fromlist([t, *st, *sr, *dpos, *dr, *pose, *twist, res])
         if progress is not None and times[k] >= next_report:
             progress(float(times[k]), float(duration))
             next_report += 1.0
-    cols = list(zip(*rows)) if rows else [()] * len(shapes)
-    rec = {k: np.array(col, dtype=float).reshape((k_total,) + shape)
-           for (k, shape), col in zip(shapes.items(), cols)}
-    cols = list(zip(*samples)) if samples else [()] * len(plant_shapes)
-    ps = {k: np.array(col, dtype=float).reshape((2 * k_total,) + shape)
-          for (k, shape), col in zip(plant_shapes, cols)}
+    rec = _columns(rows, k_total, shapes)
+    ps = _columns(samples, 2 * k_total, plant_shapes)
     rec['aligning'] = rec['aligning'].astype(bool)
     rec['limited'] = rec['limited'].astype(bool)
     return RunLog(cfg=cfg, t=times, cmd=cmds, events=list(events), **rec, **ps)
