@@ -62,6 +62,25 @@ def speed_limit(cfg: Config, phi, theta):
     return SPEED_MARGIN * cfg.limits.drive_rate * g.radius / np.maximum(per_rho, 1e-9)
 
 
+def speed_limit_at(cfg: Config, phi: float, theta: float) -> float:
+    """
+    Return ``speed_limit`` at one finite (phi, theta), with scalar math.
+
+    The same operations on the same numbers (numpy's and math's cos, sin and sqrt agree
+    here), without the few dozen numpy calls: it runs whenever the command changes.
+    """
+    g = cfg.geometry
+    c, s, cp, sp = math.cos(theta), math.sin(theta), math.cos(phi), math.sin(phi)
+    d = g.d_max
+    n2 = 0.0
+    for x, y in g.axes.tolist():
+        a, b = c * cp - s * y / d, c * sp + s * x / d
+        n2 = max(n2, a * a + b * b)
+    # sqrt is monotonic: the largest |(a, b)| is the square root of the largest a^2 + b^2
+    per_rho = math.sqrt(n2) + abs(s) * abs(g.offset) / d
+    return SPEED_MARGIN * cfg.limits.drive_rate * g.radius / max(per_rho, 1e-9)
+
+
 def limit_twist(cfg: Config, twist: Sequence[float]):
     """
     Scale a twist down, keeping its direction, until the drives can follow it.
@@ -70,7 +89,10 @@ def limit_twist(cfg: Config, twist: Sequence[float]):
     """
     vx, vy, w = (float(v) for v in twist)
     rho, phi, theta = to_sph(vx, vy, w, cfg.geometry.d_max)
-    rmax = float(speed_limit(cfg, phi, theta))
+    if math.isfinite(phi + theta):
+        rmax = speed_limit_at(cfg, phi, theta)
+    else:
+        rmax = float(speed_limit(cfg, phi, theta))
     if rho <= rmax:
         return (vx, vy, w), False
     s = rmax / rho
