@@ -150,7 +150,7 @@ def lookahead_table(geom: Geometry, states, rho: float):
     nd = m[:2] * g[8:10] + (m[2:] + q[:2]) * g[10:]
     sq, cross = ba * ba, ba * nd
     n2, num = sq[0] + sq[1], cross[0] + cross[1]
-    if n2.min() < SINGULAR_EPS:                    # a wheel at a singular point (rare)
+    if n2.size and n2.min() < SINGULAR_EPS:        # a wheel at a singular point (rare)
         sing = n2 < SINGULAR_EPS
         rate = np.where(sing, 0.0, num / np.where(sing, 1.0, n2))
     else:

@@ -31,6 +31,13 @@ def test_table_is_the_plain_formula_bit_for_bit():
         assert np.array_equal(r2, ref) and np.array_equal(v2, ref_vc)
 
 
+def test_no_states_no_rates():
+    rate, vc = kin.lookahead_table(G, np.zeros((0, 4)), 1.0)
+    assert rate.shape == vc.shape == (0,)
+    r2, v2 = kin.lookahead_rates(G, np.zeros((0, 4)), 1.0)
+    assert r2.shape == v2.shape == (0, G.n)
+
+
 def test_singular_wheels_get_rate_zero():
     x, y = G.axes[0]
     # (a, b) = 0 at wheel 0: theta with tan = d / r, phi pointing away from the axis
