@@ -66,8 +66,9 @@ def speed_limit_at(cfg: Config, phi: float, theta: float) -> float:
     """
     Return ``speed_limit`` at one finite (phi, theta), with scalar math.
 
-    The same operations on the same numbers (numpy's and math's cos, sin and sqrt agree
-    here), without the few dozen numpy calls: it runs whenever the command changes.
+    The same operations on the same numbers, without the few dozen numpy calls: it runs
+    whenever the command changes. (Exact as long as math's and numpy's cos and sin agree,
+    as they do on the platforms this runs on; test_core_speed_limit checks it.)
     """
     g = cfg.geometry
     c, s, cp, sp = math.cos(theta), math.sin(theta), math.cos(phi), math.sin(phi)
@@ -441,7 +442,7 @@ class BaseController:
         The rate budget plus what the acceleration limit adds over the steps before it,
         repeated for each wheel: shape (k * n,); and the bounds of the common-case test
         in ``_lookahead_cap``: these rates, then the steer and the drive acceleration
-        limits per period for the (k - 1) n differences each (None where a rate is below
+        limits per period for the (k - 1) n differences each (None if a rate is below
         1e-9: then the test would not be exact). Cached: they depend on the limits and
         the budget only.
         """
