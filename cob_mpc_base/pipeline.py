@@ -62,6 +62,26 @@ def speed_limit(cfg: Config, phi, theta):
     return SPEED_MARGIN * cfg.limits.drive_rate * g.radius / np.maximum(per_rho, 1e-9)
 
 
+def speed_limit_at(cfg: Config, phi: float, theta: float) -> float:
+    """
+    Return ``speed_limit`` at one finite (phi, theta), with scalar math.
+
+    The same operations on the same numbers, without the few dozen numpy calls: it runs
+    whenever the command changes. (Exact as long as math's and numpy's cos and sin agree,
+    as they do on the platforms this runs on; test_core_speed_limit checks it.)
+    """
+    g = cfg.geometry
+    c, s, cp, sp = math.cos(theta), math.sin(theta), math.cos(phi), math.sin(phi)
+    d = g.d_max
+    n2 = 0.0
+    for x, y in g.axes.tolist():
+        a, b = c * cp - s * y / d, c * sp + s * x / d
+        n2 = max(n2, a * a + b * b)
+    # sqrt is monotonic: the largest |(a, b)| is the square root of the largest a^2 + b^2
+    per_rho = math.sqrt(n2) + abs(s) * abs(g.offset) / d
+    return SPEED_MARGIN * cfg.limits.drive_rate * g.radius / max(per_rho, 1e-9)
+
+
 def limit_twist(cfg: Config, twist: Sequence[float]):
     """
     Scale a twist down, keeping its direction, until the drives can follow it.
@@ -70,7 +90,10 @@ def limit_twist(cfg: Config, twist: Sequence[float]):
     """
     vx, vy, w = (float(v) for v in twist)
     rho, phi, theta = to_sph(vx, vy, w, cfg.geometry.d_max)
-    rmax = float(speed_limit(cfg, phi, theta))
+    if math.isfinite(phi + theta):
+        rmax = speed_limit_at(cfg, phi, theta)
+    else:
+        rmax = float(speed_limit(cfg, phi, theta))
     if rho <= rmax:
         return (vx, vy, w), False
     s = rmax / rho
@@ -241,8 +264,8 @@ class BaseController:
         r1, rd1 = self._rho_step(rho_goal)
         s, cmd = self._desaturate(x1, r1, rd1, res.horizon)
         x1 = x1.tolist()                                # (after: desaturation may blend it)
-        self.x = np.array([x[0] + s * (x1[0] - x[0]), x[1] + s * (x1[1] - x[1]),
-                           s * x1[2], s * x1[3]])
+        phi, theta = x[0] + s * (x1[0] - x[0]), x[1] + s * (x1[1] - x[1])
+        self.x = np.array([phi, theta, s * x1[2], s * x1[3]])
         self.rho = self.rho + s * (r1 - self.rho)
         self.rho_dot = s * rd1
         self._settle()
@@ -251,7 +274,7 @@ class BaseController:
             self.x[2:], self.rho_dot = 0.0, 0.0
         self.last = cmd
         solve_ms = 1e3 * (time.perf_counter() - t0)
-        phi, theta = self.x.tolist()[:2]
+        # (phi, theta are self.x[:2]: _settle and the fallback change the rates only)
         clr = self._clearance(phi, theta) if abs(self.rho) > cfg.rho_epsilon else math.inf
         return Output(cmd, phi, theta, float(self.rho),
                       self.target.copy(), float(s), clr, solve_ms, res.iterations,
@@ -262,17 +285,22 @@ class BaseController:
         """
         Return ``potentials.clearance`` of (phi, theta) to the singular points near it.
 
-        The same numbers with fewer numpy calls per period: the point columns are kept
-        while phi stays between the same multiples of pi (the range ``points_near`` picks
-        the points by), and the square root is taken of the smallest squared distance only.
+        The same numbers, cheaper per period: the points are kept while phi stays between
+        the same multiples of pi (the range ``points_near`` picks the points by), as
+        floats: for the few points (eight on four wheels) scalar math is cheaper than
+        numpy's per-call overhead (x * x is numpy's ``** 2``), and the square root is taken
+        of the smallest squared distance only.
         """
         key = (self.icm, math.floor(phi / math.pi), math.ceil(phi / math.pi))
         if key != self._clr_key:           # the point set changes with these (points_near)
             pts = self.icm.points_near(phi, phi)
-            self._clr_key, self._clr_cols = key, (pts[:, 0].copy(), pts[:, 1].copy())
-        p, t = self._clr_cols
+            self._clr_key, self._clr_pts = key, [tuple(p) for p in pts[:, :2].tolist()]
         m = self.cfg.mpc
-        return math.sqrt(float((((phi - p) / m.a) ** 2 + ((theta - t) / m.b) ** 2).min()))
+        a, b = m.a, m.b
+        d2 = [((phi - p) / a) * ((phi - p) / a) + ((theta - t) / b) * ((theta - t) / b)
+              for p, t in self._clr_pts]
+        # (phi is finite: math.floor took it; a NaN theta gives NaN, as numpy's min does)
+        return math.sqrt(min(d2)) if theta == theta else math.nan
 
     def _rho_goal(self, horizon: Optional[np.ndarray]) -> float:
         """
@@ -384,49 +412,76 @@ class BaseController:
             return 1.0
         g, lim = self.cfg.geometry, self.cfg.limits
         h = horizon[1:]
-        srs, vc = kin.lookahead_rates(g, h, rho)
+        k, n = len(h), g.n
+        srs, vc = kin.lookahead_table(g, h, rho)     # flat: step j at [j n, (j + 1) n)
         # the ICM controller's steering budget (if any) joins the hardware limit here:
-        # the whole motion is slowed in time, early, where a wheel would steer faster;
+        # the whole motion is slowed in time, early, where a wheel would steer faster
+        budget = min(lim.steer_rate, self.icm.steer_rate_budget or lim.steer_rate)
+        recovery, bounds = self._rate_recovery(budget, k)
+        if k > 2:
+            vc = vc / g.radius
+            d_s, d_v = srs[n:] - srs[:-n], vc[n:] - vc[:-n]
+            if bounds is not None and (np.abs(np.concatenate(
+                    (srs, d_s, d_v + g.f * d_s))) <= bounds).all():
+                # the common case, in one comparison: no steer rate above its budget
+                # (then R_k / max(|sr|, 1e-9) >= 1: the rate cap is 1 exactly) and no
+                # acceleration over its limit (``_acc_scale`` would return 1)
+                return 1.0
         # min_k R_k / max(max_i |sr_ki|, 1e-9) taken over all (k, i) at once (the same
         # number: the division is monotonic)
-        budget = min(lim.steer_rate, self.icm.steer_rate_budget or lim.steer_rate)
-        sr = np.maximum(np.abs(srs.ravel()), 1e-9)
-        s_cap = min(1.0, float((self._rate_recovery(budget, len(h)) / sr).min()))
-        if len(h) > 2:
-            s_cap = min(s_cap, self._acc_cap(srs, vc))
+        sr = np.maximum(np.abs(srs), 1e-9)
+        s_cap = min(1.0, float((recovery / sr).min()))
+        if k > 2:
+            s_cap = min(s_cap, self._acc_scale(d_s, d_v))
         return s_cap
 
-    def _rate_recovery(self, budget: float, k: int) -> np.ndarray:
+    def _rate_recovery(self, budget: float, k: int):
         """
         Return the steer rate each of k lookahead steps may use at full time scale.
 
         The rate budget plus what the acceleration limit adds over the steps before it,
-        repeated for each wheel: shape (k * n,) (cached: it depends on the limits and the
-        budget only).
+        repeated for each wheel: shape (k * n,); and the bounds of the common-case test
+        in ``_lookahead_cap``: these rates, then the steer and the drive acceleration
+        limits per period for the (k - 1) n differences each (None if a rate is below
+        1e-9: then the test would not be exact). Cached: they depend on the limits and
+        the budget only.
         """
         key = (budget, k)
         if self._recovery_key != key:
-            lim, dt = self.cfg.limits, self.cfg.period
+            lim, dt, n = self.cfg.limits, self.cfg.period, self.cfg.geometry.n
             steps = self._k_steps[:k]
             self._recovery_key = key
             per_step = RATE_MARGIN * budget + steps * ACC_MARGIN * lim.steer_acc * dt
-            self._recovery = np.repeat(per_step, self.cfg.geometry.n)
-        return self._recovery
+            self._recovery = np.repeat(per_step, n)
+            a_s, a_d = ACC_MARGIN * lim.steer_acc * dt, ACC_MARGIN * lim.drive_acc * dt
+            bounds = np.concatenate((self._recovery, np.full((k - 1) * n, a_s),
+                                     np.full((k - 1) * n, a_d)))
+            self._recovery_bounds = bounds if self._recovery.min() >= 1e-9 else None
+        return self._recovery, self._recovery_bounds
 
     def _acc_cap(self, srs: np.ndarray, vc: np.ndarray) -> float:
         """
         Return the largest time scale keeping the accelerations along the horizon.
 
         srs, vc: the steer rates and contact speeds along the horizon (``lookahead_rates``).
-        Slowed down in time by s, the predicted steer rates change by s^2 times as much per
-        period; the drive rates by s times the change of the contact speed plus s^2 times
-        f times that of the steer rates (coupling). Braking early for what the horizon
-        shows, as the rate cap does, keeps a fast pass near a singular point feasible.
+        """
+        n = self.cfg.geometry.n
+        srs, vc = srs.ravel(), vc.ravel() / self.cfg.geometry.radius
+        return self._acc_scale(srs[n:] - srs[:-n], vc[n:] - vc[:-n])
+
+    def _acc_scale(self, d_s: np.ndarray, d_v: np.ndarray) -> float:
+        """
+        Return the largest time scale keeping the accelerations along the horizon.
+
+        d_s, d_v: the changes of the steer rates and of the contact speeds / radius from
+        one lookahead step to the next, flat (step k at [k n, (k + 1) n)). Slowed down in
+        time by s, the predicted steer rates change by s^2 times as much per period; the
+        drive rates by s times the change of the contact speed plus s^2 times f times
+        that of the steer rates (coupling). Braking early for what the horizon shows, as
+        the rate cap does, keeps a fast pass near a singular point feasible.
         """
         g, lim, dt = self.cfg.geometry, self.cfg.limits, self.cfg.period
         n = g.n
-        srs, vc = srs.ravel(), vc.ravel() / g.radius     # flat: step k at [k n, (k + 1) n)
-        d_s, d_v = srs[n:] - srs[:-n], vc[n:] - vc[:-n]
         a_s, a_d = ACC_MARGIN * lim.steer_acc * dt, ACC_MARGIN * lim.drive_acc * dt
         if np.abs(d_s).max() <= a_s and np.abs(d_v + g.f * d_s).max() <= a_d:
             return 1.0                                   # the common case: no braking
