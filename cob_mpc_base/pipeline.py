@@ -186,6 +186,9 @@ class BaseController:
 
     def path_costs(self, goals: np.ndarray) -> np.ndarray:
         """Steering cost of moving the ICM from the state to each (phi, theta) of goals."""
+        routes = getattr(self.icm, 'route_costs', None)
+        if routes is not None:
+            return routes(self.x[:2], goals)
         route = getattr(self.icm, 'route_cost', None)
         if route is not None:
             return np.array([route(self.x[:2], gl) for gl in goals])

@@ -60,6 +60,7 @@ ROUTE_SPEED = 3.0        # rad/s: planner default ICM speed (RouteMpc: ROUTE_MPC
 GRID_N_PHI = 48          # grid points per 2 pi of phi (theta rows: half as many)
 SAMPLE_STEP = 0.05       # rad: segment costs are summed over steps at most this long
 NEAR_GOAL = 3.0          # grid steps: route_cost compares with the straight segment within
+_ZERO = np.zeros(1, dtype=np.intp)
 _STENCIL = ((1, 0), (0, 1), (1, 1), (1, -1), (1, 2), (2, 1), (1, -2), (2, -1))
 
 
@@ -210,15 +211,22 @@ class _Metric:
         dist = np.sqrt(dq[..., 0] ** 2 + dq[..., 1] ** 2)
         return np.maximum(steer, self.kappa * dist), steer
 
-    def segments(self, p0: np.ndarray, p1: np.ndarray):
+    def segments(self, p0: np.ndarray, p1: np.ndarray, alone=()):
         """
         (cost, steering) of straight segments p0 (B, 2) -> p1 (B, 2): two (B,) arrays.
 
         Each segment is cut into ceil(length / step) equal steps; all samples of the batch
-        are evaluated in one flat array.
+        are evaluated in one flat array. A segment's sum includes the zero step to the next
+        segment, except for the last one: a sum of n steps and of n steps and a zero can
+        differ in the last bit (numpy's pairwise summation, n >= 8), so the segments listed
+        in ``alone`` get the sum they would have as the last of a batch, or alone.
         """
-        p0 = np.atleast_2d(np.asarray(p0, dtype=float))
-        p1 = np.atleast_2d(np.asarray(p1, dtype=float))
+        p0 = np.asarray(p0, dtype=float)
+        p1 = np.asarray(p1, dtype=float)
+        if p0.ndim == 1:
+            p0 = p0[None]
+        if p1.ndim == 1:
+            p1 = p1[None]
         d = p1 - p0
         length = np.sqrt((d * d).sum(axis=1))             # d_phi^2 + d_theta^2
         n = np.maximum(1, np.ceil(length / self.step - 1e-9).astype(int))
@@ -236,7 +244,15 @@ class _Metric:
         last = first[1:] - 1                               # step from one segment to the next
         steer[last] = 0.0
         cost[last] = 0.0
-        return np.add.reduceat(cost, first), np.add.reduceat(steer, first)
+        cs, ss = np.add.reduceat(cost, first), np.add.reduceat(steer, first)
+        if alone:
+            nl, fl, end = n.tolist(), first.tolist(), len(n) - 1
+            for k in alone:
+                if nl[k] >= 8 and k != end:
+                    f, e = fl[k], fl[k] + nl[k]
+                    cs[k] = np.add.reduceat(cost[f:e], _ZERO)[0]
+                    ss[k] = np.add.reduceat(steer[f:e], _ZERO)[0]
+        return cs, ss
 
     def polyline(self, pts: np.ndarray):
         """Return cost and steering of the polyline through pts (K, 2), segment by segment."""
@@ -332,6 +348,15 @@ class _Grid:
     _dk = np.tile(np.arange(-1, 3), 4)
 
 
+class _Pending:
+    """A value of ``RoutePlanner.route_costs``' batch still to compute (a cache placeholder)."""
+
+    __slots__ = ('i',)
+
+    def __init__(self, i: int):
+        self.i = i
+
+
 @functools.lru_cache(maxsize=8)
 def _grid_cached(key) -> _Grid:
     axes, d_max, kappa, n_phi = key
@@ -372,6 +397,8 @@ class RoutePlanner:
         self.metric = self.grid.metric
         self._attach_cache = {}
         self._cost_cache = {}
+        self._table_cache = {}
+        self._straight_cache = {}
 
     # ------------------------------------------------------------ costs
     def segment_cost(self, p0, p1) -> float:
@@ -387,22 +414,22 @@ class RoutePlanner:
     def _key(q) -> Tuple[float, float]:
         return (round(float(q[0]), 9), round(float(q[1]), 9))
 
-    def _attachments(self, start: np.ndarray, goal: np.ndarray, extra=()):
+    def _attach(self, points, extra=()):
         """
-        Attach start and goal to the grid (cached by point) and cost extra segments.
+        Attach points to the grid (cached by point) and cost extra segments, in one batch.
 
-        Everything missing is costed in one batch. Returns ((start nodes, costs), (goal
-        nodes, costs), (costs, steering) of the ``extra`` segments (p0, p1)).
+        Returns the attachments (nodes, costs) of the points, in order, and (costs,
+        steering) of the ``extra`` segments (p0, p1).
         """
-        todo, src, rep, p1, got = [], [], [], [], []
+        cache = self._attach_cache
+        keys = [self._key(q) for q in points]
+        got = [cache.get(k) for k in keys]
+        todo, src, rep, p1 = [], [], [], []
         at = 0
-        for q in (start, goal):
-            key = self._key(q)
-            hit = self._attach_cache.get(key)
-            got.append(hit)
+        for i, (q, key, hit) in enumerate(zip(points, keys, got)):
             if hit is None:
                 nodes, pos = self.grid.around(q)
-                todo.append((key, len(got) - 1, nodes, at))
+                todo.append((key, i, nodes, at))
                 src.append(q)
                 rep.append(len(pos))
                 p1.append(pos)
@@ -412,32 +439,75 @@ class RoutePlanner:
             rep.append(1)
             p1.append(np.reshape(np.asarray(b, dtype=float), (1, 2)))
         if not src:
-            return got[0], got[1], (np.zeros(0), np.zeros(0))
+            return got, (np.zeros(0), np.zeros(0))
         c, s = self.metric.segments(np.repeat(np.array(src, dtype=float), rep, axis=0),
                                     np.concatenate(p1))
-        if len(self._attach_cache) > 256:
-            self._attach_cache.clear()
+        if len(cache) > 256:
+            cache.clear()
+        alive = self.grid.alive
         for key, i, nodes, at in todo:
-            got[i] = (nodes, np.where(self.grid.alive[nodes], c[at:at + len(nodes)], np.inf))
-            self._attach_cache[key] = got[i]
+            got[i] = (nodes, np.where(alive[nodes], c[at:at + len(nodes)], np.inf))
+            cache[key] = got[i]
         k = len(extra)
-        return got[0], got[1], (c[len(c) - k:], s[len(s) - k:])
+        return got, (c[len(c) - k:], s[len(s) - k:])
 
-    def _query(self, start: np.ndarray, goal: np.ndarray):
+    def _attachments(self, start: np.ndarray, goal: np.ndarray, extra=()):
         """
-        Attachments of start and goal to the grid and the straight segment, one batch.
+        Attach start and goal to the grid (cached by point) and cost extra segments.
 
-        Returns (straight cost, straight steering, start nodes, their costs, goal nodes,
-        their costs).
+        Everything missing is costed in one batch. Returns ((start nodes, costs), (goal
+        nodes, costs), (costs, steering) of the ``extra`` segments (p0, p1)).
         """
-        (ns, cs), (ng, cg), (c, s) = self._attachments(start, goal, [(start, goal)])
-        return float(c[0]), float(s[0]), ns, cs, ng, cg
+        (a, b), cs = self._attach((start, goal), extra)
+        return a, b, cs
 
     def _through_table(self, ns, cs, ng, cg):
         """Best (cost, start node, goal node) through the grid table."""
         total = cs[:, None] + self.grid.dist[ns[:, None], ng] + cg[None, :]
         i, j = divmod(int(np.argmin(total)), total.shape[1])
         return float(total[i, j]), int(ns[i]), int(ng[j])
+
+    def _through_tables(self, att_s, att_gs) -> list:
+        """
+        ``_through_table`` from one start to several goals at once, the same arithmetic.
+
+        Each result is cached under the start's and goal's attachments (by identity: an
+        attachment recomputed after its cache was cleared is a new object) for ``plan``.
+        """
+        ns, cs = att_s
+        if len(att_gs) == 1:
+            out = [self._through_table(ns, cs, *att_gs[0])]
+        else:
+            ng = np.array([a[0] for a in att_gs])                   # (G, 16)
+            cg = np.array([a[1] for a in att_gs])
+            total = cs[None, :, None] + self.grid.dist[ns[None, :, None], ng[:, None, :]] + \
+                cg[:, None, :]
+            m = total.shape[2]
+            flat = total.reshape(len(att_gs), -1)
+            best = flat.argmin(axis=1).tolist()
+            vals = flat[np.arange(len(best)), best].tolist()
+            nsl = ns.tolist()
+            out = [(v, nsl[k // m], int(g[0][k % m])) for v, k, g in zip(vals, best, att_gs)]
+        tc = self._table_cache
+        if len(tc) > 64:
+            tc.clear()
+        for g, r in zip(att_gs, out):
+            tc[(id(att_s[1]), id(g[1]))] = (att_s, g, r)
+        return out
+
+    def _table(self, att_s, att_g):
+        """``_through_table`` of two attachments, from the cache if it was computed."""
+        hit = self._table_cache.get((id(att_s[1]), id(att_g[1])))
+        if hit is not None and hit[0] is att_s and hit[1] is att_g:
+            return hit[2]
+        return self._through_tables(att_s, [att_g])[0]
+
+    def _keep_straight(self, start, goal, cost_steer) -> None:
+        """Keep the straight segment's (cost, steering) under its exact end points."""
+        if len(self._straight_cache) > 64:
+            self._straight_cache.clear()
+        self._straight_cache[(float(start[0]), float(start[1]), float(goal[0]),
+                              float(goal[1]))] = cost_steer
 
     def route_cost(self, start, goal) -> float:
         """
@@ -450,31 +520,122 @@ class RoutePlanner:
         Used by the pipeline to choose among the equivalent targets; repeated questions are
         answered from a cache.
         """
+        return float(self.route_costs(start, [goal])[0])
+
+    def route_costs(self, start, goals) -> np.ndarray:
+        """
+        Return ``route_cost`` from one start to each of goals (G, 2), with one metric batch.
+
+        The questions are gone through as ``route_cost`` one by one would (its caches, what
+        each question attaches and costs), with placeholders (``_Pending``) for the values
+        still to compute; then all of them are costed in one call of the metric (each
+        segment's sum as it was in its own question's batch: ``segments``' ``alone``) and
+        the table is read for all goals at once. Bit for bit the values, and cache states,
+        of ``route_cost`` goal by goal. The straight segments to the goals are kept for
+        ``plan``, which usually follows for one of them.
+        """
         start = np.asarray(start, dtype=float)
-        gp, gt = nearest_rep(goal, start)
-        key = self._key(start) + self._key((gp, gt))
-        hit = self._cost_cache.get(key)
-        if hit is not None:
-            return hit
-        g_near = np.array([gp, gt])
-        near = np.hypot(gp - float(start[0]), gt - float(start[1])) < NEAR_GOAL * self.grid.h
-        (ns, cs), (ng, cg), (c, _) = self._attachments(
-            start, g_near, [(start, g_near)] if near else [])
-        cost = self._through_table(ns, cs, ng, cg)[0]
-        if near:
-            cost = min(cost, float(c[0]))
-        if len(self._cost_cache) > 64:
-            self._cost_cache.clear()
-        self._cost_cache[key] = cost
-        return cost
+        s0, s1 = float(start[0]), float(start[1])
+        ks = self._key(start)
+        att, costs = self._attach_cache, self._cost_cache
+        near_h = NEAR_GOAL * self.grid.h
+        out, blocks, calls = [], [], []
+        for goal in goals:
+            gp, gt = nearest_rep(goal, start)
+            g = (gp, gt)
+            kc = ks + self._key(g)
+            hit = costs.get(kc)
+            if hit is not None:
+                out.append(hit)
+                continue
+            near = bool(np.hypot(gp - s0, gt - s1) < near_h)
+            kg = self._key(g)
+            a_s, a_g = att.get(ks), att.get(kg)
+            new = []
+            if a_s is None:
+                a_s = _Pending(len(blocks))
+                blocks.append((ks, start, a_s))
+                new.append(a_s)
+            if a_g is None:
+                a_g = _Pending(len(blocks))
+                blocks.append((kg, g, a_g))
+                new.append(a_g)
+            if new or near:              # that question costed a batch (and checked the size)
+                if len(att) > 256:
+                    att.clear()
+                for p in new:
+                    att[blocks[p.i][0]] = p
+            # its batch's last segment: the straight one if near, else the last attachment's
+            calls.append((a_s, a_g, g, near, kc, new[-1].i if new and not near else None))
+            if len(costs) > 64:
+                costs.clear()
+            p = _Pending(len(calls) - 1)
+            costs[kc] = p
+            out.append(p)
+        if not calls:
+            return np.array(out, dtype=float)
+        # one batch: every attachment (16 segments each), then the straight segment of each
+        src, pos, alone = [], [], []
+        for i, (key, q, _) in enumerate(blocks):
+            src.append(q)
+            pos.append(self.grid.around(q)[1])
+        nb = 16 * len(blocks)
+        for i, (_, _, g, _, _, final) in enumerate(calls):
+            pos.append(np.array([g]))
+            alone.append(nb + i)
+            if final is not None:
+                alone.append(16 * final + 15)
+        p0 = np.empty((nb + len(calls), 2))
+        if blocks:
+            p0[:nb] = np.repeat(np.array(src, dtype=float), 16, axis=0)
+        p0[nb:] = start
+        c, s = self.metric.segments(p0, np.concatenate(pos), alone)
+        alive = self.grid.alive
+        vals = []
+        for i, (key, q, p) in enumerate(blocks):
+            nodes = self.grid.around(q)[0]
+            v = (nodes, np.where(alive[nodes], c[16 * i:16 * i + 16], np.inf))
+            vals.append(v)
+            if att.get(key) is p:
+                att[key] = v
+        c, s = c[nb:].tolist(), s[nb:].tolist()
+        pairs = [tuple(vals[a.i] if isinstance(a, _Pending) else a for a in call[:2])
+                 for call in calls]
+        if all(a is pairs[0][0] for a, _ in pairs):
+            tables = self._through_tables(pairs[0][0], [b for _, b in pairs])
+        else:
+            tables = [self._through_tables(a, [b])[0] for a, b in pairs]
+        res = []
+        for (_, _, g, near, kc, _), tab, ci, si in zip(calls, tables, c, s):
+            self._keep_straight(start, g, (ci, si))
+            cost = min(tab[0], ci) if near else tab[0]
+            res.append(cost)
+            if isinstance(costs.get(kc), _Pending) and costs[kc].i == len(res) - 1:
+                costs[kc] = cost
+        return np.array([res[v.i] if isinstance(v, _Pending) else v for v in out], dtype=float)
 
     # ------------------------------------------------------------ routes
     def plan(self, start, goal) -> Route:
         """Plan the least-cost route from start (its own representation) to goal (any rep)."""
         start = np.asarray(start, dtype=float)
         g_near = np.array(nearest_rep(goal, start))
-        straight, straight_steer, ns, cs, ng, cg = self._query(start, g_near)
-        table, a, b = self._through_table(ns, cs, ng, cg)
+        att = self._attach_cache
+        a_s, a_g = att.get(self._key(start)), att.get(self._key(g_near))
+        known = self._straight_cache.get((float(start[0]), float(start[1]),
+                                          float(g_near[0]), float(g_near[1])))
+        if a_s is None or a_g is None:
+            # what is missing and the straight segment in one batch (the straight one last)
+            (a_s, a_g), (c, s) = self._attach((start, g_near), [(start, g_near)])
+            straight, straight_steer = float(c[0]), float(s[0])
+        else:
+            if len(att) > 256:            # (as when the straight segment was costed here)
+                att.clear()
+            if known is None:
+                c, s = self.metric.segments(start, g_near)
+                known = (float(c[0]), float(s[0]))
+            straight, straight_steer = known
+        self._keep_straight(start, g_near, (straight, straight_steer))
+        table, a, b = self._table(a_s, a_g)
         best = np.array([start, g_near])
         best_cost, best_steer = straight, straight_steer
         if table < straight - 1e-12:
@@ -763,6 +924,10 @@ class RouteMpc(Mpc):
     def route_cost(self, x_from, x_to) -> float:
         """Cost of the least-steering route between two ICMs (for the equivalent targets)."""
         return self.planner.route_cost(x_from, x_to)
+
+    def route_costs(self, x_from, goals) -> np.ndarray:
+        """``route_cost`` from one ICM to each of goals (G, 2), in one batch."""
+        return self.planner.route_costs(x_from, goals)
 
     # ------------------------------------------------------------ planning
     def _plan(self, x: np.ndarray, target: np.ndarray, full: bool) -> None:
