@@ -712,6 +712,7 @@ REPLAN_DEVIATION = 0.3   # rad: the ICM further than this from its route -> plan
 REPLAN_PERIOD = 25       # cycles: while the target moves, a full plan at least this often
 SMALL_MOVE = 0.05        # rad: a target moving less than this only moves the route's end
 SCALAR_SEGMENTS = 64     # _project: up to this many segments in plain floats (numpy above)
+SCALAR_PROFILE = 12      # speed_profile: up to this many samples in plain floats
 
 
 @dataclass
@@ -773,6 +774,111 @@ def _passes(ucap: np.ndarray, s: np.ndarray, accel: float) -> np.ndarray:
     return np.minimum(u, np.minimum.accumulate((u + a2s)[::-1])[::-1] - a2s)
 
 
+def _mn(a: float, b: float) -> float:
+    """Return ``np.minimum(a, b)`` of two floats (NaN propagates)."""
+    return a if a <= b or a != a else b
+
+
+def _mx(a: float, b: float) -> float:
+    """Return ``np.maximum(a, b)`` of two floats (NaN propagates)."""
+    return a if a >= b or a != a else b
+
+
+def _profile_scalar(metric: '_Metric', points: np.ndarray, seg: np.ndarray,
+                    seg_len: np.ndarray, n: list, steer_rate: float, speed: float,
+                    accel: float, v0: float, corner_dv: float, rho_t: Optional[np.ndarray],
+                    contact_acc: float) -> 'Profile':
+    """
+    ``speed_profile`` for a few samples: the same operations on plain floats.
+
+    The headings and their changes (transcendental functions, complex abs) stay numpy's,
+    on all samples at once; everything per sample (sampling, caps, the two passes, time)
+    is done in floats, in the same order as the vectorised code: bit for bit equal.
+    """
+    pl = points.tolist()
+    sl = seg.tolist()
+    ll = seg_len.tolist()
+    ph, th, ds, tan = [], [], [], []
+    for (p0, p1), (d0, d1), ln, k in zip(pl, sl, ll, n):
+        step = ln / k
+        u0, u1 = d0 / ln, d1 / ln
+        for i in range(k):
+            f = i / k
+            ph.append(p0 + f * d0)
+            th.append(p1 + f * d1)
+            ds.append(step)
+            tan.append((u0, u1))
+    ph.append(pl[-1][0])
+    th.append(pl[-1][1])
+    pts = np.empty((len(ph), 2))            # C order: the columns strided as numpy's
+    pts[:, 0] = ph
+    pts[:, 1] = th
+    s = [0.0]
+    acc = 0.0
+    for d in ds:
+        acc = acc + d
+        s.append(acc)
+    z = metric.headings(pts[:, 0], pts[:, 1])
+    w = z[1:] * np.conj(z[:-1])
+    dbeta = np.abs(np.arctan2(w.imag, w.real))                   # (J, n)
+    density = [b / d for b, d in zip(dbeta.max(axis=1).tolist(), ds)]
+    vcap_step = [_mn(speed, steer_rate / _mx(x, 1e-9)) for x in density]
+    jj = len(ds)
+    corner = [math.inf] * (jj + 1)
+    if len(n) > 1:
+        at = 0
+        for i in range(len(n) - 1):
+            at += n[i]
+            (a0, a1), (b0, b1) = sl[i], sl[i + 1]
+            c = (a0 * b0 + a1 * b1) / (ll[i] * ll[i + 1])
+            c = _mn(_mx(c, -1.0), 1.0)
+            half = math.sqrt(_mx(0.0, 0.5 * (1.0 - c)))
+            corner[at] = corner_dv / _mx(2.0 * half, 1e-9)
+    turn = None
+    if rho_t is not None and math.isfinite(contact_acc):
+        tm = (dbeta * 0.5 * (np.abs(z[1:]) + np.abs(z[:-1]))).max(axis=1).tolist()
+        turn = [x / d for x, d in zip(tm, ds)]
+        top = -math.inf
+        for x, c in zip(turn, vcap_step):
+            top = _mx(top, x * c)
+        if float(rho_t[1].max()) * top <= contact_acc:
+            turn = None                              # the cap cannot bind anywhere
+    rho_step = None
+    a2 = 2.0 * accel
+    a2s = [a2 * x for x in s]
+    for _ in range(3 if turn is not None else 1):
+        vs = vcap_step
+        if turn is not None and rho_step is not None:
+            vs = [_mn(c, contact_acc / _mx(r * x, 1e-9))
+                  for c, r, x in zip(vcap_step, rho_step, turn)]
+        vcap = [vs[0]] + [_mn(a, b) for a, b in zip(vs[:-1], vs[1:])] + [0.0]
+        vcap = [_mn(a, b) for a, b in zip(vcap, corner)]
+        vcap[0] = min(vcap[0], max(0.0, v0))
+        # _passes: forward and backward running minima
+        u, run = [], math.inf
+        for c, a in zip(vcap, a2s):
+            run = _mn(run, c * c - a) if u else c * c - a
+            u.append(a + run)
+        back = [0.0] * len(u)
+        run = 0.0
+        for j in range(len(u) - 1, -1, -1):
+            x = u[j] + a2s[j]
+            run = _mn(run, x) if j < len(u) - 1 else x
+            back[j] = _mn(u[j], run - a2s[j])
+        v = [math.sqrt(_mx(x, 0.0)) for x in back]
+        t = [0.0]
+        acc = 0.0
+        for d, a, b in zip(ds, v[:-1], v[1:]):
+            acc = acc + 2.0 * d / _mx(a + b, 1e-9)
+            t.append(acc)
+        if turn is not None:
+            rho_step = np.interp([0.5 * (a + b) for a, b in zip(t[:-1], t[1:])],
+                                 rho_t[0], rho_t[1]).tolist()
+    tan.append(tan[-1])
+    return Profile(pts, np.array(s), np.array(v), np.array(t), np.array(tan),
+                   np.array(density))
+
+
 def speed_profile(metric: _Metric, points: np.ndarray, steer_rate: float, speed: float,
                   accel: float, v0: float = 0.0, step: float = PROFILE_STEP,
                   corner_dv: float = CORNER_DV, rho_t: Optional[np.ndarray] = None,
@@ -803,6 +909,9 @@ def speed_profile(metric: _Metric, points: np.ndarray, steer_rate: float, speed:
         points = np.concatenate([points[:1], points[1:][keep]])
         seg, seg_len = seg[keep], seg_len[keep]
     n = np.maximum(1, np.ceil(seg_len / step).astype(int))
+    if int(n.sum()) <= SCALAR_PROFILE:
+        return _profile_scalar(metric, points, seg, seg_len, n.tolist(), steer_rate, speed,
+                               accel, v0, corner_dv, rho_t, contact_acc)
     which = np.repeat(np.arange(len(n)), n)
     first = np.cumsum(n) - n
     t_in = (np.arange(len(which)) - first[which]) / n[which]

@@ -3,8 +3,8 @@ The route planner's batched and cached paths give exactly what the plain computa
 
 Oracles: the planner's computations as first written, copied here (segment costs over flat
 samples; ``route_cost`` as one attachment batch and one table read per goal; ``plan``
-costing its straight segment itself; the speed profile with np.diff, np.angle and two
-running minima), evaluated with fresh planners and no cache; equality is exact (the batched
+costing its straight segment itself; the speed profile all in numpy arrays), run side by
+side with the planner's; equality is exact, signs of zero included (the batched and scalar
 versions do the same floating-point operations in the same order).
 """
 
@@ -12,7 +12,9 @@ import math
 
 from cob_mpc_base.params import default_config
 from cob_mpc_base.pipeline import BaseController
-from cob_mpc_base.route import NEAR_GOAL, nearest_rep, Route, RouteMpc, RoutePlanner
+from cob_mpc_base.route import (CORNER_DV, NEAR_GOAL, nearest_rep, Profile, PROFILE_STEP,
+                                Route, RouteMpc, RoutePlanner, SCALAR_PROFILE,
+                                speed_profile)
 from cob_mpc_base.twist_space import equivalents
 import numpy as np
 import pytest
@@ -130,6 +132,84 @@ class RefPlanner(RoutePlanner):
         return Route(best, best_cost, best_steer, length, straight)
 
 
+def ref_passes(ucap: np.ndarray, s: np.ndarray, accel: float) -> np.ndarray:
+    """
+    Squared speeds u <= ucap with |du/ds| <= 2 accel (accelerating from u[0], braking).
+
+    Forward u_j = min_k<=j (ucap_k + 2a (s_j - s_k)) and backward u_j = min_k>=j (ucap_k +
+    2a (s_k - s_j)): two running minima, no loop.
+    """
+    a2s = 2.0 * accel * s                  # = (2 a) s; and (-2 a) s = -(2 a s) exactly
+    u = a2s + np.minimum.accumulate(ucap - a2s)
+    return np.minimum(u, np.minimum.accumulate((u + a2s)[::-1])[::-1] - a2s)
+
+
+def ref_speed_profile(metric, points, steer_rate, speed, accel, v0=0.0, step=PROFILE_STEP,
+                      corner_dv=CORNER_DV, rho_t=None, contact_acc=math.inf):
+    """Return the speed profile as first written (the oracle)."""
+    # (np.r_, np.vstack, np.diff, np.angle are avoided: called on a few samples per plan,
+    # their Python overhead was most of the cost)
+    points = np.asarray(points, dtype=float)
+    seg = points[1:] - points[:-1]
+    seg_len = np.hypot(seg[:, 0], seg[:, 1])
+    keep = seg_len > 1e-12
+    if not keep.all():
+        if not keep.any():
+            z = np.zeros(1)
+            return Profile(points[:1].copy(), z, z, z.copy(), np.zeros((1, 2)), np.zeros(0))
+        points = np.concatenate([points[:1], points[1:][keep]])
+        seg, seg_len = seg[keep], seg_len[keep]
+    n = np.maximum(1, np.ceil(seg_len / step).astype(int))
+    which = np.repeat(np.arange(len(n)), n)
+    first = np.cumsum(n) - n
+    t_in = (np.arange(len(which)) - first[which]) / n[which]
+    pts = np.empty((len(which) + 1, 2))
+    pts[:-1] = points[which] + t_in[:, None] * seg[which]
+    pts[-1] = points[-1]
+    ds = np.repeat(seg_len / n, n)
+    s = np.empty(len(ds) + 1)
+    s[0] = 0.0
+    np.cumsum(ds, out=s[1:])
+    z = metric.headings(pts[:, 0], pts[:, 1])
+    w = z[1:] * np.conj(z[:-1])
+    dbeta = np.abs(np.arctan2(w.imag, w.real))                   # (J, n)
+    density = dbeta.max(axis=1) / ds
+    tan_step = seg[which] / seg_len[which, None]
+    vcap_step = np.minimum(speed, steer_rate / np.maximum(density, 1e-9))
+    # corners: the velocity vector turns by alpha -> |dv| = 2 v sin(alpha / 2)
+    corner = np.full(len(s), np.inf)
+    if len(n) > 1:
+        c = np.clip((seg[:-1] * seg[1:]).sum(axis=1) / (seg_len[:-1] * seg_len[1:]), -1, 1)
+        half = np.sqrt(np.maximum(0.0, 0.5 * (1.0 - c)))
+        corner[first[1:]] = corner_dv / np.maximum(2.0 * half, 1e-9)
+    turn = None
+    if rho_t is not None and math.isfinite(contact_acc):
+        turn = (dbeta * 0.5 * (np.abs(z[1:]) + np.abs(z[:-1]))).max(axis=1) / ds
+        if float(rho_t[1].max()) * float((turn * vcap_step).max()) <= contact_acc:
+            turn = None                              # the cap cannot bind anywhere
+    rho_step = None
+    for _ in range(3 if turn is not None else 1):
+        vs = vcap_step
+        if turn is not None and rho_step is not None:
+            vs = np.minimum(vs, contact_acc / np.maximum(rho_step * turn, 1e-9))
+        vcap = np.empty(len(s))
+        vcap[0], vcap[-1] = vs[0], 0.0
+        np.minimum(vs[:-1], vs[1:], out=vcap[1:-1])
+        np.minimum(vcap, corner, out=vcap)
+        vcap[0] = min(vcap[0], max(0.0, v0))
+        v = np.sqrt(np.maximum(ref_passes(vcap ** 2, s, accel), 0.0))
+        dt = 2.0 * ds / np.maximum(v[:-1] + v[1:], 1e-9)
+        t = np.empty(len(s))
+        t[0] = 0.0
+        np.cumsum(dt, out=t[1:])
+        if turn is not None:
+            rho_step = np.interp(0.5 * (t[:-1] + t[1:]), rho_t[0], rho_t[1])
+    tangent = np.empty((len(s), 2))
+    tangent[:-1] = tan_step
+    tangent[-1] = tan_step[-1]
+    return Profile(pts, s, v, t, tangent, density)
+
+
 def random_queries(n, seed):
     """Random starts, each with its six equivalent targets (as the pipeline asks)."""
     rng = np.random.default_rng(seed)
@@ -215,3 +295,33 @@ def test_pipeline_uses_the_batch_and_chooses_as_route_cost_does():
         assert np.array_equal(bc.path_costs(cands), want)
         bc.choose_target(rng.normal(size=3) * 0.3)
     assert math.isfinite(float(bc.target[0]))
+
+
+def same_profile(a, b):
+    """Return whether two profiles are equal bit for bit (signs of zero too)."""
+    return all(np.asarray(getattr(a, f)).tobytes() == np.asarray(getattr(b, f)).tobytes()
+               for f in ('pts', 's', 'v', 't', 'tangent', 'steer_density'))
+
+
+@pytest.mark.parametrize('scale', [0.005, 0.02, 0.1, 0.4])
+def test_speed_profile_is_the_original(planner, scale):
+    """Few samples (plain floats) and many (numpy), every cap binding or not."""
+    rng = np.random.default_rng(int(scale * 1000))
+    m = planner.metric
+    small = 0
+    for _ in range(300):
+        k = int(rng.integers(1, 5))
+        pts = np.cumsum(rng.normal(scale=scale, size=(k + 1, 2)), axis=0)
+        if rng.random() < 0.1:
+            pts[1] = pts[0]                     # a zero-length segment is dropped
+        rho_t = None
+        if rng.random() < 0.8:
+            rho_t = np.vstack([np.arange(50) * 0.02, np.linspace(0.2, rng.uniform(0.5, 3), 50)])
+        args = (2.0, 3.0, float(rng.choice([2.0, 20.0])), float(rng.uniform(-0.5, 3)))
+        kw = {'rho_t': rho_t, 'contact_acc': float(rng.choice([0.45, 0.05, math.inf])),
+              'corner_dv': float(rng.choice([0.2, 1.2]))}
+        got = speed_profile(m, pts, *args, **kw)
+        assert isinstance(got, Profile)
+        assert same_profile(got, ref_speed_profile(m, pts, *args, **kw))
+        small += len(got.s) - 1 <= SCALAR_PROFILE
+    assert 0 < small or scale > 0.1
