@@ -49,6 +49,11 @@ import time
 from typing import Optional, Sequence, Tuple
 
 import numpy as np
+try:                     # np.interp's compiled core, without its Python wrapper (same result)
+    from numpy._core.multiarray import interp as _c_interp
+except ImportError:      # pragma: no cover (numpy < 2)
+    def _c_interp(x, xp, fp, left, right):
+        return np.interp(x, xp, fp, left, right)
 
 from .icm import IcmStep
 from .mpc import Mpc
@@ -540,8 +545,9 @@ class RoutePlanner:
         att, costs = self._attach_cache, self._cost_cache
         near_h = NEAR_GOAL * self.grid.h
         out, blocks, calls = [], [], []
-        for goal in goals:
-            gp, gt = nearest_rep(goal, start)
+        ref = (s0, s1)
+        for goal in (goals.tolist() if isinstance(goals, np.ndarray) else goals):
+            gp, gt = nearest_rep(goal, ref)
             g = (gp, gt)
             kc = ks + self._key(g)
             hit = costs.get(kc)
@@ -755,11 +761,11 @@ class _ProfileData:
         self.ll = np.maximum((d * d).sum(axis=1), 1e-18).tolist()
         # per sample j: slopes over [s_j, s_j+1] of (phi, theta, v) as np.interp computes
         # them (0 at the last sample, where np.interp returns the value itself), the values,
-        # the tangent: one gather per cycle interpolates all three (``_reference``)
+        # the tangent, s_j: one gather per cycle interpolates all three (``_reference``)
         f = np.column_stack([pts, p.v])
         slope = np.zeros_like(f)
         slope[:-1] = (f[1:] - f[:-1]) / (p.s[1:] - p.s[:-1])[:, None]
-        self.table = np.concatenate([slope, f, p.tangent], axis=1)
+        self.table = np.concatenate([slope, f, p.tangent, p.s[:, None]], axis=1)
 
 
 def _passes(ucap: np.ndarray, s: np.ndarray, accel: float) -> np.ndarray:
@@ -1098,6 +1104,11 @@ class RouteMpc(Mpc):
             self._plan(x, target, True)
             return
         pt = self._plan_target
+        if target[0] == pt[0] and target[1] == pt[1]:
+            # the same target: nearest_rep gives pt itself, moved = 0
+            if self._project(x) > REPLAN_DEVIATION:
+                self._plan(x, target, True)
+            return
         q = nearest_rep(target, pt)
         moved = np.hypot(q[0] - float(pt[0]), q[1] - float(pt[1]))
         if moved > 1e-9:
@@ -1188,13 +1199,12 @@ class RouteMpc(Mpc):
             return
         pd = self._profile_data()
         t0 = _interp1(self._s0, pd.s, pd.t)
-        sk = np.interp(t0 + self.kdt, p.t, p.s)
+        sk = _c_interp(t0 + self.kdt, p.t, p.s, None, None)
         # np.interp(sk, s, .) of phi, theta and v at once, the same arithmetic: the interval
         # j (the last s_j <= sk; s_0 = 0 <= sk, so 0 <= j <= len - 1), then
-        # slope_j (sk - s_j) + f_j; that j also picks the tangent
-        j = p.s.searchsorted(sk, side='right') - 1
-        g = pd.table[j]
-        r = g[:, 0:3] * (sk - p.s[j])[:, None] + g[:, 3:6]
+        # slope_j (sk - s_j) + f_j; that j also picks the tangent (and s_j)
+        g = pd.table[p.s.searchsorted(sk, side='right') - 1]
+        r = g[:, 0:3] * (sk - g[:, 8])[:, None] + g[:, 3:6]
         self._ref = (r[:, :2], r[:, 2:3] * g[:, 6:8])
 
     # ------------------------------------------------------------ MPC hooks
