@@ -1017,6 +1017,9 @@ class RouteMpc(Mpc):
             pw.append(step @ pw[-1])
         self._rho_powers = np.array(pw)[:, :, :]           # (K+1, 2, 2)
         self._rho_times = np.arange(RHO_STEPS + 1) * dt
+        # the rows of phi's component alone, one matrix: one gemv (the stacked product's
+        # values, a seventh of its time)
+        self._rho_row0 = np.ascontiguousarray(self._rho_powers[:, 0, :])   # (K+1, 2)
         self.reset()
 
     # ------------------------------------------------------------ state
@@ -1093,8 +1096,10 @@ class RouteMpc(Mpc):
         if ctx is None:
             return None
         rho, rho_dot, goal = (float(v) for v in ctx)
-        traj = self._rho_powers @ np.array([rho - goal, rho_dot])
-        return np.vstack([self._rho_times, np.abs(traj[:, 0] + goal)])
+        out = np.empty((2, len(self._rho_times)))
+        out[0] = self._rho_times
+        np.abs(self._rho_row0 @ np.array([rho - goal, rho_dot]) + goal, out=out[1])
+        return out
 
     def _update_route(self, x: np.ndarray, target: np.ndarray) -> None:
         """Plan when the target changed (or the ICM left its route), else keep the route."""
