@@ -824,7 +824,9 @@ def _profile_scalar(metric: '_Metric', points: np.ndarray, seg: np.ndarray,
     for d in ds:
         acc = acc + d
         s.append(acc)
-    z = metric.headings(pts[:, 0], pts[:, 1])
+    # metric.headings(pts[:, 0], pts[:, 1]) without its conversions (the same ufunc calls)
+    col = pts[:, :, None]
+    z = np.cos(col[:, 1]) * np.exp(1j * col[:, 0]) + np.sin(col[:, 1]) * metric.jp
     w = z[1:] * np.conj(z[:-1])
     dbeta = np.abs(np.arctan2(w.imag, w.real))                   # (J, n)
     density = [b / d for b, d in zip(dbeta.max(axis=1).tolist(), ds)]
@@ -852,11 +854,15 @@ def _profile_scalar(metric: '_Metric', points: np.ndarray, seg: np.ndarray,
     rho_step = None
     a2 = 2.0 * accel
     a2s = [a2 * x for x in s]
+    last_vs = None
     for _ in range(3 if turn is not None else 1):
         vs = vcap_step
         if turn is not None and rho_step is not None:
             vs = [_mn(c, contact_acc / _mx(r * x, 1e-9))
                   for c, r, x in zip(vcap_step, rho_step, turn)]
+        if vs == last_vs:
+            break                        # the same caps as the last pass: the same profile
+        last_vs = vs
         vcap = [vs[0]] + [_mn(a, b) for a, b in zip(vs[:-1], vs[1:])] + [0.0]
         vcap = [_mn(a, b) for a, b in zip(vcap, corner)]
         vcap[0] = min(vcap[0], max(0.0, v0))
@@ -878,8 +884,8 @@ def _profile_scalar(metric: '_Metric', points: np.ndarray, seg: np.ndarray,
             acc = acc + 2.0 * d / _mx(a + b, 1e-9)
             t.append(acc)
         if turn is not None:
-            rho_step = np.interp([0.5 * (a + b) for a, b in zip(t[:-1], t[1:])],
-                                 rho_t[0], rho_t[1]).tolist()
+            rho_step = _c_interp([0.5 * (a + b) for a, b in zip(t[:-1], t[1:])],
+                                 rho_t[0], rho_t[1], None, None).tolist()
     tan.append(tan[-1])
     return Profile(pts, np.array(s), np.array(v), np.array(t), np.array(tan),
                    np.array(density))
