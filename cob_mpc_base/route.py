@@ -278,6 +278,7 @@ class _Grid:
             raise ValueError('n_phi must be even')
         self.n_phi, self.m = n_phi, n_phi // 2
         self._around = {}
+        self._all_alive = {}
         self.h = TWO_PI / n_phi
         self.metric = _Metric(geom, kappa)
         j, k = np.meshgrid(np.arange(self.n_phi), np.arange(self.m), indexing='ij')
@@ -348,6 +349,16 @@ class _Grid:
                 self._around.clear()
             hit = self._around[(j0, k0)] = (nodes, pos)
         return hit
+
+    def all_alive(self, nodes: np.ndarray) -> bool:
+        """Return whether every node of an ``around`` answer is alive (kept per answer)."""
+        key = id(nodes)
+        hit = self._all_alive.get(key)
+        if hit is None or hit[0] is not nodes:
+            if len(self._all_alive) > 4096:
+                self._all_alive.clear()
+            hit = self._all_alive[key] = (nodes, bool(self.alive[nodes].all()))
+        return hit[1]
 
     _dj = np.repeat(np.arange(-1, 3), 4)
     _dk = np.tile(np.arange(-1, 3), 4)
@@ -490,7 +501,7 @@ class RoutePlanner:
             m = total.shape[2]
             flat = total.reshape(len(att_gs), -1)
             best = flat.argmin(axis=1).tolist()
-            vals = flat[np.arange(len(best)), best].tolist()
+            vals = flat.min(axis=1).tolist()                   # = flat[i, best[i]]
             nsl = ns.tolist()
             out = [(v, nsl[k // m], int(g[0][k % m])) for v, k, g in zip(vals, best, att_gs)]
         tc = self._table_cache
@@ -582,9 +593,10 @@ class RoutePlanner:
             return np.array(out, dtype=float)
         # one batch: every attachment (16 segments each), then the straight segment of each
         src, pos, alone = [], [], []
-        for i, (key, q, _) in enumerate(blocks):
+        cells = [self.grid.around(q) for _, q, _ in blocks]
+        for (_, q, _), cell in zip(blocks, cells):
             src.append(q)
-            pos.append(self.grid.around(q)[1])
+            pos.append(cell[1])
         nb = 16 * len(blocks)
         for i, (_, _, g, _, _, final) in enumerate(calls):
             pos.append(np.array([g]))
@@ -598,9 +610,10 @@ class RoutePlanner:
         c, s = self.metric.segments(p0, np.concatenate(pos), alone)
         alive = self.grid.alive
         vals = []
-        for i, (key, q, p) in enumerate(blocks):
-            nodes = self.grid.around(q)[0]
-            v = (nodes, np.where(alive[nodes], c[16 * i:16 * i + 16], np.inf))
+        for i, ((key, q, p), (nodes, _)) in enumerate(zip(blocks, cells)):
+            ci = c[16 * i:16 * i + 16]
+            # (np.where(alive, c, inf) is c itself where every node is alive: most cells)
+            v = (nodes, ci if self.grid.all_alive(nodes) else np.where(alive[nodes], ci, np.inf))
             vals.append(v)
             if att.get(key) is p:
                 att[key] = v
@@ -765,7 +778,9 @@ class _ProfileData:
         f = np.column_stack([pts, p.v])
         slope = np.zeros_like(f)
         slope[:-1] = (f[1:] - f[:-1]) / (p.s[1:] - p.s[:-1])[:, None]
-        self.table = np.concatenate([slope, f, p.tangent, p.s[:, None]], axis=1)
+        table = np.concatenate([slope, f, p.tangent, p.s[:, None]], axis=1)
+        # row j + 1 is sample j's (searchsorted's answer indexes it directly)
+        self.table = np.concatenate([table[:1], table])
 
 
 def _passes(ucap: np.ndarray, s: np.ndarray, accel: float) -> np.ndarray:
@@ -1213,8 +1228,8 @@ class RouteMpc(Mpc):
         sk = _c_interp(t0 + self.kdt, p.t, p.s, None, None)
         # np.interp(sk, s, .) of phi, theta and v at once, the same arithmetic: the interval
         # j (the last s_j <= sk; s_0 = 0 <= sk, so 0 <= j <= len - 1), then
-        # slope_j (sk - s_j) + f_j; that j also picks the tangent (and s_j)
-        g = pd.table[p.s.searchsorted(sk, side='right') - 1]
+        # slope_j (sk - s_j) + f_j; that j also picks the tangent (and s_j): row j + 1
+        g = pd.table[p.s.searchsorted(sk, side='right')]
         r = g[:, 0:3] * (sk - g[:, 8])[:, None] + g[:, 3:6]
         self._ref = (r[:, :2], r[:, 2:3] * g[:, 6:8])
 
