@@ -182,6 +182,21 @@ def _interp1(x: float, xp: list, fp: list) -> float:
     return (fp[j + 1] - fp[j]) / (xp[j + 1] - xp[j]) * (x - xp[j]) + fp[j]
 
 
+def _wheel_max(a: np.ndarray) -> np.ndarray:
+    """
+    Return ``a.max(axis=-1)`` of a (S, n) array, n small (the wheels): the same values.
+
+    Maxima are exact and both propagate NaN; numpy's reduction over a short last axis costs
+    several times n - 1 elementwise maxima of its columns.
+    """
+    if a.shape[1] == 1:
+        return a[:, 0].copy()
+    m = np.maximum(a[:, 0], a[:, 1])
+    for k in range(2, a.shape[1]):
+        np.maximum(m, a[:, k], out=m)
+    return m
+
+
 def _length(pts: np.ndarray) -> float:
     """Return the euclidean length of a polyline (K, 2) (np.linalg.norm's arithmetic)."""
     d = pts[1:] - pts[:-1]
@@ -243,7 +258,7 @@ class _Metric:
         theta = p0[seg, 1] + t * d[seg, 1]
         z = self.headings(phi, theta)
         w = z[1:] * np.conj(z[:-1])
-        steer = np.abs(np.arctan2(w.imag, w.real)).max(axis=-1)     # np.angle, less overhead
+        steer = _wheel_max(np.abs(np.arctan2(w.imag, w.real)))     # np.angle: more overhead
         step_len = (length / n)[seg[:-1]]
         cost = np.maximum(steer, self.kappa * step_len)
         last = first[1:] - 1                               # step from one segment to the next
@@ -844,7 +859,7 @@ def _profile_scalar(metric: '_Metric', points: np.ndarray, seg: np.ndarray,
     z = np.cos(col[:, 1]) * np.exp(1j * col[:, 0]) + np.sin(col[:, 1]) * metric.jp
     w = z[1:] * np.conj(z[:-1])
     dbeta = np.abs(np.arctan2(w.imag, w.real))                   # (J, n)
-    density = [b / d for b, d in zip(dbeta.max(axis=1).tolist(), ds)]
+    density = [b / d for b, d in zip(_wheel_max(dbeta).tolist(), ds)]
     vcap_step = [_mn(speed, steer_rate / _mx(x, 1e-9)) for x in density]
     jj = len(ds)
     corner = [math.inf] * (jj + 1)
@@ -859,7 +874,7 @@ def _profile_scalar(metric: '_Metric', points: np.ndarray, seg: np.ndarray,
             corner[at] = corner_dv / _mx(2.0 * half, 1e-9)
     turn = None
     if rho_t is not None and math.isfinite(contact_acc):
-        tm = (dbeta * 0.5 * (np.abs(z[1:]) + np.abs(z[:-1]))).max(axis=1).tolist()
+        tm = _wheel_max(dbeta * 0.5 * (np.abs(z[1:]) + np.abs(z[:-1]))).tolist()
         turn = [x / d for x, d in zip(tm, ds)]
         top = -math.inf
         for x, c in zip(turn, vcap_step):
@@ -952,7 +967,7 @@ def speed_profile(metric: _Metric, points: np.ndarray, steer_rate: float, speed:
     z = metric.headings(pts[:, 0], pts[:, 1])
     w = z[1:] * np.conj(z[:-1])
     dbeta = np.abs(np.arctan2(w.imag, w.real))                   # (J, n)
-    density = dbeta.max(axis=1) / ds
+    density = _wheel_max(dbeta) / ds
     tan_step = seg[which] / seg_len[which, None]
     vcap_step = np.minimum(speed, steer_rate / np.maximum(density, 1e-9))
     # corners: the velocity vector turns by alpha -> |dv| = 2 v sin(alpha / 2)
@@ -963,7 +978,7 @@ def speed_profile(metric: _Metric, points: np.ndarray, steer_rate: float, speed:
         corner[first[1:]] = corner_dv / np.maximum(2.0 * half, 1e-9)
     turn = None
     if rho_t is not None and math.isfinite(contact_acc):
-        turn = (dbeta * 0.5 * (np.abs(z[1:]) + np.abs(z[:-1]))).max(axis=1) / ds
+        turn = _wheel_max(dbeta * 0.5 * (np.abs(z[1:]) + np.abs(z[:-1]))) / ds
         if float(rho_t[1].max()) * float((turn * vcap_step).max()) <= contact_acc:
             turn = None                              # the cap cannot bind anywhere
     rho_step = None
