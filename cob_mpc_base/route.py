@@ -575,13 +575,13 @@ class RoutePlanner:
         for goal in (goals.tolist() if isinstance(goals, np.ndarray) else goals):
             gp, gt = nearest_rep(goal, ref)
             g = (gp, gt)
-            kc = ks + self._key(g)
+            kg = (round(gp, 9), round(gt, 9))                       # self._key(g)
+            kc = ks + kg
             hit = costs.get(kc)
             if hit is not None:
                 out.append(hit)
                 continue
             near = bool(np.hypot(gp - s0, gt - s1) < near_h)
-            kg = self._key(g)
             a_s, a_g = att.get(ks), att.get(kg)
             new = []
             if a_s is None:
