@@ -893,26 +893,40 @@ def _profile_scalar(metric: '_Metric', points: np.ndarray, seg: np.ndarray,
         if vs == last_vs:
             break                        # the same caps as the last pass: the same profile
         last_vs = vs
-        vcap = [vs[0]] + [_mn(a, b) for a, b in zip(vs[:-1], vs[1:])] + [0.0]
-        vcap = [_mn(a, b) for a, b in zip(vcap, corner)]
-        vcap[0] = min(vcap[0], max(0.0, v0))
-        # _passes: forward and backward running minima
-        u, run = [], math.inf
-        for c, a in zip(vcap, a2s):
-            run = _mn(run, c * c - a) if u else c * c - a
-            u.append(a + run)
-        back = [0.0] * len(u)
+        # vcap (the step caps at the samples, the corners, v0) and _passes' forward running
+        # minimum, then its backward one and the speeds, then the time: three loops
+        # (min / max written out as np.minimum / np.maximum: NaN propagates)
+        u = [0.0] * (jj + 1)
         run = 0.0
-        for j in range(len(u) - 1, -1, -1):
+        prev = vs[0]
+        for j in range(jj + 1):
+            if j == 0:
+                c = prev
+            elif j < jj:
+                c = vs[j]
+                c, prev = (prev if prev <= c or prev != prev else c), c
+            else:
+                c = 0.0
+            k = corner[j]
+            c = c if c <= k or c != c else k
+            if j == 0:
+                c = min(c, max(0.0, v0))
+            x = c * c - a2s[j]
+            run = x if j == 0 else (run if run <= x or run != run else x)
+            u[j] = a2s[j] + run
+        v = [0.0] * (jj + 1)
+        for j in range(jj, -1, -1):
             x = u[j] + a2s[j]
-            run = _mn(run, x) if j < len(u) - 1 else x
-            back[j] = _mn(u[j], run - a2s[j])
-        v = [math.sqrt(_mx(x, 0.0)) for x in back]
-        t = [0.0]
+            run = x if j == jj else (run if run <= x or run != run else x)
+            x = run - a2s[j]
+            x = u[j] if u[j] <= x or u[j] != u[j] else x
+            v[j] = math.sqrt(x if x >= 0.0 or x != x else 0.0)
+        t = [0.0] * (jj + 1)
         acc = 0.0
-        for d, a, b in zip(ds, v[:-1], v[1:]):
-            acc = acc + 2.0 * d / _mx(a + b, 1e-9)
-            t.append(acc)
+        for j in range(jj):
+            x = v[j] + v[j + 1]
+            acc = acc + 2.0 * ds[j] / (x if x >= 1e-9 or x != x else 1e-9)
+            t[j + 1] = acc
         if turn is not None:
             rho_step = _c_interp([0.5 * (a + b) for a, b in zip(t[:-1], t[1:])],
                                  rho_t[0], rho_t[1], None, None).tolist()
