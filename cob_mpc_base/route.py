@@ -49,6 +49,11 @@ import time
 from typing import Optional, Sequence, Tuple
 
 import numpy as np
+try:                     # np.interp's compiled core, without its Python wrapper (same result)
+    from numpy._core.multiarray import interp as _c_interp
+except ImportError:      # pragma: no cover (numpy < 2)
+    def _c_interp(x, xp, fp, left, right):
+        return np.interp(x, xp, fp, left, right)
 
 from .icm import IcmStep
 from .mpc import Mpc
@@ -60,6 +65,7 @@ ROUTE_SPEED = 3.0        # rad/s: planner default ICM speed (RouteMpc: ROUTE_MPC
 GRID_N_PHI = 48          # grid points per 2 pi of phi (theta rows: half as many)
 SAMPLE_STEP = 0.05       # rad: segment costs are summed over steps at most this long
 NEAR_GOAL = 3.0          # grid steps: route_cost compares with the straight segment within
+_ZERO = np.zeros(1, dtype=np.intp)
 _STENCIL = ((1, 0), (0, 1), (1, 1), (1, -1), (1, 2), (2, 1), (1, -2), (2, -1))
 
 
@@ -176,6 +182,21 @@ def _interp1(x: float, xp: list, fp: list) -> float:
     return (fp[j + 1] - fp[j]) / (xp[j + 1] - xp[j]) * (x - xp[j]) + fp[j]
 
 
+def _wheel_max(a: np.ndarray) -> np.ndarray:
+    """
+    Return ``a.max(axis=-1)`` of a (S, n) array, n small (the wheels): the same values.
+
+    Maxima are exact and both propagate NaN; numpy's reduction over a short last axis costs
+    several times n - 1 elementwise maxima of its columns.
+    """
+    if a.shape[1] == 1:
+        return a[:, 0].copy()
+    m = np.maximum(a[:, 0], a[:, 1])
+    for k in range(2, a.shape[1]):
+        np.maximum(m, a[:, k], out=m)
+    return m
+
+
 def _length(pts: np.ndarray) -> float:
     """Return the euclidean length of a polyline (K, 2) (np.linalg.norm's arithmetic)."""
     d = pts[1:] - pts[:-1]
@@ -210,15 +231,22 @@ class _Metric:
         dist = np.sqrt(dq[..., 0] ** 2 + dq[..., 1] ** 2)
         return np.maximum(steer, self.kappa * dist), steer
 
-    def segments(self, p0: np.ndarray, p1: np.ndarray):
+    def segments(self, p0: np.ndarray, p1: np.ndarray, alone=()):
         """
         (cost, steering) of straight segments p0 (B, 2) -> p1 (B, 2): two (B,) arrays.
 
         Each segment is cut into ceil(length / step) equal steps; all samples of the batch
-        are evaluated in one flat array.
+        are evaluated in one flat array. A segment's sum includes the zero step to the next
+        segment, except for the last one: a sum of n steps and of n steps and a zero can
+        differ in the last bit (numpy's pairwise summation, n >= 8), so the segments listed
+        in ``alone`` get the sum they would have as the last of a batch, or alone.
         """
-        p0 = np.atleast_2d(np.asarray(p0, dtype=float))
-        p1 = np.atleast_2d(np.asarray(p1, dtype=float))
+        p0 = np.asarray(p0, dtype=float)
+        p1 = np.asarray(p1, dtype=float)
+        if p0.ndim == 1:
+            p0 = p0[None]
+        if p1.ndim == 1:
+            p1 = p1[None]
         d = p1 - p0
         length = np.sqrt((d * d).sum(axis=1))             # d_phi^2 + d_theta^2
         n = np.maximum(1, np.ceil(length / self.step - 1e-9).astype(int))
@@ -230,13 +258,21 @@ class _Metric:
         theta = p0[seg, 1] + t * d[seg, 1]
         z = self.headings(phi, theta)
         w = z[1:] * np.conj(z[:-1])
-        steer = np.abs(np.arctan2(w.imag, w.real)).max(axis=-1)     # np.angle, less overhead
+        steer = _wheel_max(np.abs(np.arctan2(w.imag, w.real)))     # np.angle: more overhead
         step_len = (length / n)[seg[:-1]]
         cost = np.maximum(steer, self.kappa * step_len)
         last = first[1:] - 1                               # step from one segment to the next
         steer[last] = 0.0
         cost[last] = 0.0
-        return np.add.reduceat(cost, first), np.add.reduceat(steer, first)
+        cs, ss = np.add.reduceat(cost, first), np.add.reduceat(steer, first)
+        if alone:
+            nl, fl, end = n.tolist(), first.tolist(), len(n) - 1
+            for k in alone:
+                if nl[k] >= 8 and k != end:
+                    f, e = fl[k], fl[k] + nl[k]
+                    cs[k] = np.add.reduceat(cost[f:e], _ZERO)[0]
+                    ss[k] = np.add.reduceat(steer[f:e], _ZERO)[0]
+        return cs, ss
 
     def polyline(self, pts: np.ndarray):
         """Return cost and steering of the polyline through pts (K, 2), segment by segment."""
@@ -257,6 +293,7 @@ class _Grid:
             raise ValueError('n_phi must be even')
         self.n_phi, self.m = n_phi, n_phi // 2
         self._around = {}
+        self._all_alive = {}
         self.h = TWO_PI / n_phi
         self.metric = _Metric(geom, kappa)
         j, k = np.meshgrid(np.arange(self.n_phi), np.arange(self.m), indexing='ij')
@@ -328,8 +365,27 @@ class _Grid:
             hit = self._around[(j0, k0)] = (nodes, pos)
         return hit
 
+    def all_alive(self, nodes: np.ndarray) -> bool:
+        """Return whether every node of an ``around`` answer is alive (kept per answer)."""
+        key = id(nodes)
+        hit = self._all_alive.get(key)
+        if hit is None or hit[0] is not nodes:
+            if len(self._all_alive) > 4096:
+                self._all_alive.clear()
+            hit = self._all_alive[key] = (nodes, bool(self.alive[nodes].all()))
+        return hit[1]
+
     _dj = np.repeat(np.arange(-1, 3), 4)
     _dk = np.tile(np.arange(-1, 3), 4)
+
+
+class _Pending:
+    """A value of ``RoutePlanner.route_costs``' batch still to compute (a cache placeholder)."""
+
+    __slots__ = ('i',)
+
+    def __init__(self, i: int):
+        self.i = i
 
 
 @functools.lru_cache(maxsize=8)
@@ -372,6 +428,8 @@ class RoutePlanner:
         self.metric = self.grid.metric
         self._attach_cache = {}
         self._cost_cache = {}
+        self._table_cache = {}
+        self._straight_cache = {}
 
     # ------------------------------------------------------------ costs
     def segment_cost(self, p0, p1) -> float:
@@ -387,22 +445,22 @@ class RoutePlanner:
     def _key(q) -> Tuple[float, float]:
         return (round(float(q[0]), 9), round(float(q[1]), 9))
 
-    def _attachments(self, start: np.ndarray, goal: np.ndarray, extra=()):
+    def _attach(self, points, extra=()):
         """
-        Attach start and goal to the grid (cached by point) and cost extra segments.
+        Attach points to the grid (cached by point) and cost extra segments, in one batch.
 
-        Everything missing is costed in one batch. Returns ((start nodes, costs), (goal
-        nodes, costs), (costs, steering) of the ``extra`` segments (p0, p1)).
+        Returns the attachments (nodes, costs) of the points, in order, and (costs,
+        steering) of the ``extra`` segments (p0, p1).
         """
-        todo, src, rep, p1, got = [], [], [], [], []
+        cache = self._attach_cache
+        keys = [self._key(q) for q in points]
+        got = [cache.get(k) for k in keys]
+        todo, src, rep, p1 = [], [], [], []
         at = 0
-        for q in (start, goal):
-            key = self._key(q)
-            hit = self._attach_cache.get(key)
-            got.append(hit)
+        for i, (q, key, hit) in enumerate(zip(points, keys, got)):
             if hit is None:
                 nodes, pos = self.grid.around(q)
-                todo.append((key, len(got) - 1, nodes, at))
+                todo.append((key, i, nodes, at))
                 src.append(q)
                 rep.append(len(pos))
                 p1.append(pos)
@@ -412,32 +470,75 @@ class RoutePlanner:
             rep.append(1)
             p1.append(np.reshape(np.asarray(b, dtype=float), (1, 2)))
         if not src:
-            return got[0], got[1], (np.zeros(0), np.zeros(0))
+            return got, (np.zeros(0), np.zeros(0))
         c, s = self.metric.segments(np.repeat(np.array(src, dtype=float), rep, axis=0),
                                     np.concatenate(p1))
-        if len(self._attach_cache) > 256:
-            self._attach_cache.clear()
+        if len(cache) > 256:
+            cache.clear()
+        alive = self.grid.alive
         for key, i, nodes, at in todo:
-            got[i] = (nodes, np.where(self.grid.alive[nodes], c[at:at + len(nodes)], np.inf))
-            self._attach_cache[key] = got[i]
+            got[i] = (nodes, np.where(alive[nodes], c[at:at + len(nodes)], np.inf))
+            cache[key] = got[i]
         k = len(extra)
-        return got[0], got[1], (c[len(c) - k:], s[len(s) - k:])
+        return got, (c[len(c) - k:], s[len(s) - k:])
 
-    def _query(self, start: np.ndarray, goal: np.ndarray):
+    def _attachments(self, start: np.ndarray, goal: np.ndarray, extra=()):
         """
-        Attachments of start and goal to the grid and the straight segment, one batch.
+        Attach start and goal to the grid (cached by point) and cost extra segments.
 
-        Returns (straight cost, straight steering, start nodes, their costs, goal nodes,
-        their costs).
+        Everything missing is costed in one batch. Returns ((start nodes, costs), (goal
+        nodes, costs), (costs, steering) of the ``extra`` segments (p0, p1)).
         """
-        (ns, cs), (ng, cg), (c, s) = self._attachments(start, goal, [(start, goal)])
-        return float(c[0]), float(s[0]), ns, cs, ng, cg
+        (a, b), cs = self._attach((start, goal), extra)
+        return a, b, cs
 
     def _through_table(self, ns, cs, ng, cg):
         """Best (cost, start node, goal node) through the grid table."""
         total = cs[:, None] + self.grid.dist[ns[:, None], ng] + cg[None, :]
         i, j = divmod(int(np.argmin(total)), total.shape[1])
         return float(total[i, j]), int(ns[i]), int(ng[j])
+
+    def _through_tables(self, att_s, att_gs) -> list:
+        """
+        ``_through_table`` from one start to several goals at once, the same arithmetic.
+
+        Each result is cached under the start's and goal's attachments (by identity: an
+        attachment recomputed after its cache was cleared is a new object) for ``plan``.
+        """
+        ns, cs = att_s
+        if len(att_gs) == 1:
+            out = [self._through_table(ns, cs, *att_gs[0])]
+        else:
+            ng = np.array([a[0] for a in att_gs])                   # (G, 16)
+            cg = np.array([a[1] for a in att_gs])
+            total = cs[None, :, None] + self.grid.dist[ns[None, :, None], ng[:, None, :]] + \
+                cg[:, None, :]
+            m = total.shape[2]
+            flat = total.reshape(len(att_gs), -1)
+            best = flat.argmin(axis=1).tolist()
+            vals = flat.min(axis=1).tolist()                   # = flat[i, best[i]]
+            nsl = ns.tolist()
+            out = [(v, nsl[k // m], int(g[0][k % m])) for v, k, g in zip(vals, best, att_gs)]
+        tc = self._table_cache
+        if len(tc) > 64:
+            tc.clear()
+        for g, r in zip(att_gs, out):
+            tc[(id(att_s[1]), id(g[1]))] = (att_s, g, r)
+        return out
+
+    def _table(self, att_s, att_g):
+        """``_through_table`` of two attachments, from the cache if it was computed."""
+        hit = self._table_cache.get((id(att_s[1]), id(att_g[1])))
+        if hit is not None and hit[0] is att_s and hit[1] is att_g:
+            return hit[2]
+        return self._through_tables(att_s, [att_g])[0]
+
+    def _keep_straight(self, start, goal, cost_steer) -> None:
+        """Keep the straight segment's (cost, steering) under its exact end points."""
+        if len(self._straight_cache) > 64:
+            self._straight_cache.clear()
+        self._straight_cache[(float(start[0]), float(start[1]), float(goal[0]),
+                              float(goal[1]))] = cost_steer
 
     def route_cost(self, start, goal) -> float:
         """
@@ -450,31 +551,125 @@ class RoutePlanner:
         Used by the pipeline to choose among the equivalent targets; repeated questions are
         answered from a cache.
         """
+        return float(self.route_costs(start, [goal])[0])
+
+    def route_costs(self, start, goals) -> np.ndarray:
+        """
+        Return ``route_cost`` from one start to each of goals (G, 2), with one metric batch.
+
+        The questions are gone through as ``route_cost`` one by one would (its caches, what
+        each question attaches and costs), with placeholders (``_Pending``) for the values
+        still to compute; then all of them are costed in one call of the metric (each
+        segment's sum as it was in its own question's batch: ``segments``' ``alone``) and
+        the table is read for all goals at once. Bit for bit the values, and cache states,
+        of ``route_cost`` goal by goal. The straight segments to the goals are kept for
+        ``plan``, which usually follows for one of them.
+        """
         start = np.asarray(start, dtype=float)
-        gp, gt = nearest_rep(goal, start)
-        key = self._key(start) + self._key((gp, gt))
-        hit = self._cost_cache.get(key)
-        if hit is not None:
-            return hit
-        g_near = np.array([gp, gt])
-        near = np.hypot(gp - float(start[0]), gt - float(start[1])) < NEAR_GOAL * self.grid.h
-        (ns, cs), (ng, cg), (c, _) = self._attachments(
-            start, g_near, [(start, g_near)] if near else [])
-        cost = self._through_table(ns, cs, ng, cg)[0]
-        if near:
-            cost = min(cost, float(c[0]))
-        if len(self._cost_cache) > 64:
-            self._cost_cache.clear()
-        self._cost_cache[key] = cost
-        return cost
+        s0, s1 = float(start[0]), float(start[1])
+        ks = self._key(start)
+        att, costs = self._attach_cache, self._cost_cache
+        near_h = NEAR_GOAL * self.grid.h
+        out, blocks, calls = [], [], []
+        ref = (s0, s1)
+        for goal in (goals.tolist() if isinstance(goals, np.ndarray) else goals):
+            gp, gt = nearest_rep(goal, ref)
+            g = (gp, gt)
+            kg = (round(gp, 9), round(gt, 9))                       # self._key(g)
+            kc = ks + kg
+            hit = costs.get(kc)
+            if hit is not None:
+                out.append(hit)
+                continue
+            near = bool(np.hypot(gp - s0, gt - s1) < near_h)
+            a_s, a_g = att.get(ks), att.get(kg)
+            new = []
+            if a_s is None:
+                a_s = _Pending(len(blocks))
+                blocks.append((ks, start, a_s))
+                new.append(a_s)
+            if a_g is None:
+                a_g = _Pending(len(blocks))
+                blocks.append((kg, g, a_g))
+                new.append(a_g)
+            if new or near:              # that question costed a batch (and checked the size)
+                if len(att) > 256:
+                    att.clear()
+                for p in new:
+                    att[blocks[p.i][0]] = p
+            # its batch's last segment: the straight one if near, else the last attachment's
+            calls.append((a_s, a_g, g, near, kc, new[-1].i if new and not near else None))
+            if len(costs) > 64:
+                costs.clear()
+            p = _Pending(len(calls) - 1)
+            costs[kc] = p
+            out.append(p)
+        if not calls:
+            return np.array(out, dtype=float)
+        # one batch: every attachment (16 segments each), then the straight segment of each
+        src, pos, alone = [], [], []
+        cells = [self.grid.around(q) for _, q, _ in blocks]
+        for (_, q, _), cell in zip(blocks, cells):
+            src.append(q)
+            pos.append(cell[1])
+        nb = 16 * len(blocks)
+        for i, (_, _, g, _, _, final) in enumerate(calls):
+            pos.append(np.array([g]))
+            alone.append(nb + i)
+            if final is not None:
+                alone.append(16 * final + 15)
+        p0 = np.empty((nb + len(calls), 2))
+        if blocks:
+            p0[:nb] = np.repeat(np.array(src, dtype=float), 16, axis=0)
+        p0[nb:] = start
+        c, s = self.metric.segments(p0, np.concatenate(pos), alone)
+        alive = self.grid.alive
+        vals = []
+        for i, ((key, q, p), (nodes, _)) in enumerate(zip(blocks, cells)):
+            ci = c[16 * i:16 * i + 16]
+            # (np.where(alive, c, inf) is c itself where every node is alive: most cells)
+            v = (nodes, ci if self.grid.all_alive(nodes) else np.where(alive[nodes], ci, np.inf))
+            vals.append(v)
+            if att.get(key) is p:
+                att[key] = v
+        c, s = c[nb:].tolist(), s[nb:].tolist()
+        pairs = [tuple(vals[a.i] if isinstance(a, _Pending) else a for a in call[:2])
+                 for call in calls]
+        if all(a is pairs[0][0] for a, _ in pairs):
+            tables = self._through_tables(pairs[0][0], [b for _, b in pairs])
+        else:
+            tables = [self._through_tables(a, [b])[0] for a, b in pairs]
+        res = []
+        for (_, _, g, near, kc, _), tab, ci, si in zip(calls, tables, c, s):
+            self._keep_straight(start, g, (ci, si))
+            cost = min(tab[0], ci) if near else tab[0]
+            res.append(cost)
+            if isinstance(costs.get(kc), _Pending) and costs[kc].i == len(res) - 1:
+                costs[kc] = cost
+        return np.array([res[v.i] if isinstance(v, _Pending) else v for v in out], dtype=float)
 
     # ------------------------------------------------------------ routes
     def plan(self, start, goal) -> Route:
         """Plan the least-cost route from start (its own representation) to goal (any rep)."""
         start = np.asarray(start, dtype=float)
         g_near = np.array(nearest_rep(goal, start))
-        straight, straight_steer, ns, cs, ng, cg = self._query(start, g_near)
-        table, a, b = self._through_table(ns, cs, ng, cg)
+        att = self._attach_cache
+        a_s, a_g = att.get(self._key(start)), att.get(self._key(g_near))
+        known = self._straight_cache.get((float(start[0]), float(start[1]),
+                                          float(g_near[0]), float(g_near[1])))
+        if a_s is None or a_g is None:
+            # what is missing and the straight segment in one batch (the straight one last)
+            (a_s, a_g), (c, s) = self._attach((start, g_near), [(start, g_near)])
+            straight, straight_steer = float(c[0]), float(s[0])
+        else:
+            if len(att) > 256:            # (as when the straight segment was costed here)
+                att.clear()
+            if known is None:
+                c, s = self.metric.segments(start, g_near)
+                known = (float(c[0]), float(s[0]))
+            straight, straight_steer = known
+        self._keep_straight(start, g_near, (straight, straight_steer))
+        table, a, b = self._table(a_s, a_g)
         best = np.array([start, g_near])
         best_cost, best_steer = straight, straight_steer
         if table < straight - 1e-12:
@@ -551,6 +746,7 @@ REPLAN_DEVIATION = 0.3   # rad: the ICM further than this from its route -> plan
 REPLAN_PERIOD = 25       # cycles: while the target moves, a full plan at least this often
 SMALL_MOVE = 0.05        # rad: a target moving less than this only moves the route's end
 SCALAR_SEGMENTS = 64     # _project: up to this many segments in plain floats (numpy above)
+SCALAR_PROFILE = 12      # speed_profile: up to this many samples in plain floats
 
 
 @dataclass
@@ -593,11 +789,13 @@ class _ProfileData:
         self.ll = np.maximum((d * d).sum(axis=1), 1e-18).tolist()
         # per sample j: slopes over [s_j, s_j+1] of (phi, theta, v) as np.interp computes
         # them (0 at the last sample, where np.interp returns the value itself), the values,
-        # the tangent: one gather per cycle interpolates all three (``_reference``)
+        # the tangent, s_j: one gather per cycle interpolates all three (``_reference``)
         f = np.column_stack([pts, p.v])
         slope = np.zeros_like(f)
         slope[:-1] = (f[1:] - f[:-1]) / (p.s[1:] - p.s[:-1])[:, None]
-        self.table = np.concatenate([slope, f, p.tangent], axis=1)
+        table = np.concatenate([slope, f, p.tangent, p.s[:, None]], axis=1)
+        # row j + 1 is sample j's (searchsorted's answer indexes it directly)
+        self.table = np.concatenate([table[:1], table])
 
 
 def _passes(ucap: np.ndarray, s: np.ndarray, accel: float) -> np.ndarray:
@@ -610,6 +808,131 @@ def _passes(ucap: np.ndarray, s: np.ndarray, accel: float) -> np.ndarray:
     a2s = 2.0 * accel * s                  # = (2 a) s; and (-2 a) s = -(2 a s) exactly
     u = a2s + np.minimum.accumulate(ucap - a2s)
     return np.minimum(u, np.minimum.accumulate((u + a2s)[::-1])[::-1] - a2s)
+
+
+def _mn(a: float, b: float) -> float:
+    """Return ``np.minimum(a, b)`` of two floats (NaN propagates)."""
+    return a if a <= b or a != a else b
+
+
+def _mx(a: float, b: float) -> float:
+    """Return ``np.maximum(a, b)`` of two floats (NaN propagates)."""
+    return a if a >= b or a != a else b
+
+
+def _profile_scalar(metric: '_Metric', points: np.ndarray, seg: np.ndarray,
+                    seg_len: np.ndarray, n: list, steer_rate: float, speed: float,
+                    accel: float, v0: float, corner_dv: float, rho_t: Optional[np.ndarray],
+                    contact_acc: float) -> 'Profile':
+    """
+    ``speed_profile`` for a few samples: the same operations on plain floats.
+
+    The headings and their changes (transcendental functions, complex abs) stay numpy's,
+    on all samples at once; everything per sample (sampling, caps, the two passes, time)
+    is done in floats, in the same order as the vectorised code: bit for bit equal.
+    """
+    pl = points.tolist()
+    sl = seg.tolist()
+    ll = seg_len.tolist()
+    ph, th, ds, tan = [], [], [], []
+    for (p0, p1), (d0, d1), ln, k in zip(pl, sl, ll, n):
+        step = ln / k
+        u0, u1 = d0 / ln, d1 / ln
+        for i in range(k):
+            f = i / k
+            ph.append(p0 + f * d0)
+            th.append(p1 + f * d1)
+            ds.append(step)
+            tan.append((u0, u1))
+    ph.append(pl[-1][0])
+    th.append(pl[-1][1])
+    pts = np.empty((len(ph), 2))            # C order: the columns strided as numpy's
+    pts[:, 0] = ph
+    pts[:, 1] = th
+    s = [0.0]
+    acc = 0.0
+    for d in ds:
+        acc = acc + d
+        s.append(acc)
+    # metric.headings(pts[:, 0], pts[:, 1]) without its conversions (the same ufunc calls)
+    col = pts[:, :, None]
+    z = np.cos(col[:, 1]) * np.exp(1j * col[:, 0]) + np.sin(col[:, 1]) * metric.jp
+    w = z[1:] * np.conj(z[:-1])
+    dbeta = np.abs(np.arctan2(w.imag, w.real))                   # (J, n)
+    density = [b / d for b, d in zip(_wheel_max(dbeta).tolist(), ds)]
+    vcap_step = [_mn(speed, steer_rate / _mx(x, 1e-9)) for x in density]
+    jj = len(ds)
+    corner = [math.inf] * (jj + 1)
+    if len(n) > 1:
+        at = 0
+        for i in range(len(n) - 1):
+            at += n[i]
+            (a0, a1), (b0, b1) = sl[i], sl[i + 1]
+            c = (a0 * b0 + a1 * b1) / (ll[i] * ll[i + 1])
+            c = _mn(_mx(c, -1.0), 1.0)
+            half = math.sqrt(_mx(0.0, 0.5 * (1.0 - c)))
+            corner[at] = corner_dv / _mx(2.0 * half, 1e-9)
+    turn = None
+    if rho_t is not None and math.isfinite(contact_acc):
+        tm = _wheel_max(dbeta * 0.5 * (np.abs(z[1:]) + np.abs(z[:-1]))).tolist()
+        turn = [x / d for x, d in zip(tm, ds)]
+        top = -math.inf
+        for x, c in zip(turn, vcap_step):
+            top = _mx(top, x * c)
+        if float(rho_t[1].max()) * top <= contact_acc:
+            turn = None                              # the cap cannot bind anywhere
+    rho_step = None
+    a2 = 2.0 * accel
+    a2s = [a2 * x for x in s]
+    last_vs = None
+    for _ in range(3 if turn is not None else 1):
+        vs = vcap_step
+        if turn is not None and rho_step is not None:
+            vs = [_mn(c, contact_acc / _mx(r * x, 1e-9))
+                  for c, r, x in zip(vcap_step, rho_step, turn)]
+        if vs == last_vs:
+            break                        # the same caps as the last pass: the same profile
+        last_vs = vs
+        # vcap (the step caps at the samples, the corners, v0) and _passes' forward running
+        # minimum, then its backward one and the speeds, then the time: three loops
+        # (min / max written out as np.minimum / np.maximum: NaN propagates)
+        u = [0.0] * (jj + 1)
+        run = 0.0
+        prev = vs[0]
+        for j in range(jj + 1):
+            if j == 0:
+                c = prev
+            elif j < jj:
+                c = vs[j]
+                c, prev = (prev if prev <= c or prev != prev else c), c
+            else:
+                c = 0.0
+            k = corner[j]
+            c = c if c <= k or c != c else k
+            if j == 0:
+                c = min(c, max(0.0, v0))
+            x = c * c - a2s[j]
+            run = x if j == 0 else (run if run <= x or run != run else x)
+            u[j] = a2s[j] + run
+        v = [0.0] * (jj + 1)
+        for j in range(jj, -1, -1):
+            x = u[j] + a2s[j]
+            run = x if j == jj else (run if run <= x or run != run else x)
+            x = run - a2s[j]
+            x = u[j] if u[j] <= x or u[j] != u[j] else x
+            v[j] = math.sqrt(x if x >= 0.0 or x != x else 0.0)
+        t = [0.0] * (jj + 1)
+        acc = 0.0
+        for j in range(jj):
+            x = v[j] + v[j + 1]
+            acc = acc + 2.0 * ds[j] / (x if x >= 1e-9 or x != x else 1e-9)
+            t[j + 1] = acc
+        if turn is not None:
+            rho_step = _c_interp([0.5 * (a + b) for a, b in zip(t[:-1], t[1:])],
+                                 rho_t[0], rho_t[1], None, None).tolist()
+    tan.append(tan[-1])
+    return Profile(pts, np.array(s), np.array(v), np.array(t), np.array(tan),
+                   np.array(density))
 
 
 def speed_profile(metric: _Metric, points: np.ndarray, steer_rate: float, speed: float,
@@ -642,6 +965,9 @@ def speed_profile(metric: _Metric, points: np.ndarray, steer_rate: float, speed:
         points = np.concatenate([points[:1], points[1:][keep]])
         seg, seg_len = seg[keep], seg_len[keep]
     n = np.maximum(1, np.ceil(seg_len / step).astype(int))
+    if int(n.sum()) <= SCALAR_PROFILE:
+        return _profile_scalar(metric, points, seg, seg_len, n.tolist(), steer_rate, speed,
+                               accel, v0, corner_dv, rho_t, contact_acc)
     which = np.repeat(np.arange(len(n)), n)
     first = np.cumsum(n) - n
     t_in = (np.arange(len(which)) - first[which]) / n[which]
@@ -655,7 +981,7 @@ def speed_profile(metric: _Metric, points: np.ndarray, steer_rate: float, speed:
     z = metric.headings(pts[:, 0], pts[:, 1])
     w = z[1:] * np.conj(z[:-1])
     dbeta = np.abs(np.arctan2(w.imag, w.real))                   # (J, n)
-    density = dbeta.max(axis=1) / ds
+    density = _wheel_max(dbeta) / ds
     tan_step = seg[which] / seg_len[which, None]
     vcap_step = np.minimum(speed, steer_rate / np.maximum(density, 1e-9))
     # corners: the velocity vector turns by alpha -> |dv| = 2 v sin(alpha / 2)
@@ -666,7 +992,7 @@ def speed_profile(metric: _Metric, points: np.ndarray, steer_rate: float, speed:
         corner[first[1:]] = corner_dv / np.maximum(2.0 * half, 1e-9)
     turn = None
     if rho_t is not None and math.isfinite(contact_acc):
-        turn = (dbeta * 0.5 * (np.abs(z[1:]) + np.abs(z[:-1]))).max(axis=1) / ds
+        turn = _wheel_max(dbeta * 0.5 * (np.abs(z[1:]) + np.abs(z[:-1]))) / ds
         if float(rho_t[1].max()) * float((turn * vcap_step).max()) <= contact_acc:
             turn = None                              # the cap cannot bind anywhere
     rho_step = None
@@ -741,6 +1067,9 @@ class RouteMpc(Mpc):
             pw.append(step @ pw[-1])
         self._rho_powers = np.array(pw)[:, :, :]           # (K+1, 2, 2)
         self._rho_times = np.arange(RHO_STEPS + 1) * dt
+        # the rows of phi's component alone, one matrix: one gemv (the stacked product's
+        # values, a seventh of its time)
+        self._rho_row0 = np.ascontiguousarray(self._rho_powers[:, 0, :])   # (K+1, 2)
         self.reset()
 
     # ------------------------------------------------------------ state
@@ -763,6 +1092,10 @@ class RouteMpc(Mpc):
     def route_cost(self, x_from, x_to) -> float:
         """Cost of the least-steering route between two ICMs (for the equivalent targets)."""
         return self.planner.route_cost(x_from, x_to)
+
+    def route_costs(self, x_from, goals) -> np.ndarray:
+        """``route_cost`` from one ICM to each of goals (G, 2), in one batch."""
+        return self.planner.route_costs(x_from, goals)
 
     # ------------------------------------------------------------ planning
     def _plan(self, x: np.ndarray, target: np.ndarray, full: bool) -> None:
@@ -813,8 +1146,10 @@ class RouteMpc(Mpc):
         if ctx is None:
             return None
         rho, rho_dot, goal = (float(v) for v in ctx)
-        traj = self._rho_powers @ np.array([rho - goal, rho_dot])
-        return np.vstack([self._rho_times, np.abs(traj[:, 0] + goal)])
+        out = np.empty((2, len(self._rho_times)))
+        out[0] = self._rho_times
+        np.abs(self._rho_row0 @ np.array([rho - goal, rho_dot]) + goal, out=out[1])
+        return out
 
     def _update_route(self, x: np.ndarray, target: np.ndarray) -> None:
         """Plan when the target changed (or the ICM left its route), else keep the route."""
@@ -824,6 +1159,11 @@ class RouteMpc(Mpc):
             self._plan(x, target, True)
             return
         pt = self._plan_target
+        if target[0] == pt[0] and target[1] == pt[1]:
+            # the same target: nearest_rep gives pt itself, moved = 0
+            if self._project(x) > REPLAN_DEVIATION:
+                self._plan(x, target, True)
+            return
         q = nearest_rep(target, pt)
         moved = np.hypot(q[0] - float(pt[0]), q[1] - float(pt[1]))
         if moved > 1e-9:
@@ -914,13 +1254,12 @@ class RouteMpc(Mpc):
             return
         pd = self._profile_data()
         t0 = _interp1(self._s0, pd.s, pd.t)
-        sk = np.interp(t0 + self.kdt, p.t, p.s)
+        sk = _c_interp(t0 + self.kdt, p.t, p.s, None, None)
         # np.interp(sk, s, .) of phi, theta and v at once, the same arithmetic: the interval
         # j (the last s_j <= sk; s_0 = 0 <= sk, so 0 <= j <= len - 1), then
-        # slope_j (sk - s_j) + f_j; that j also picks the tangent
-        j = p.s.searchsorted(sk, side='right') - 1
-        g = pd.table[j]
-        r = g[:, 0:3] * (sk - p.s[j])[:, None] + g[:, 3:6]
+        # slope_j (sk - s_j) + f_j; that j also picks the tangent (and s_j): row j + 1
+        g = pd.table[p.s.searchsorted(sk, side='right')]
+        r = g[:, 0:3] * (sk - g[:, 8])[:, None] + g[:, 3:6]
         self._ref = (r[:, :2], r[:, 2:3] * g[:, 6:8])
 
     # ------------------------------------------------------------ MPC hooks

@@ -1,0 +1,338 @@
+"""
+The route planner's batched and cached paths give exactly what the plain computations give.
+
+Oracles: the planner's computations as first written, copied here (segment costs over flat
+samples; ``route_cost`` as one attachment batch and one table read per goal; ``plan``
+costing its straight segment itself; the speed profile all in numpy arrays), run side by
+side with the planner's; equality is exact, signs of zero included (the batched and scalar
+versions do the same floating-point operations in the same order).
+"""
+
+import math
+
+from cob_mpc_base.params import default_config
+from cob_mpc_base.pipeline import BaseController
+from cob_mpc_base.route import (CORNER_DV, NEAR_GOAL, nearest_rep, Profile, PROFILE_STEP,
+                                Route, RouteMpc, RoutePlanner, SCALAR_PROFILE,
+                                speed_profile)
+from cob_mpc_base.twist_space import equivalents
+import numpy as np
+import pytest
+
+CFG = default_config()
+
+
+def ref_segments(metric, p0, p1):
+    """Return (cost, steering) of segments p0 -> p1 as first written (the oracle)."""
+    p0 = np.atleast_2d(np.asarray(p0, dtype=float))
+    p1 = np.atleast_2d(np.asarray(p1, dtype=float))
+    d = p1 - p0
+    length = np.sqrt((d * d).sum(axis=1))
+    n = np.maximum(1, np.ceil(length / metric.step - 1e-9).astype(int))
+    n1 = n + 1
+    first = np.cumsum(n1) - n1
+    seg = np.repeat(np.arange(len(n)), n1)
+    t = (np.arange(len(seg)) - first[seg]) / n[seg]
+    phi = p0[seg, 0] + t * d[seg, 0]
+    theta = p0[seg, 1] + t * d[seg, 1]
+    z = np.cos(theta)[..., None] * np.exp(1j * phi)[..., None] + \
+        np.sin(theta)[..., None] * metric.jp
+    w = z[1:] * np.conj(z[:-1])
+    steer = np.abs(np.angle(w)).max(axis=-1)
+    cost = np.maximum(steer, metric.kappa * (length / n)[seg[:-1]])
+    last = first[1:] - 1
+    steer[last] = 0.0
+    cost[last] = 0.0
+    return np.add.reduceat(cost, first), np.add.reduceat(steer, first)
+
+
+class _RefMetric:
+    """The metric with the oracle's segment costs."""
+
+    def __init__(self, metric):
+        self.m = metric
+
+    def segments(self, p0, p1):
+        return ref_segments(self.m, p0, p1)
+
+
+class RefPlanner(RoutePlanner):
+    """``route_cost`` and ``plan`` as first written: one question, one batch (the oracle)."""
+
+    def __init__(self, *args):
+        super().__init__(*args)
+        self.metric = _RefMetric(self.grid.metric)
+
+    def _attachments(self, start, goal, extra=()):
+        todo, src, rep, p1, got = [], [], [], [], []
+        at = 0
+        for q in (start, goal):
+            key = self._key(q)
+            hit = self._attach_cache.get(key)
+            got.append(hit)
+            if hit is None:
+                nodes, pos = self.grid.around(q)
+                todo.append((key, len(got) - 1, nodes, at))
+                src.append(q)
+                rep.append(len(pos))
+                p1.append(pos)
+                at += len(pos)
+        for a, b in extra:
+            src.append(a)
+            rep.append(1)
+            p1.append(np.reshape(np.asarray(b, dtype=float), (1, 2)))
+        if not src:
+            return got[0], got[1], (np.zeros(0), np.zeros(0))
+        c, s = self.metric.segments(np.repeat(np.array(src, dtype=float), rep, axis=0),
+                                    np.concatenate(p1))
+        if len(self._attach_cache) > 256:
+            self._attach_cache.clear()
+        for key, i, nodes, at in todo:
+            got[i] = (nodes, np.where(self.grid.alive[nodes], c[at:at + len(nodes)], np.inf))
+            self._attach_cache[key] = got[i]
+        k = len(extra)
+        return got[0], got[1], (c[len(c) - k:], s[len(s) - k:])
+
+    def route_cost(self, start, goal):
+        start = np.asarray(start, dtype=float)
+        gp, gt = nearest_rep(goal, start)
+        key = self._key(start) + self._key((gp, gt))
+        hit = self._cost_cache.get(key)
+        if hit is not None:
+            return hit
+        g_near = np.array([gp, gt])
+        near = np.hypot(gp - float(start[0]), gt - float(start[1])) < NEAR_GOAL * self.grid.h
+        (ns, cs), (ng, cg), (c, _) = self._attachments(
+            start, g_near, [(start, g_near)] if near else [])
+        cost = self._through_table(ns, cs, ng, cg)[0]
+        if near:
+            cost = min(cost, float(c[0]))
+        if len(self._cost_cache) > 64:
+            self._cost_cache.clear()
+        self._cost_cache[key] = cost
+        return cost
+
+    def route_costs(self, start, goals):
+        return np.array([self.route_cost(start, g) for g in goals])
+
+    def plan(self, start, goal):
+        start = np.asarray(start, dtype=float)
+        g_near = np.array(nearest_rep(goal, start))
+        (ns, cs), (ng, cg), (c, s) = self._attachments(start, g_near, [(start, g_near)])
+        straight, straight_steer = float(c[0]), float(s[0])
+        table, a, b = self._through_table(ns, cs, ng, cg)
+        best = np.array([start, g_near])
+        best_cost, best_steer = straight, straight_steer
+        if table < straight - 1e-12:
+            pts = self._unfold(start, self._node_path(a, b), goal)
+            pts, c, s = self._shortcut(pts)
+            if c < best_cost:
+                best, best_cost, best_steer = pts, c, s
+        length = float(np.sqrt(((best[1:] - best[:-1]) ** 2).sum(axis=1)).sum())
+        return Route(best, best_cost, best_steer, length, straight)
+
+
+def ref_passes(ucap: np.ndarray, s: np.ndarray, accel: float) -> np.ndarray:
+    """
+    Squared speeds u <= ucap with |du/ds| <= 2 accel (accelerating from u[0], braking).
+
+    Forward u_j = min_k<=j (ucap_k + 2a (s_j - s_k)) and backward u_j = min_k>=j (ucap_k +
+    2a (s_k - s_j)): two running minima, no loop.
+    """
+    a2s = 2.0 * accel * s                  # = (2 a) s; and (-2 a) s = -(2 a s) exactly
+    u = a2s + np.minimum.accumulate(ucap - a2s)
+    return np.minimum(u, np.minimum.accumulate((u + a2s)[::-1])[::-1] - a2s)
+
+
+def ref_speed_profile(metric, points, steer_rate, speed, accel, v0=0.0, step=PROFILE_STEP,
+                      corner_dv=CORNER_DV, rho_t=None, contact_acc=math.inf):
+    """Return the speed profile as first written (the oracle)."""
+    # (np.r_, np.vstack, np.diff, np.angle are avoided: called on a few samples per plan,
+    # their Python overhead was most of the cost)
+    points = np.asarray(points, dtype=float)
+    seg = points[1:] - points[:-1]
+    seg_len = np.hypot(seg[:, 0], seg[:, 1])
+    keep = seg_len > 1e-12
+    if not keep.all():
+        if not keep.any():
+            z = np.zeros(1)
+            return Profile(points[:1].copy(), z, z, z.copy(), np.zeros((1, 2)), np.zeros(0))
+        points = np.concatenate([points[:1], points[1:][keep]])
+        seg, seg_len = seg[keep], seg_len[keep]
+    n = np.maximum(1, np.ceil(seg_len / step).astype(int))
+    which = np.repeat(np.arange(len(n)), n)
+    first = np.cumsum(n) - n
+    t_in = (np.arange(len(which)) - first[which]) / n[which]
+    pts = np.empty((len(which) + 1, 2))
+    pts[:-1] = points[which] + t_in[:, None] * seg[which]
+    pts[-1] = points[-1]
+    ds = np.repeat(seg_len / n, n)
+    s = np.empty(len(ds) + 1)
+    s[0] = 0.0
+    np.cumsum(ds, out=s[1:])
+    z = metric.headings(pts[:, 0], pts[:, 1])
+    w = z[1:] * np.conj(z[:-1])
+    dbeta = np.abs(np.arctan2(w.imag, w.real))                   # (J, n)
+    density = dbeta.max(axis=1) / ds
+    tan_step = seg[which] / seg_len[which, None]
+    vcap_step = np.minimum(speed, steer_rate / np.maximum(density, 1e-9))
+    # corners: the velocity vector turns by alpha -> |dv| = 2 v sin(alpha / 2)
+    corner = np.full(len(s), np.inf)
+    if len(n) > 1:
+        c = np.clip((seg[:-1] * seg[1:]).sum(axis=1) / (seg_len[:-1] * seg_len[1:]), -1, 1)
+        half = np.sqrt(np.maximum(0.0, 0.5 * (1.0 - c)))
+        corner[first[1:]] = corner_dv / np.maximum(2.0 * half, 1e-9)
+    turn = None
+    if rho_t is not None and math.isfinite(contact_acc):
+        turn = (dbeta * 0.5 * (np.abs(z[1:]) + np.abs(z[:-1]))).max(axis=1) / ds
+        if float(rho_t[1].max()) * float((turn * vcap_step).max()) <= contact_acc:
+            turn = None                              # the cap cannot bind anywhere
+    rho_step = None
+    for _ in range(3 if turn is not None else 1):
+        vs = vcap_step
+        if turn is not None and rho_step is not None:
+            vs = np.minimum(vs, contact_acc / np.maximum(rho_step * turn, 1e-9))
+        vcap = np.empty(len(s))
+        vcap[0], vcap[-1] = vs[0], 0.0
+        np.minimum(vs[:-1], vs[1:], out=vcap[1:-1])
+        np.minimum(vcap, corner, out=vcap)
+        vcap[0] = min(vcap[0], max(0.0, v0))
+        v = np.sqrt(np.maximum(ref_passes(vcap ** 2, s, accel), 0.0))
+        dt = 2.0 * ds / np.maximum(v[:-1] + v[1:], 1e-9)
+        t = np.empty(len(s))
+        t[0] = 0.0
+        np.cumsum(dt, out=t[1:])
+        if turn is not None:
+            rho_step = np.interp(0.5 * (t[:-1] + t[1:]), rho_t[0], rho_t[1])
+    tangent = np.empty((len(s), 2))
+    tangent[:-1] = tan_step
+    tangent[-1] = tan_step[-1]
+    return Profile(pts, s, v, t, tangent, density)
+
+
+def random_queries(n, seed):
+    """Random starts, each with its six equivalent targets (as the pipeline asks)."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(n):
+        x = rng.uniform([-4.0, -2.0], [4.0, 2.0])
+        if rng.random() < 0.3:         # goals near the start: the straight segment counts
+            goal = x + rng.normal(scale=0.2, size=2)
+        else:
+            goal = rng.uniform([-4.0, -1.6], [4.0, 1.6])
+        cands = np.array(equivalents(1.0, goal[0], goal[1], x[0]))[:, 1:]
+        out.append((x, cands))
+    return out
+
+
+@pytest.fixture(scope='module')
+def planner():
+    return RoutePlanner(CFG, 2.0, 3.0)
+
+
+def test_segments_are_the_original_formula(planner):
+    rng = np.random.default_rng(5)
+    m = planner.metric
+    for _ in range(500):
+        b = int(rng.integers(1, 60))
+        p0 = rng.normal(size=(b, 2)) * rng.choice([0.01, 0.3, 2.0])
+        p1 = p0 + rng.normal(size=(b, 2)) * rng.choice([0.0, 0.01, 0.3, 2.0])
+        for got, want in zip(m.segments(p0, p1), ref_segments(m, p0, p1)):
+            assert np.array_equal(got, want)
+    # a single segment as (2,) points, and a wheel exactly singular on a sample
+    q = np.array([0.2, -0.4])
+    for got, want in zip(m.segments(q, q + 0.3), ref_segments(m, q, q + 0.3)):
+        assert np.array_equal(got, want)
+
+
+def same_route(a, b):
+    """Return whether two routes are equal bit for bit."""
+    return np.array_equal(a.points, b.points) and \
+        (a.cost, a.steer, a.length, a.straight_cost) == \
+        (b.cost, b.steer, b.length, b.straight_cost)
+
+
+def test_route_costs_and_plans_are_the_originals_question_by_question():
+    """The pipeline's sequence: six targets per command, then a plan (or two, or none)."""
+    new, ref = RoutePlanner(CFG, 2.0, 3.0), RefPlanner(CFG, 2.0, 3.0)
+    rng = np.random.default_rng(2)
+    x = np.zeros(2)
+    for it, (x1, cands) in enumerate(random_queries(400, 2)):
+        if rng.random() < 0.7:     # mostly the state moves a little; sometimes it stays
+            x = x + rng.normal(scale=0.05, size=2) if rng.random() < 0.8 else x
+        else:
+            x = x1
+        if rng.random() < 0.2:     # a target that stays (its attachments are kept)
+            cands = cands[rng.permutation(len(cands))]
+        a, b = new.route_costs(x, cands), ref.route_costs(x, cands)
+        assert a.tolist() == b.tolist(), it
+        for _ in range(int(rng.integers(0, 3))):
+            k = int(rng.integers(0, len(cands)))
+            assert same_route(new.plan(x, cands[k]), ref.plan(x, cands[k])), it
+        if rng.random() < 0.2:     # a replan from elsewhere (the ICM left its route)
+            x2 = x + rng.normal(scale=0.4, size=2)
+            assert same_route(new.plan(x2, cands[0]), ref.plan(x2, cands[0])), it
+        assert new._attach_cache.keys() == ref._attach_cache.keys()
+        assert new._cost_cache == ref._cost_cache
+    for k, v in new._attach_cache.items():
+        assert np.array_equal(v[1], ref._attach_cache[k][1])
+
+
+def test_route_cost_is_the_original():
+    new, ref = RoutePlanner(CFG, 2.0, 3.0), RefPlanner(CFG, 2.0, 3.0)
+    for x, cands in random_queries(100, 5):
+        for g in cands:
+            assert new.route_cost(x, g) == ref.route_cost(x, g)
+
+
+def test_pipeline_uses_the_batch_and_chooses_as_route_cost_does():
+    bc = BaseController(CFG)
+    assert isinstance(bc.icm, RouteMpc)
+    rng = np.random.default_rng(4)
+    for x, cands in random_queries(40, 4):
+        bc.x = np.array([x[0], x[1], 0.0, 0.0])
+        want = np.array([bc.icm.planner.route_cost(x, g) for g in cands])
+        assert np.array_equal(bc.path_costs(cands), want)
+        bc.choose_target(rng.normal(size=3) * 0.3)
+    assert math.isfinite(float(bc.target[0]))
+
+
+def same_profile(a, b):
+    """Return whether two profiles are equal bit for bit (signs of zero too)."""
+    return all(np.asarray(getattr(a, f)).tobytes() == np.asarray(getattr(b, f)).tobytes()
+               for f in ('pts', 's', 'v', 't', 'tangent', 'steer_density'))
+
+
+@pytest.mark.parametrize('scale', [0.005, 0.02, 0.1, 0.4])
+def test_speed_profile_is_the_original(planner, scale):
+    """Few samples (plain floats) and many (numpy), every cap binding or not."""
+    rng = np.random.default_rng(int(scale * 1000))
+    m = planner.metric
+    small = 0
+    for _ in range(300):
+        k = int(rng.integers(1, 5))
+        pts = np.cumsum(rng.normal(scale=scale, size=(k + 1, 2)), axis=0)
+        if rng.random() < 0.1:
+            pts[1] = pts[0]                     # a zero-length segment is dropped
+        rho_t = None
+        if rng.random() < 0.8:
+            rho_t = np.vstack([np.arange(50) * 0.02, np.linspace(0.2, rng.uniform(0.5, 3), 50)])
+        args = (2.0, 3.0, float(rng.choice([2.0, 20.0])), float(rng.uniform(-0.5, 3)))
+        kw = {'rho_t': rho_t, 'contact_acc': float(rng.choice([0.45, 0.05, math.inf])),
+              'corner_dv': float(rng.choice([0.2, 1.2]))}
+        got = speed_profile(m, pts, *args, **kw)
+        assert isinstance(got, Profile)
+        assert same_profile(got, ref_speed_profile(m, pts, *args, **kw))
+        small += len(got.s) - 1 <= SCALAR_PROFILE
+    assert 0 < small or scale > 0.1
+
+
+def test_rho_prediction_is_the_stacked_product():
+    m = RouteMpc(CFG)
+    rng = np.random.default_rng(8)
+    for _ in range(500):
+        rho, rho_dot, goal = rng.normal(size=3) * rng.choice([0.01, 1.0, 30.0])
+        m.rho_context = (rho, rho_dot, goal)
+        traj = m._rho_powers @ np.array([rho - goal, rho_dot])
+        want = np.vstack([m._rho_times, np.abs(traj[:, 0] + goal)])
+        assert np.array_equal(m._rho_prediction(), want)
