@@ -87,6 +87,9 @@ Override hooks for subclasses (e.g. the route-following MPC in route.py):
   only (zero Jacobian), set once per cycle instead of ``velocity_reference``.
 * ``position_reference(x0, target) -> None | (p_ref (N, 2), w (2,))``: an optional
   position tracking term 1/2 sum_k w (p_k - p_ref,k)^2 (default None: position weights 0).
+  With ``state_velocity_reference``, what the solver derives from these arrays is kept
+  while the same objects come back: return new arrays when they change, never change
+  them in place.
 * ``potential_points(x0, target) -> (points (M, 2), r0 (M,))``: the singular points and
   their faded radii. Return the same array objects while the answer is the same (both
   implementations cache it) and never change them in place: what the solver derives
@@ -154,6 +157,7 @@ class Mpc(IcmController):
         self._skip_pot = False
         self._tp_reach = float(np.linalg.norm(self.Tp, axis=1).max())
         self._weights = {}            # (position weights, cost weights) per position weight
+        self._refs_of = (None, None, None)   # the reference arrays the derived ones were made of
         self._const = {}              # constant Gauss-Newton systems (``_constant_system``)
         self._g_rep = np.repeat(self.gain, n)
         self._q_rep = np.repeat(self.qv, n)
@@ -268,6 +272,10 @@ class Mpc(IcmController):
             self._boxes_of = pts
         self._pref = self.position_reference(x, target)
         vs = None if self._own_vref else self.state_velocity_reference(x, target)
+        refs = (vs, None, None) if self._pref is None else (vs,) + tuple(self._pref)
+        if vs is not None and all(a is b for a, b in zip(refs, self._refs_of)):
+            return              # the same reference arrays as last cycle: all derived stays
+        self._refs_of = refs
         self._vd_state = None if vs is None else \
             np.ascontiguousarray(np.asarray(vs, dtype=float).T).ravel()
         if self._pref is None:

@@ -104,6 +104,55 @@ class StatePositionTracking(PositionTracking):
         return np.tile([0.8, -0.3], (self.n, 1))
 
 
+class KeptReference(Mpc):
+    """A reference of the state kept as the same array objects for three cycles at a time."""
+
+    def __init__(self, cfg):
+        super().__init__(cfg)
+        self.cycle, self.kept = 0, None
+
+    def refs(self, x0):
+        if self.cycle % 3 == 0 or self.kept is None:      # new arrays every third cycle
+            k = np.arange(1, self.n + 1)[:, None] * self.dt
+            v = np.array([0.8, -0.3]) + 0.01 * self.cycle
+            self.kept = (np.tile(v, (self.n, 1)), x0[:2] + k * v, np.array([40.0, 25.0]))
+        return self.kept
+
+    def state_velocity_reference(self, x0, target):
+        return self.refs(x0)[0]
+
+    def position_reference(self, x0, target):
+        _, pref, w = self.refs(x0)
+        return pref, w
+
+    def step(self, x, target):
+        res = super().step(x, target)
+        self.cycle += 1
+        return res
+
+
+class CopiedReference(KeptReference):
+    """The same values as new array objects every cycle."""
+
+    def state_velocity_reference(self, x0, target):
+        return self.refs(x0)[0].copy()
+
+    def position_reference(self, x0, target):
+        _, pref, w = self.refs(x0)
+        return pref.copy(), w.copy()
+
+
+def test_kept_reference_arrays_are_reused_exactly():
+    """Reference arrays that come back as the same objects give exactly the solve of copies."""
+    a, b = KeptReference(CFG), CopiedReference(CFG)
+    x = np.array([0.3, -0.4, 0.2, 0.1])
+    for _ in range(30):
+        ra, rb = a.step(x, np.array([1.0, 0.0])), b.step(x, np.array([1.0, 0.0]))
+        np.testing.assert_array_equal(ra.horizon, rb.horizon)
+        x = ra.x_next
+    assert a._refs_of[0] is a.kept[0]
+
+
 def test_state_velocity_reference_is_the_same_problem():
     """Declaring the reference a function of the state changes nothing but the cost of it."""
     a, b = PositionTracking(CFG), StatePositionTracking(CFG)
