@@ -591,7 +591,7 @@ class Mpc(IcmController):
         return self._solve_gn(start)
 
     def _solve_gn(self, start: np.ndarray) -> Tuple[np.ndarray, float, int]:
-        m = self.settings
+        m, n = self.settings, self.n
         cands = np.zeros((2, start.size))
         cands[0] = start
         costs = self._evaluate(cands).tolist()
@@ -607,17 +607,19 @@ class Mpc(IcmController):
             d, g = self._gn_step(U, i, m.tolerance * J)
             if d is None:
                 break
-            if self._exact == 'zero' and self._vd_state is not None and \
-                    (self._skip_pot or not self._boxes):
-                # J is exactly the quadratic 1/2 X' W X with X affine in U on every input
-                # as cheap as J (a reference of the state only, no potential in reach):
-                # the Gauss-Newton step is Newton's and lands on its minimum, where
-                # J = J + g'd + d'Hd/2 = J + g'd/2 (H d = -g). No line search is needed.
-                it += 1
-                U, J = U + d, J + 0.5 * float(g @ d)
-                self._Z = self._Z + d @ self.MT
-                self.last_costs.append(J)
-                break
+            if self._exact == 'zero' and self._vd_state is not None:
+                # Without the potentials J is the quadratic Q = 1/2 X' W X, X affine in U (a
+                # reference of the state only), and J >= Q; the step is Newton's on Q and
+                # lands on its minimum U*, with Q(U*) = J + g'd + d'Hd/2 = J + g'd/2. If no
+                # region is in reach of inputs as cheap as J, or U*'s prediction is outside
+                # every region, J(U*) = Q(U*) = min Q <= min J: U* is the minimum of J.
+                Z1 = self._Z + d @ self.MT
+                if self._skip_pot or not self._boxes or not self._near(Z1[None, :2 * n]):
+                    it += 1
+                    U, J = U + d, J + 0.5 * float(g @ d)
+                    self._Z = Z1
+                    self.last_costs.append(J)
+                    break
             trial = U + self.alphas[:, None] * d
             tc = self._evaluate(trial).tolist()
             i = _cheapest(tc)
