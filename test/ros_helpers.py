@@ -346,6 +346,28 @@ def odom_arrays(msgs):
     return t, pose, tw
 
 
+def on_time(t_samples, t_setpoints, period: float = PERIOD, settle: float = 0.25,
+            sample_period: float = 0.01) -> np.ndarray:
+    """
+    Mask the samples (receive times) taken while setpoints arrived on time.
+
+    A setpoint more than 2.5 periods after the one before (the VM stalls a process now and
+    then, seen up to 0.2 s), or a gap of more than 3 sample periods in the samples
+    themselves (the plant stalled), makes the plant extrapolate its setpoint or jump; the
+    samples within ``settle`` s after such a gap are left out of checks of the plant's own
+    motion. Shorter gaps the plant rides out within the tolerances of those checks.
+    """
+    t_samples, t_set = np.asarray(t_samples, float), np.asarray(t_setpoints, float)
+    ok = np.ones(len(t_samples), dtype=bool)
+    for times, gap in ((t_set, 2.5 * period), (t_samples, 3.0 * sample_period)):
+        if len(times) < 2:
+            continue
+        late = np.flatnonzero(np.diff(times) > gap)
+        for k in late:
+            ok &= ~((t_samples >= times[k]) & (t_samples <= times[k + 1] + settle))
+    return ok
+
+
 def check_joint_commands(msgs, steer_rate=STEER_RATE, drive_rate=DRIVE_RATE,
                          steer_acc=STEER_ACC, drive_acc=DRIVE_ACC):
     """

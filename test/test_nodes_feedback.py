@@ -15,8 +15,8 @@ from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
 import numpy as np
 import pytest
-from ros_helpers import (check_joint_commands, DRIVE, joint_arrays, JOINTS, odom_arrays, pause,
-                         RosTest, STEER, TEST_CONTROLLER, twist, wait_until)
+from ros_helpers import (check_joint_commands, DRIVE, joint_arrays, JOINTS, odom_arrays,
+                         on_time, pause, RosTest, STEER, TEST_CONTROLLER, twist, wait_until)
 from sensor_msgs.msg import JointState
 
 GEOMETRY = default_config().geometry
@@ -69,7 +69,10 @@ def test_startup_aligns_wheels_before_any_drive_motion(ros):
     _, _, cmd_rates = joint_arrays(jc.msgs(until=t_aligned))
     assert len(cmd_rates) > 10
     assert np.abs(rolling(cmd_rates[:, :4], cmd_rates[:, 4:])).max() < 1e-9
-    assert np.abs(rolling(steer_rate, drive_rate)[:aligned[0]]).max() < 0.04
+    steady = on_time(t_js, jc.times())            # setpoints arriving on time (see on_time)
+    before = steady[:aligned[0]]
+    assert before.mean() > 0.3, 'too few samples with setpoints on time'
+    assert np.abs(rolling(steer_rate, drive_rate)[:aligned[0]][before]).max() < 0.04
     _, pose, tw = odom_arrays(gt.msgs(until=t_aligned))
     assert np.hypot(*(pose[-1, :2] - pose[0, :2])) < 0.005
     assert np.abs(tw[:, :2]).max() < 0.02         # m/s: the plant lags the steer commands
@@ -79,9 +82,9 @@ def test_startup_aligns_wheels_before_any_drive_motion(ros):
     cmd_residual = [forward(GEOMETRY, p[:4], v[:4], v[4:])[1] for p, v in
                     zip(cmd_pos, cmd_rates)]
     assert max(cmd_residual) < 1e-6, 'commands fight each other'
-    residual = [forward(GEOMETRY, s, sr, dr)[1] for s, sr, dr in
-                zip(steer, steer_rate, drive_rate)]
-    assert max(residual) < 0.02, 'wheels fought each other'        # m/s
+    residual = np.array([forward(GEOMETRY, s, sr, dr)[1] for s, sr, dr in
+                         zip(steer, steer_rate, drive_rate)])
+    assert residual[steady].max() < 0.02, 'wheels fought each other'        # m/s
     _, _, tw = odom_arrays(gt.msgs(t_end - 0.5, t_end))
     assert np.abs(tw.mean(axis=0) - cmd).max() < 0.02
     assert t_aligned < t_end - 2.0
