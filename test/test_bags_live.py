@@ -208,6 +208,7 @@ LIVE_BAG = 'stop_and_go'
 # Tolerances of live vs offline (argued in the test's docstring).
 MIN_DELAY, MAX_DELAY, TWIST_RMS_TOL = -0.010, 0.060, 0.015
 TUBE_S, STEER_EPS, TWIST_EPS = 0.040, 0.005, 0.010
+STALL_S, LIVE_ATTEMPTS = 0.08, 3      # a live run held up by the VM is run again (_live_run)
 
 
 def interp(t, tq, y):
@@ -252,28 +253,24 @@ def test_live_replay_through_the_nodes_agrees_with_offline(tmp_path):
     up to 10 ms of timer lateness on a loaded 2-core machine), give or take STEER_EPS = 5 mrad
     (the plant's position loop) and TWIST_EPS = 10 mm/s (the base accelerates at most
     ~1.9 m/s^2, times ~5 ms of sampling mismatch). A different decision (another equivalent
-    target, a missed timeout) would leave the tube by far more.
+    target, a missed timeout) would leave the tube by far more. A live run that the machine
+    held up (a player or controller stalled beyond STALL_S, see ``_live_run``) is a different
+    experiment: it is run again, up to LIVE_ATTEMPTS times, and the test fails if none ran
+    undisturbed.
     """
     vb = bags.read_velocity(BAGS / LIVE_BAG)
     offline = R.replay(BAGS / LIVE_BAG, png=False)
     log = offline['log']
-    with RosTest(tmp_path) as ros:
-        rec = Recorder(ros.node, TYPES, tmp_path / 'live', 'mcap')
-        ros.plant()
-        ros.controller()
-        player = Player(ros.node)
-        player.wait_for_subscribers(1, 20.0)
-        rec.wait_for_publishers(1, 20.0)
-        wait_until(lambda: rec.count('joint_command') >= 10 and rec.count('joint_states') >= 10
-                   and rec.count('ground_truth/odom') >= 10, 20.0)
-        player.play(vb.events)
-        t_end = time.time_ns() + int(R.TAIL_S * 1e9)       # the offline replay's tail
-        wait_until(lambda: rec.messages['/ground_truth/odom'][-1][0] >= t_end, R.TAIL_S + 5.0)
-        rec.stop()
-    path = tmp_path / 'live'
+    stalls = []
+    for attempt in range(LIVE_ATTEMPTS):
+        path, raw, stall = _live_run(tmp_path / f'run{attempt}', vb)
+        if stall is None:
+            break
+        stalls.append(stall)
+    else:
+        pytest.fail(f'every live run was stalled by the machine: {stalls}')
     info = {t.topic: t.msgtype for t in bags.list_topics(path)}
     assert info == {'/' + k: v for k, v in TYPES.items()}
-    raw = bags.read_raw(path)
     assert [r for _, r in raw['/cmd_vel']] == \
         [serialize_message(_twist(v)) for v in vb.twists]
     t0 = raw['/cmd_vel'][0][0]
@@ -309,6 +306,44 @@ def test_live_replay_through_the_nodes_agrees_with_offline(tmp_path):
     assert errs.min() < TWIST_RMS_TOL, errs.min()
     assert steer_out.max() < STEER_EPS
     assert twist_out.max() < TWIST_EPS
+
+
+def _live_run(out, vb):
+    """
+    Play ``vb`` into mock_plant + mpc_controller and record; return (path, raw, stall).
+
+    ``stall`` says why the run cannot stand for the live loop (None if it can): the VM
+    stalls a process for 0.1-0.2 s now and then; a player held up for longer than
+    STALL_S changes the commands the controller sees (0.2 s is the cmd_vel timeout), a
+    gap of more than STALL_S in joint_command is the controller held up. Either is a
+    different experiment, not a disagreement between live and offline.
+    """
+    out.mkdir(parents=True, exist_ok=True)
+    with RosTest(out) as ros:
+        rec = Recorder(ros.node, TYPES, out / 'live', 'mcap')
+        ros.plant()
+        ros.controller()
+        player = Player(ros.node)
+        player.wait_for_subscribers(1, 20.0)
+        rec.wait_for_publishers(1, 20.0)
+        wait_until(lambda: rec.count('joint_command') >= 10 and rec.count('joint_states') >= 10
+                   and rec.count('ground_truth/odom') >= 10, 20.0)
+        start = player.play(vb.events)
+        t_end = time.time_ns() + int(R.TAIL_S * 1e9)       # the offline replay's tail
+        wait_until(lambda: rec.messages['/ground_truth/odom'][-1][0] >= t_end, R.TAIL_S + 5.0)
+        rec.stop()
+    path = out / 'live'
+    raw = bags.read_raw(path)
+    due = start + np.array([t for t, _ in vb.events]) - vb.events[0][0]
+    late = np.array([t for t, _ in player.sent]) - due
+    gaps = np.diff([_stamp_ns(deserialize_message(r, JointState))
+                    for _, r in raw['/joint_command']]) * 1e-9
+    stall = None
+    if late.max() > STALL_S:
+        stall = f'player {late.max():.3f} s late'
+    elif gaps.size and gaps.max() > STALL_S:
+        stall = f'joint_command gap {gaps.max():.3f} s'
+    return path, raw, stall
 
 
 def _stamp_ns(msg):
