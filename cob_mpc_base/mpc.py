@@ -381,11 +381,7 @@ class Mpc(IcmController):
         t1, tn = self.dt, self.n * self.dt
         alo, ahi = sorted((x[0] + t1 * x[2], x[0] + tn * x[2]))
         blo, bhi = sorted((x[1] + t1 * x[3], x[1] + tn * x[3]))
-        alo, ahi, blo, bhi = alo - reach, ahi + reach, blo - reach, bhi + reach
-        for plo, phi, tlo, thi in self._boxes:
-            if plo < ahi and phi > alo and tlo < bhi and thi > blo:
-                return False
-        return True
+        return not self._meets_a_box(alo - reach, ahi + reach, blo - reach, bhi + reach)
 
     def _near(self, P: np.ndarray) -> bool:
         """
@@ -397,6 +393,10 @@ class Mpc(IcmController):
         n = self.n
         P2 = P.reshape(-1, 2, n)
         (alo, blo), (ahi, bhi) = P2.min(axis=(0, 2)).tolist(), P2.max(axis=(0, 2)).tolist()
+        return self._meets_a_box(alo, ahi, blo, bhi)
+
+    def _meets_a_box(self, alo: float, ahi: float, blo: float, bhi: float) -> bool:
+        """Tell whether the box [alo, ahi] x [blo, bhi] in (phi, theta) meets a region's box."""
         for plo, phi, tlo, thi in self._boxes:
             if plo < ahi and phi > alo and tlo < bhi and thi > blo:
                 return True

@@ -466,7 +466,7 @@ class BaseController:
         """
         Return the largest time scale keeping the accelerations along the horizon.
 
-        srs, vc: the steer rates and contact speeds along the horizon (``lookahead_rates``).
+        srs, vc: the steer rates and contact speeds along the horizon (``lookahead_table``).
         """
         n = self.cfg.geometry.n
         srs, vc = srs.ravel(), vc.ravel() / self.cfg.geometry.radius

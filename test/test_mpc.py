@@ -233,6 +233,14 @@ def test_gauss_newton_step_of_every_kind(case):
     np.testing.assert_array_equal(d, d2)
 
 
+def inside_a_region(mpc, Z):
+    """Tell whether a predicted position of rows Z (B, 4N) lies inside a prepared region."""
+    n = mpc.n
+    d2 = ((Z[:, :n, None] - mpc._pphi) / CFG.mpc.a) ** 2 + \
+        ((Z[:, n:2 * n, None] - mpc._pth) / CFG.mpc.b) ** 2
+    return bool((d2 < mpc._r0 ** 2).any())
+
+
 @settings(max_examples=150, deadline=None)
 @given(st.floats(-3.0, 3.0), st.floats(-1.5, 1.5), st.floats(-2.0, 2.0), st.floats(-2.0, 2.0),
        st.floats(-3.0, 3.0), st.floats(-1.5, 1.5), st.floats(0.0, 8.0), st.integers(1, 5))
@@ -243,13 +251,10 @@ def test_potential_skip_is_conservative(phi, theta, dphi, dtheta, tphi, ttheta, 
     mpc.prepare(x, target)
     U = np.random.default_rng(rows).normal(0.0, scale, (rows, 2 * mpc.n))
     Z = mpc._zfree + U @ mpc.MT
-    n = mpc.n
     if not mpc._pphi.size:
         return
-    d2 = ((Z[:, :n, None] - mpc._pphi) / CFG.mpc.a) ** 2 + \
-        ((Z[:, n:2 * n, None] - mpc._pth) / CFG.mpc.b) ** 2
-    if (d2 < mpc._r0 ** 2).any():
-        assert mpc._near(Z[:, :2 * n])
+    if inside_a_region(mpc, Z):
+        assert mpc._near(Z[:, :2 * mpc.n])
 
 
 @settings(max_examples=150, deadline=None)
@@ -271,9 +276,7 @@ def test_out_of_reach_is_conservative(phi, theta, dphi, dtheta, tphi, ttheta, co
     U = np.vstack([U, worst])
     U *= bound / np.linalg.norm(U, axis=1, keepdims=True)    # 1/2 r |U|^2 = J exactly
     Z = mpc._zfree + U @ mpc.MT
-    d2 = ((Z[:, :n, None] - mpc._pphi) / CFG.mpc.a) ** 2 + \
-        ((Z[:, n:2 * n, None] - mpc._pth) / CFG.mpc.b) ** 2
-    assert not (d2 < mpc._r0 ** 2).any()
+    assert not inside_a_region(mpc, Z)
 
 
 # ---------------------------------------------------------------------- reference
