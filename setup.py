@@ -27,8 +27,8 @@ setup(
     extras_require={'test': ['pytest', 'pytest-timeout', 'hypothesis']},
     entry_points={
         'console_scripts': [
-            'mpc_controller = cob_mpc_base.nodes.controller_node:main',
-            'mock_plant = cob_mpc_base.nodes.plant_node:main',
+            'mpc_controller = cob_mpc_base.ros.controller_node:main',
+            'mock_plant = cob_mpc_base.ros.plant_node:main',
             'cob_mpc_compare = cob_mpc_base.tools.compare:main',
             'cob_mpc_replay = cob_mpc_base.tools.replay:main',
             'cob_mpc_play = cob_mpc_base.tools.bag_live:play_main',

@@ -26,11 +26,11 @@ import os
 import sys
 import time
 
-from cob_mpc_base import scenarios as sc
-from cob_mpc_base.mpc import Mpc
-from cob_mpc_base.params import default_config
-from cob_mpc_base.potentials import R_FLOOR
-from cob_mpc_base.sim import simulate
+from cob_mpc_base.config import default_config
+from cob_mpc_base.evaluation import scenarios as sc
+from cob_mpc_base.icm.mpc.controller import Mpc
+from cob_mpc_base.icm.potentials import R_FLOOR
+from cob_mpc_base.sim.closed_loop import simulate
 from cob_mpc_base.tools.compare import machine as compare_machine
 import numpy as np
 

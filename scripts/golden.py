@@ -28,11 +28,11 @@ def _imports():
     try:
         from cob_mpc_base.config import default_config
         from cob_mpc_base.evaluation import scenarios
-        from cob_mpc_base.io.bags import read_velocity
+        from cob_mpc_base.interface.bags import read_velocity
     except ImportError:
-        from cob_mpc_base.params import default_config
         from cob_mpc_base import scenarios
         from cob_mpc_base.bags import read_velocity
+        from cob_mpc_base.params import default_config
     from cob_mpc_base.sim import simulate
     return simulate, default_config, scenarios, read_velocity
 
@@ -80,10 +80,10 @@ def main(argv=None) -> int:
                 diff = np.inf
                 print(f'  {name}.{k}: shape {x.shape} != {y.shape}')
                 continue
-            both = np.isnan(x) & np.isnan(y)
-            d = np.abs(np.where(both, 0.0, x - y))
-            diff = max(diff, float(np.nanmax(d, initial=0.0)) if np.isfinite(d).all()
-                       else np.inf)
+            same = (x == y) | (np.isnan(x) & np.isnan(y))
+            with np.errstate(invalid='ignore'):
+                d = np.where(same, 0.0, np.abs(x - y))
+            diff = max(diff, float(d.max(initial=0.0)) if not np.isnan(d).any() else np.inf)
         worst = max(worst, diff)
         print(f'{name}: max |diff| {diff:.3g}')
     if a.mode == 'check':

@@ -14,7 +14,7 @@ import shutil
 import subprocess
 import sys
 
-from cob_mpc_base import bags
+from cob_mpc_base.interface import bags
 from cob_mpc_base.tools import replay as R
 import pytest
 

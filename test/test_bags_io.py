@@ -9,7 +9,7 @@ and the figures its README states.
 import importlib.util
 from pathlib import Path
 
-from cob_mpc_base import bags
+from cob_mpc_base.interface import bags
 import numpy as np
 import pytest
 

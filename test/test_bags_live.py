@@ -23,7 +23,8 @@ import subprocess
 import sys
 import time
 
-from cob_mpc_base import bags, metrics
+from cob_mpc_base.evaluation import metrics
+from cob_mpc_base.interface import bags
 from cob_mpc_base.tools import replay as R
 from cob_mpc_base.tools.bag_live import LiveError, LiveNode, Player, Recorder
 from geometry_msgs.msg import Twist, TwistStamped

@@ -19,8 +19,9 @@ Oracles, none of them a snapshot of the current output:
 import json
 from pathlib import Path
 
-from cob_mpc_base import bags, metrics
-from cob_mpc_base.params import default_config
+from cob_mpc_base.config import default_config
+from cob_mpc_base.evaluation import metrics
+from cob_mpc_base.interface import bags
 from cob_mpc_base.tools import replay as R
 import numpy as np
 import pytest

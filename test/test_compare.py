@@ -9,12 +9,12 @@ and the bounds of issue 2 with plain arithmetic on ``metrics.figures`` of the cl
 import json
 import math
 
-from cob_mpc_base import scenarios as sc
-from cob_mpc_base.metrics import figures
-from cob_mpc_base.params import default_config
-from cob_mpc_base.sim import simulate
+from cob_mpc_base.config import default_config
+from cob_mpc_base.evaluation import scenarios as sc
+from cob_mpc_base.evaluation.metrics import figures
+from cob_mpc_base.model.twist_space import singular_points, to_sph
+from cob_mpc_base.sim.closed_loop import simulate
 from cob_mpc_base.tools import compare
-from cob_mpc_base.twist_space import singular_points, to_sph
 import numpy as np
 import pytest
 

@@ -9,9 +9,9 @@ finite differences of the steer angles; the rigid fit against numpy's generic le
 
 import math
 
-from cob_mpc_base import kinematics as kin
-from cob_mpc_base.params import default_config
-from cob_mpc_base.twist_space import from_sph, to_sph, wrap
+from cob_mpc_base.config import default_config
+from cob_mpc_base.model import kinematics as kin
+from cob_mpc_base.model.twist_space import from_sph, to_sph, wrap
 from hypothesis import assume, given, settings, strategies as st
 import numpy as np
 import pytest

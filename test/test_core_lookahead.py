@@ -7,9 +7,9 @@ for few numpy calls per period; here they meet the plain versions (``ab_and_rate
 them fast enough for the caps to bind.
 """
 
-from cob_mpc_base import kinematics as kin
-from cob_mpc_base.params import default_config
-from cob_mpc_base.pipeline import ACC_MARGIN, BaseController, RATE_MARGIN, SCALE_STEPS
+from cob_mpc_base.config import default_config
+from cob_mpc_base.model import kinematics as kin
+from cob_mpc_base.pipeline.controller import ACC_MARGIN, BaseController, RATE_MARGIN, SCALE_STEPS
 import numpy as np
 
 CFG = default_config()

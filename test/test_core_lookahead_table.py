@@ -6,9 +6,9 @@ one-comparison test for "nothing binds" gives the cap of the full formulas also 
 the limits (horizons scaled so that a rate or an acceleration sits on its bound).
 """
 
-from cob_mpc_base import kinematics as kin
-from cob_mpc_base.params import default_config
-from cob_mpc_base.pipeline import BaseController
+from cob_mpc_base.config import default_config
+from cob_mpc_base.model import kinematics as kin
+from cob_mpc_base.pipeline.controller import BaseController
 import numpy as np
 from test_core_lookahead import plain_caps, random_horizon
 

@@ -1,6 +1,6 @@
 """Figures of spec §5 on synthetic signals whose answers are known in closed form."""
 
-from cob_mpc_base.metrics import REVERSAL_THRESHOLD, reversals
+from cob_mpc_base.evaluation.metrics import REVERSAL_THRESHOLD, reversals
 import numpy as np
 
 

@@ -2,7 +2,7 @@
 
 import math
 
-from cob_mpc_base.params import (config_from_dict, default_config, default_config_path,
+from cob_mpc_base.config import (config_from_dict, default_config, default_config_path,
                                  load_config, ParamError, PARAMS, read_param_file)
 import pytest
 

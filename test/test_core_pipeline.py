@@ -8,11 +8,11 @@ with the steering held; start-up alignment comes first.
 
 import math
 
-from cob_mpc_base import kinematics as kin
-from cob_mpc_base.params import default_config
-from cob_mpc_base.pipeline import BaseController
-from cob_mpc_base.sim import simulate
-from cob_mpc_base.twist_space import to_sph
+from cob_mpc_base.config import default_config
+from cob_mpc_base.model import kinematics as kin
+from cob_mpc_base.model.twist_space import to_sph
+from cob_mpc_base.pipeline.controller import BaseController
+from cob_mpc_base.sim.closed_loop import simulate
 from hypothesis import given, HealthCheck, settings, strategies as st
 import numpy as np
 import pytest

@@ -6,10 +6,10 @@ Odometry: the midpoint rule on a constant twist against its closed form (and the
 
 import math
 
-from cob_mpc_base import kinematics as kin
-from cob_mpc_base.odometry import integrate_pose, Odometry
-from cob_mpc_base.params import default_config
-from cob_mpc_base.plant import Plant
+from cob_mpc_base.config import default_config
+from cob_mpc_base.model import kinematics as kin
+from cob_mpc_base.model.odometry import integrate_pose, Odometry
+from cob_mpc_base.model.plant import Plant
 from hypothesis import given, settings, strategies as st
 import numpy as np
 import pytest

@@ -2,10 +2,10 @@
 
 import math
 
-from cob_mpc_base.params import default_config
-from cob_mpc_base.potentials import (clearance, distances, potential, potential_value,
-                                     R_FLOOR, residuals)
-from cob_mpc_base.twist_space import singular_copies
+from cob_mpc_base.config import default_config
+from cob_mpc_base.icm.potentials import (clearance, distances, potential, potential_value, R_FLOOR,
+                                         residuals)
+from cob_mpc_base.model.twist_space import singular_copies
 from hypothesis import assume, given, settings, strategies as st
 import numpy as np
 import pytest

@@ -7,10 +7,10 @@ The per-cycle scalar paths of the pipeline and the plant against the code they r
 
 import math
 
-from cob_mpc_base.params import default_config
-from cob_mpc_base.pipeline import BaseController
-from cob_mpc_base.plant import Plant
-from cob_mpc_base.potentials import clearance
+from cob_mpc_base.config import default_config
+from cob_mpc_base.icm.potentials import clearance
+from cob_mpc_base.model.plant import Plant
+from cob_mpc_base.pipeline.controller import BaseController
 import numpy as np
 
 CFG = default_config()

@@ -7,10 +7,10 @@ v_i = (vx - w y_i, vy + w x_i), not the code's own helpers.
 
 import math
 
-from cob_mpc_base import kinematics as kin
-from cob_mpc_base.params import config_from_dict, default_config
-from cob_mpc_base.twist_space import (equivalents, from_sph, icm, singular_copies,
-                                      singular_points, to_sph, TWO_PI, wrap)
+from cob_mpc_base.config import config_from_dict, default_config
+from cob_mpc_base.model import kinematics as kin
+from cob_mpc_base.model.twist_space import (equivalents, from_sph, icm, singular_copies,
+                                            singular_points, to_sph, TWO_PI, wrap)
 from hypothesis import given, settings, strategies as st
 import numpy as np
 import pytest

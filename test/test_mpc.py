@@ -2,13 +2,13 @@
 
 import math
 
-from cob_mpc_base.metrics import reversals
-from cob_mpc_base.mpc import Mpc
-from cob_mpc_base.params import default_config
-from cob_mpc_base.pf import PotentialField
-from cob_mpc_base.potentials import potential
-from cob_mpc_base.scenarios import design_points
-from cob_mpc_base.twist_space import singular_copies, singular_points
+from cob_mpc_base.config import default_config
+from cob_mpc_base.evaluation.metrics import reversals
+from cob_mpc_base.evaluation.scenarios import design_points
+from cob_mpc_base.icm.mpc.controller import Mpc
+from cob_mpc_base.icm.pf import PotentialField
+from cob_mpc_base.icm.potentials import potential
+from cob_mpc_base.model.twist_space import singular_copies, singular_points
 from hypothesis import given, HealthCheck, settings, strategies as st
 import numpy as np
 import pytest
@@ -498,7 +498,7 @@ def test_velocity_reference_hook():
 @pytest.mark.parametrize('paper', [False, True])
 def test_selected_by_name(paper):
     """'mpc' is Gauss-Newton, 'mpc_paper' the PMP solver."""
-    from cob_mpc_base.icm import make_icm_controller
+    from cob_mpc_base.icm.registry import make_icm_controller
     ctrl = make_icm_controller(CFG, 'mpc_paper' if paper else 'mpc')
     assert isinstance(ctrl, Mpc) and ctrl.paper is paper
     assert Mpc(CFG.replace(**{'mpc.solver': 'pmp'})).paper

@@ -3,8 +3,8 @@
 import math
 
 from builtin_interfaces.msg import Time
-from cob_mpc_base.nodes import common
-from cob_mpc_base.params import PARAM_BY_NAME
+from cob_mpc_base.config import PARAM_BY_NAME
+from cob_mpc_base.ros import common
 import numpy as np
 import pytest
 from rcl_interfaces.msg import ParameterType

@@ -8,8 +8,8 @@ controller's ``joint_states``.
 
 import math
 
-from cob_mpc_base.kinematics import forward, icm_from_steer
-from cob_mpc_base.params import default_config
+from cob_mpc_base.config import default_config
+from cob_mpc_base.model.kinematics import forward, icm_from_steer
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry

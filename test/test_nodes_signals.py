@@ -11,7 +11,7 @@ from ros_helpers import Proc, RosTest, wait_until
 BUSY_NODE = """
 import sys
 import rclpy.node
-from cob_mpc_base.nodes import common
+from cob_mpc_base.ros import common
 
 class Slow:
     def __del__(self):

@@ -14,14 +14,14 @@ the PF run through the same plant.
 import math
 import time
 
-from cob_mpc_base import kinematics as kin
-from cob_mpc_base.metrics import figures
-from cob_mpc_base.params import default_config
-from cob_mpc_base.pipeline import BaseController
-from cob_mpc_base.route import (canonical_path, extended_points, RouteMpc, RoutePlanner,
-                                speed_profile)
-from cob_mpc_base.sim import hold_schedule, simulate
-from cob_mpc_base.twist_space import from_sph, singular_points, to_sph
+from cob_mpc_base.config import default_config
+from cob_mpc_base.evaluation.metrics import figures
+from cob_mpc_base.icm.route.follower import (canonical_path, extended_points, RouteMpc,
+                                             RoutePlanner, speed_profile)
+from cob_mpc_base.model import kinematics as kin
+from cob_mpc_base.model.twist_space import from_sph, singular_points, to_sph
+from cob_mpc_base.pipeline.controller import BaseController
+from cob_mpc_base.sim.closed_loop import hold_schedule, simulate
 import numpy as np
 import pytest
 from scipy.sparse import coo_matrix

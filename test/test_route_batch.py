@@ -10,12 +10,12 @@ versions do the same floating-point operations in the same order).
 
 import math
 
-from cob_mpc_base.params import default_config
-from cob_mpc_base.pipeline import BaseController
-from cob_mpc_base.route import (CORNER_DV, NEAR_GOAL, nearest_rep, Profile, PROFILE_STEP,
-                                Route, RouteMpc, RoutePlanner, SCALAR_PROFILE,
-                                speed_profile)
-from cob_mpc_base.twist_space import equivalents
+from cob_mpc_base.config import default_config
+from cob_mpc_base.icm.route.follower import (CORNER_DV, NEAR_GOAL, nearest_rep, Profile,
+                                             PROFILE_STEP, Route, RouteMpc, RoutePlanner,
+                                             SCALAR_PROFILE, speed_profile)
+from cob_mpc_base.model.twist_space import equivalents
+from cob_mpc_base.pipeline.controller import BaseController
 import numpy as np
 import pytest
 

@@ -9,9 +9,9 @@ near the motion, the broadcast velocity reference), recomputed here; equality is
 
 import math
 
-from cob_mpc_base import route as rt
-from cob_mpc_base.params import default_config
-from cob_mpc_base.route import _interp1, RouteMpc, speed_profile
+from cob_mpc_base.config import default_config
+from cob_mpc_base.icm.route import follower as rt
+from cob_mpc_base.icm.route.follower import _interp1, RouteMpc, speed_profile
 import numpy as np
 import pytest
 

@@ -33,7 +33,7 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
-from .. import bags
+from ..interface import bags
 
 Event = Tuple[float, Sequence[float]]
 DEFAULT_RECORD_TOPICS = ('cmd_vel', 'joint_command', 'joint_states', 'ground_truth/odom', 'odom')

@@ -22,9 +22,9 @@ import sys
 import time
 from typing import Dict, List, Optional, Sequence
 
-from .. import scenarios as sc
-from ..metrics import figures
-from ..params import CONTROLLERS, load_config, ParamError
+from ..config import CONTROLLERS, load_config, ParamError
+from ..evaluation import scenarios as sc
+from ..evaluation.metrics import figures
 
 DEFAULT_CONTROLLERS = ('pf', 'mpc', 'mpc_paper', 'mpc_route')
 FIGURE_KEYS = ('time_to_targets', 'max_steer_rate', 'p99_steer_rate', 'reversals',
@@ -39,7 +39,7 @@ BOUNDS = {'time_ratio': 1.2, 'steer_ratio': 0.85, 'reversal_ratio': 0.5,
 
 def available(cfg, name: str) -> Optional[str]:
     """Return None when controller ``name`` can be built, else why not."""
-    from ..icm import make_icm_controller
+    from ..icm.registry import make_icm_controller
     try:
         make_icm_controller(cfg.replace(controller=name), name)
     except (ImportError, AttributeError, NotImplementedError) as e:
@@ -128,7 +128,7 @@ def machine() -> Dict[str, object]:
 
 def run_one(cfg, scenario, name: str):
     """Simulate one controller on the scenario; return (RunLog, figures, wall seconds)."""
-    from ..sim import simulate
+    from ..sim.closed_loop import simulate
     events, switches, targets = sc.sim_inputs(scenario)
     t0 = time.perf_counter()
     log = simulate(cfg, events, duration=scenario.duration, controller=name)
@@ -320,7 +320,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         verdict = 'all met' if not failed else 'MISSED: ' + ', '.join(failed)
         print(f'{c}: issue 2 bounds {verdict}')
     if not args.no_plot:
-        from ..plots import plot_compare
+        from ..evaluation.plots import plot_compare
         path_png = os.path.join(args.out, 'compare.png')
         plot_compare(runs, scenario.twists, path_png, scenario.switches,
                      f'cob_mpc_compare: scenario {scenario.name!r} '

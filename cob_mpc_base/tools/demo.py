@@ -198,8 +198,8 @@ def _odom_arrays(msgs, wall: float):
 
 def analyse(cfg, rec: Recorder, out: Path):
     """Turn the recording into a RunLog, figures and a picture."""
-    from cob_mpc_base import metrics
-    from cob_mpc_base.sim import runlog_from_topics
+    from cob_mpc_base.evaluation import metrics
+    from cob_mpc_base.sim.closed_loop import runlog_from_topics
     g = cfg.geometry
     wall = time.time() - time.monotonic()        # receive times (monotonic) -> wall clock
     # The commands as the script sent them (its own clock, written to its log): receive
@@ -235,7 +235,7 @@ def analyse(cfg, rec: Recorder, out: Path):
         if len(jt) > 1 else 0.0
     fig['messages'] = {t: len(rec.rec[t]) for t in TOPICS}
     try:
-        from cob_mpc_base import plots
+        from cob_mpc_base.evaluation import plots
         plots.plot_run(log, str(out / 'demo.png'), 'cob_mpc_demo: mock_plant + '
                        f'mpc_controller ({cfg.controller}) over DDS')
     except ImportError as e:                      # plots need matplotlib
@@ -288,7 +288,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     args = parse_args(argv)
     if args.publish_script:
         return publish_script()
-    from cob_mpc_base.params import default_config_path, load_config
+    from cob_mpc_base.config import default_config_path, load_config
     params = args.params_file or default_config_path()
     overrides = {'controller': args.controller} if args.controller else {}
     cfg = load_config(params, overrides=overrides)

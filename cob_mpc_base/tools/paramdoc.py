@@ -10,7 +10,7 @@ import math
 import sys
 from typing import List
 
-from cob_mpc_base.params import PARAMS, ParamSpec
+from cob_mpc_base.config import PARAMS, ParamSpec
 
 
 def _fmt(v) -> str:
@@ -46,7 +46,7 @@ def table(specs) -> str:
 
 def markdown() -> str:
     """Return the README's tables: core parameters, then each node's own."""
-    from cob_mpc_base.nodes import controller_node, plant_node
+    from cob_mpc_base.ros import controller_node, plant_node
     return ('Core parameters (both nodes; geometry read-only):\n\n' + table(PARAMS) +
             '\n`mpc_controller` only:\n\n' + table(controller_node.OWN_PARAMS) +
             '\n`mock_plant` only:\n\n' + table(plant_node.OWN_PARAMS))

@@ -22,8 +22,8 @@ import sys
 import time
 from typing import Any, Callable, Dict, Optional
 
-from .. import bags
-from ..params import Config, CONTROLLERS, default_config, default_config_path, load_config
+from ..config import Config, CONTROLLERS, default_config, default_config_path, load_config
+from ..interface import bags
 
 PROG = 'cob_mpc_replay'
 PNG_NAME = 'replay.png'
@@ -77,7 +77,7 @@ class Progress:
 def plot(log, path: str, title: str) -> None:
     """Draw the replay picture with plots.plot_run, or a minimal one if it is missing."""
     try:
-        from ..plots import plot_run
+        from ..evaluation.plots import plot_run
     except ImportError:
         plot_run = _plot_minimal
     plot_run(log, path, title)
@@ -115,8 +115,8 @@ def replay(bag_path, out: Optional[str] = None, topic: Optional[str] = None,
 
     Raises bags.BagError or ReplayError with one-line messages.
     """
-    from .. import metrics as M
-    from ..sim import simulate
+    from ..evaluation import metrics as M
+    from ..sim.closed_loop import simulate
     wall: Dict[str, float] = {}
     t0 = time.perf_counter()
     vb = bags.read_velocity(bag_path, topic)
@@ -141,7 +141,7 @@ def replay(bag_path, out: Optional[str] = None, topic: Optional[str] = None,
         # start-up (e.g. the route planner's table, built once per process) is timed apart:
         # the realtime factor is that of the control loop
         t_s = time.perf_counter()
-        from ..icm import make_icm_controller
+        from ..icm.registry import make_icm_controller
         make_icm_controller(cfg, controller)
         wall['startup'] = time.perf_counter() - t_s
         t1, c1 = time.perf_counter(), time.process_time()

@@ -44,9 +44,9 @@ from typing import Any, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
-from .params import Config, default_config
-from .potentials import clearance
-from .twist_space import from_sph, singular_copies, singular_points, to_sph, wrap
+from ..config import Config, default_config
+from ..icm.potentials import clearance
+from ..model.twist_space import from_sph, singular_copies, singular_points, to_sph, wrap
 
 HOLD_S = 3.0                  # s each target is held
 STOP_S = 1.0                  # s of zero twist after the last target
@@ -141,7 +141,7 @@ def sim_inputs(scenario: Scenario) -> Tuple[list, List[float], List[Tuple[float,
     for ``stop_s``), the switch times (one per target plus the start of the stop, so the
     last target's reach window ends where the stop begins) and the target twists.
     """
-    from .sim import hold_schedule
+    from ..sim.closed_loop import hold_schedule
     plan = [(t.twist, t.hold_s) for t in scenario.targets]
     plan.append(((0.0, 0.0, 0.0), scenario.stop_s))
     return hold_schedule(plan, RATE), scenario.switches, scenario.twists
@@ -262,7 +262,7 @@ def check_design(cfg: Config, points: Sequence[Tuple[float, float]],
                                 'singular point')
     if problems:
         return problems
-    from .pipeline import BaseController
+    from ..pipeline.controller import BaseController
     bc = BaseController(cfg.replace(controller='pf'))
     prev, prev_rho = (0.0, 0.0), 0.0
     for k, (p, t) in enumerate(points):

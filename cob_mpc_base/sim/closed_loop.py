@@ -12,9 +12,9 @@ from typing import Callable, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
-from .params import Config
-from .pipeline import BaseController
-from .plant import Plant
+from ..config import Config
+from ..model.plant import Plant
+from ..pipeline.controller import BaseController
 
 Command = Tuple[float, Sequence[float]]
 
@@ -171,8 +171,8 @@ def runlog_from_topics(cfg: Config, events: Sequence[Command], jc_t, jc_steer, j
     (least-squares twist, unwrapped phi, finite-difference rates), the slip from the
     measured joints, so metrics.figures applies to live runs exactly as to simulated ones.
     """
-    from .kinematics import rigid_fit
-    from .twist_space import to_sph
+    from ..model.kinematics import rigid_fit
+    from ..model.twist_space import to_sph
     g = cfg.geometry
     jc_t = np.asarray(jc_t, float)
     steer, sr, dr = (np.asarray(a, float).reshape(-1, g.n)
@@ -196,8 +196,8 @@ def runlog_from_topics(cfg: Config, events: Sequence[Command], jc_t, jc_steer, j
     p_dpos, p_dr = at_gt(js_drive_pos), at_gt(js_drive_rate)
     _, res = rigid_fit(g, p_steer, g.radius * (p_dr - g.f * p_sr))
     k = len(jc_t)
-    from .potentials import clearance as _clearance
-    from .twist_space import singular_copies
+    from ..icm.potentials import clearance as _clearance
+    from ..model.twist_space import singular_copies
     if k:
         pts = singular_copies(g, float(phi.min()), float(phi.max()))
         clr = _clearance(phi, theta, pts[:, :2], cfg.mpc.a, cfg.mpc.b)

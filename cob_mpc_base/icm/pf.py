@@ -15,7 +15,7 @@ import math
 
 import numpy as np
 
-from .icm import IcmController, IcmStep
+from .base import IcmController, IcmStep
 from .potentials import potential, R_FLOOR
 
 

@@ -42,10 +42,10 @@ from rclpy.time import Time
 from sensor_msgs.msg import JointState
 
 from . import common
-from ..icm import make_icm_controller
-from ..odometry import Odometry
-from ..params import config_from_dict, PARAM_BY_NAME, ParamError, PARAMS, ParamSpec
-from ..pipeline import BaseController
+from ..config import config_from_dict, PARAM_BY_NAME, ParamError, PARAMS, ParamSpec
+from ..icm.registry import make_icm_controller
+from ..model.odometry import Odometry
+from ..pipeline.controller import BaseController
 
 NODE_NAME = 'mpc_controller'
 QOS_DEPTH = 10

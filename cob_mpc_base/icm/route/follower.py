@@ -55,10 +55,10 @@ except ImportError:      # pragma: no cover (numpy < 2)
     def _c_interp(x, xp, fp, left, right):
         return np.interp(x, xp, fp, left, right)
 
-from .icm import IcmStep
-from .mpc import Mpc
-from .params import Config, Geometry
-from .twist_space import singular_points, TWO_PI
+from ..base import IcmStep
+from ..mpc.controller import Mpc
+from ...config import Config, Geometry
+from ...model.twist_space import singular_points, TWO_PI
 
 ROUTE_STEER_RATE = 2.0   # rad/s: steering rate the route is planned (and followed) at
 ROUTE_SPEED = 3.0        # rad/s: planner default ICM speed (RouteMpc: ROUTE_MPC_SPEED)

@@ -11,8 +11,8 @@ from typing import Optional, Tuple
 
 import numpy as np
 
-from .params import Geometry
 from .twist_space import from_sph, TWO_PI, wrap
+from ..config import Geometry
 
 SINGULAR_EPS = 1e-9     # a^2 + b^2 below this: the wheel's heading is undefined
 

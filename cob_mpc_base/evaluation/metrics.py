@@ -11,9 +11,9 @@ from typing import Dict, List, Optional, Sequence
 
 import numpy as np
 
-from .potentials import clearance
-from .sim import RunLog
-from .twist_space import singular_copies, to_sph
+from ..icm.potentials import clearance
+from ..model.twist_space import singular_copies, to_sph
+from ..sim.closed_loop import RunLog
 
 CLEARANCE_A, CLEARANCE_B = 0.5, 0.15   # the paper's ellipse: one scale for every controller
 REVERSAL_THRESHOLD = 0.05              # rad/s: a reversal goes from above +thr to below -thr

@@ -18,8 +18,8 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 from . import common
-from ..params import config_from_dict, ParamError, PARAMS, ParamSpec
-from ..plant import Plant
+from ..config import config_from_dict, ParamError, PARAMS, ParamSpec
+from ..model.plant import Plant
 
 NODE_NAME = 'mock_plant'
 QOS_DEPTH = 10

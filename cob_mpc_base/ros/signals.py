@@ -1,12 +1,10 @@
 """
-The rclpy nodes: thin adapters between ROS messages and the numpy control core.
+Signals of the node processes, from the first import on.
 
-``controller_node`` (executable ``mpc_controller``) and ``plant_node`` (``mock_plant``); the
-helpers they share (parameters, joint states, odometry, process entry) are in ``common``.
-
-Started as one of these executables, a SIGINT or SIGTERM that arrives while the modules are
+Started as one of the node executables, a SIGINT or SIGTERM that arrives while the modules are
 still being imported (rclpy, numpy and the message packages take a moment) ends the process
-at once with exit code 0: nothing exists yet that would need cleaning up. ``common.run``
+at once with exit code 0: nothing exists yet that would need cleaning up (the package
+``ros`` imports this module first, so this holds from its first line). ``common.run``
 then replaces those handlers (``hand_signals_to_rclpy``) right before ``rclpy.init`` installs
 its own, which shut the context down and end the spin cleanly from then on. rclpy chains to
 the Python handler it found; that one only notes the signal (``signal_received``). Python's

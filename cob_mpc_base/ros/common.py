@@ -23,8 +23,8 @@ from rclpy.logging import get_logger
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 
-from . import hand_signals_to_rclpy, signal_received
-from ..params import coerce, ParamError, ParamSpec
+from .signals import hand_signals_to_rclpy, signal_received
+from ..config import coerce, ParamError, ParamSpec
 
 _TYPES = {'bool': ParameterType.PARAMETER_BOOL, 'int': ParameterType.PARAMETER_INTEGER,
           'float': ParameterType.PARAMETER_DOUBLE, 'str': ParameterType.PARAMETER_STRING,

@@ -7,7 +7,7 @@ from typing import Sequence, Tuple
 import numpy as np
 
 from .kinematics import forward
-from .params import Geometry
+from ..config import Geometry
 
 
 def integrate_pose(pose: Sequence[float], twist: Sequence[float], dt: float) -> np.ndarray:

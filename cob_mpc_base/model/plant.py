@@ -19,7 +19,7 @@ from typing import Optional, Sequence
 
 import numpy as np
 
-from .params import Geometry, Limits
+from ..config import Geometry, Limits
 
 MAX_SETPOINT_PERIOD = 0.1      # s: setpoints further apart than this count as this far
 

@@ -11,7 +11,7 @@ from typing import Tuple
 
 import numpy as np
 
-from .params import Geometry
+from ..config import Geometry
 
 TWO_PI = 2.0 * np.pi
 

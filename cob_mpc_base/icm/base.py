@@ -11,8 +11,8 @@ from typing import Optional
 
 import numpy as np
 
-from .params import Config
-from .twist_space import singular_copies
+from ..config import Config
+from ..model.twist_space import singular_copies
 
 
 @dataclass
@@ -52,23 +52,3 @@ class IcmController:
     def step(self, x: np.ndarray, target: np.ndarray) -> IcmStep:
         """Advance x one period towards target; subclasses implement this."""
         raise NotImplementedError
-
-
-def make_icm_controller(cfg: Config, name: Optional[str] = None) -> IcmController:
-    """Return the ICM controller named by ``name`` (default cfg.controller)."""
-    name = name or cfg.controller
-    if name == 'pf':
-        from .pf import PotentialField
-        return PotentialField(cfg)
-    if name in ('mpc', 'mpc_paper'):
-        from .mpc import Mpc
-        ctrl = Mpc(cfg, paper=(name == 'mpc_paper'))
-    elif name == 'mpc_route':
-        from .route import RouteMpc
-        ctrl = RouteMpc(cfg)
-    else:
-        raise ValueError(f'unknown controller {name!r}')
-    if name != 'mpc_paper' and cfg.mpc.steer_rate_budget > 0:
-        # the paper's method stays as published; ours knows how fast the wheels may steer
-        ctrl.steer_rate_budget = cfg.mpc.steer_rate_budget
-    return ctrl

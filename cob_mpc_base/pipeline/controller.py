@@ -17,11 +17,12 @@ from typing import Dict, Optional, Sequence
 
 import numpy as np
 
-from . import kinematics as kin
-from .icm import IcmController, make_icm_controller
-from .params import Config
-from .potentials import clearance
-from .twist_space import equivalents, to_sph, wrap
+from ..config import Config
+from ..icm.base import IcmController
+from ..icm.potentials import clearance
+from ..icm.registry import make_icm_controller
+from ..model import kinematics as kin
+from ..model.twist_space import equivalents, to_sph, wrap
 
 ALIGN_TOL = 0.05          # rad: wheels further than this from one ICM are aligned first
 ALIGN_CLEARANCE = 1.0     # normalised distance from a singular point an aligned ICM keeps

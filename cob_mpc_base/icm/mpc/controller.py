@@ -103,9 +103,9 @@ from typing import Optional, Tuple
 import numpy as np
 from scipy.linalg.lapack import dposv as _dposv
 
-from .icm import IcmController, IcmStep
-from .params import Config
-from .potentials import R_FLOOR
+from ..base import IcmController, IcmStep
+from ..potentials import R_FLOOR
+from ...config import Config
 
 LINE_SEARCH = np.array([1.0, 0.5, 0.25, 0.1, 0.02])   # step lengths tried together
 POINT_WINDOW = 1.2        # rad: points further than this (+ a r0) from the phi range are left out

@@ -1,0 +1,1 @@
+"""Figures of a run, the scenarios they are measured on, and plots."""

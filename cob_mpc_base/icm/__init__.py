@@ -1,0 +1,1 @@
+"""Controllers of the ICM state in the twist sphere: the protocol, potentials, PF, MPC, route."""

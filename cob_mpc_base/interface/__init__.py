@@ -1,0 +1,1 @@
+"""What crosses to the outside: rosbags (and the conventions they carry)."""

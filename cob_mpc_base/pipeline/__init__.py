@@ -1,0 +1,1 @@
+"""One control period: command to wheel setpoints (limits, target, ICM step, rho, desaturation)."""
