@@ -20,7 +20,7 @@ import sys
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parents[1]))
 
-from cob_mpc_base import bags  # noqa: E402
+from cob_mpc_base.interface import bags  # noqa: E402
 
 START_S = 1_700_000_000          # receive time of the first command of every scripted bag
 REALBAG = HERE.parents[2] / 'shared' / 'realbags' / 'neato_person_follower'
