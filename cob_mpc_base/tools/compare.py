@@ -4,7 +4,7 @@ cob_mpc_compare: the paper's comparison, MPC against the potential field, on one
 Runs each ICM controller (``pf``, ``mpc``, ``mpc_paper`` and ``mpc_route`` when it is
 there) through the deterministic closed loop (``sim.simulate``: controller at 50 Hz, plant
 at 100 Hz with limits, 10 ms delay and coupling) on the same scenario, prints the figures of
-spec §5 side by side with the ratios against PF, checks the bounds of issue 2 and writes
+spec §5 side by side with the ratios against PF, checks the bounds of the paper's claim and writes
 ``DIR/compare.json``, ``DIR/compare.png`` and ``DIR/compare.md`` (the table for a README).
 
     cob_mpc_compare --out DIR [--scenario FILE | --seed N] [--controllers pf,mpc,...]
@@ -32,7 +32,7 @@ FIGURE_KEYS = ('time_to_targets', 'max_steer_rate', 'p99_steer_rate', 'reversals
                'nonfinite', 'tracking_rms')
 RATIO_KEYS = ('max_steer_rate', 'p99_steer_rate', 'reversals', 'fighting_max', 'fighting_rms',
               'tracking_rms')
-# issue 2: what the default MPC must reach against PF on the same scenario
+# the paper's claim: what the default MPC must reach against PF on the same scenario
 BOUNDS = {'time_ratio': 1.2, 'steer_ratio': 0.85, 'reversal_ratio': 0.5,
           'fighting_max': 0.005}
 
@@ -79,7 +79,7 @@ def ratios(fig: Dict, base: Dict) -> Dict[str, object]:
 
 def check_bounds(fig: Dict, base: Optional[Dict]) -> Dict[str, object]:
     """
-    Return the bounds of issue 2 for one controller: each as {'ok': bool, 'value': ...}.
+    Return the paper-claim bounds for one controller: each as {'ok': bool, 'value': ...}.
 
     Absolute: limit_violations = 0, nonfinite = 0, fighting_max <= 0.005 m/s. Against PF
     (when it ran): every target reached, each in <= 1.2 x PF's time (a target PF did not
@@ -224,7 +224,7 @@ def parse_args(argv: Optional[Sequence[str]]):
                     'ratios against PF; write DIR/compare.json and DIR/compare.png.',
         epilog='Scenario file: {"targets": [{"twist": [vx, vy, w], "hold_s": 3.0}, ...]} '
                '(m/s, rad/s, base_link; starts at rest; optional "stop_s", default 1.0). '
-               'Without --scenario and --seed: the built-in scenario of issue 2.')
+               'Without --scenario and --seed: the built-in scenario.')
     p.add_argument('--out', required=True, metavar='DIR', help='output directory')
     src = p.add_mutually_exclusive_group()
     src.add_argument('--scenario', metavar='FILE', help='scenario JSON file')
@@ -236,7 +236,7 @@ def parse_args(argv: Optional[Sequence[str]]):
     p.add_argument('--config', metavar='YAML',
                    help='parameter file (default: the package config/cob3.yaml)')
     p.add_argument('--check', action='store_true',
-                   help='exit 1 when the default MPC misses a bound of issue 2')
+                   help='exit 1 when the default MPC misses a bound of the paper claim')
     p.add_argument('--no-plot', action='store_true', help='skip compare.png')
     p.add_argument('--quiet', action='store_true', help='print the table only')
     return p.parse_args(argv)
@@ -318,7 +318,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     for c, chk in doc['checks'].items():
         failed = [k for k, v in chk.items() if not v['ok']]
         verdict = 'all met' if not failed else 'MISSED: ' + ', '.join(failed)
-        print(f'{c}: issue 2 bounds {verdict}')
+        print(f'{c}: paper-claim bounds {verdict}')
     if not args.no_plot:
         from ..evaluation.plots import plot_compare
         path_png = os.path.join(args.out, 'compare.png')
