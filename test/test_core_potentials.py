@@ -3,8 +3,8 @@
 import math
 
 from cob_mpc_base.config import default_config
-from cob_mpc_base.icm.potentials import (clearance, distances, potential, potential_value, R_FLOOR,
-                                         residuals)
+from cob_mpc_base.icm.potentials import (clearance, distances, faded_radii, potential,
+                                         potential_value, R_FLOOR, residuals)
 from cob_mpc_base.model.twist_space import singular_copies
 from hypothesis import assume, given, settings, strategies as st
 import numpy as np
@@ -96,3 +96,13 @@ def test_vectorised_over_a_horizon():
     c = clearance(phi, theta, PTS, A, B)
     assert np.allclose(c, [min(math.hypot((x - p) / A, (y - q) / B) for p, q in PTS)
                            for x, y in zip(phi, theta)])
+
+
+def test_faded_radii_keep_the_target_outside():
+    """r0_i = min(r0, r_t,i / (1 + fade)): unchanged far from the target, faded near it."""
+    r_t = np.array([0.0, 0.3, 1.25, 2.0, 9.0])
+    r = faded_radii(1.0, r_t, 0.25)
+    np.testing.assert_allclose(r, [0.0, 0.24, 1.0, 1.0, 1.0], rtol=0, atol=1e-15)
+    inside = r_t > 0.0
+    assert np.all(r_t[inside] >= (1.0 + 0.25) * r[inside] * (1 - 1e-15))
+    assert faded_radii(0.5, 0.3, 0.0) == 0.3            # no margin: the target on the rim

@@ -1,5 +1,5 @@
 """
-Repulsive potentials around the singular points (spec §3, §4), with gradients.
+Repulsive potentials around the singular points, with gradients.
 
 J_i = k * (1/r_i - 1/r0)^2 for r_i <= r0, else 0, with the normalised elliptic distance
 r_i = sqrt(((phi - phi_i)/a)^2 + ((theta - theta_i)/b)^2). Written as the square of a
@@ -58,3 +58,13 @@ def potential_value(phi, theta, points: np.ndarray, k, r0, a: float, b: float):
     """Total potential only (for maps and line searches)."""
     e, _, _ = residuals(phi, theta, points, k, r0, a, b)
     return (e * e).sum(axis=-1)
+
+
+def faded_radii(r0: float, r_target, fade: float):
+    """
+    Return the radii r0_i = min(r0, r_t,i / (1 + fade)) of regions faded at a target.
+
+    r_target: the normalised distances of the target from the points; the target then lies
+    outside every region, by the margin ``fade``.
+    """
+    return np.minimum(r0, r_target / (1.0 + fade))
