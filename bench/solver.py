@@ -103,7 +103,8 @@ def casadi_solver(cfg, n):
     U = ca.SX.sym('U', 2 * n)
     p = ca.SX.sym('p', 6 + 3 * M_MAX)
     x0, tgt = p[0:4], p[4:6]
-    Tp, Tv, kdt = ca.DM(ref.Tp), ca.DM(ref.Tv), ca.DM(ref.kdt)
+    hor = ref.horizon
+    Tp, Tv, kdt = ca.DM(hor.Tp), ca.DM(hor.Tv), ca.DM(hor.kdt)
     up, ut = U[:n], U[n:]
     P_phi = x0[0] + kdt * x0[2] + ca.mtimes(Tp, up)
     P_th = x0[1] + kdt * x0[3] + ca.mtimes(Tp, ut)

@@ -1,4 +1,4 @@
-"""Tests of the MPC (cob_mpc_base/mpc.py): closed-form oracles, no snapshots."""
+"""Tests of the MPC (cob_mpc_base/icm/mpc/): closed-form oracles, no snapshots."""
 
 import math
 
@@ -7,7 +7,7 @@ from cob_mpc_base.evaluation.metrics import reversals
 from cob_mpc_base.evaluation.scenarios import design_points
 from cob_mpc_base.icm.mpc.controller import Mpc
 from cob_mpc_base.icm.pf import PotentialField
-from cob_mpc_base.icm.potentials import potential
+from cob_mpc_base.icm.potentials import faded_radii, potential, potential_value, residuals
 from cob_mpc_base.model.twist_space import singular_copies, singular_points
 from hypothesis import given, HealthCheck, settings, strategies as st
 import numpy as np
@@ -75,10 +75,10 @@ def test_gradient_and_costates_match_finite_differences():
     U = rng.normal(0.0, 3.0, 2 * CFG.mpc.horizon)
     fd = numeric_gradient(mpc, x, target, U)
     mpc.cost(x, target, U)
-    assert mpc._cache[-1].any(), 'the test point should have active potentials'
+    assert mpc.costs.last.e.any(), 'the test point should have active potentials'
     np.testing.assert_allclose(mpc.gradient(U), fd, rtol=1e-5, atol=1e-7)
     _, bl = mpc.costates(0)
-    dH = mpc.r * U + np.concatenate([bl[:, 0], bl[:, 1]])
+    dH = mpc.costs.r * U + np.concatenate([bl[:, 0], bl[:, 1]])
     np.testing.assert_allclose(dH, fd, rtol=1e-5, atol=1e-7)
 
 
@@ -150,7 +150,7 @@ def test_kept_reference_arrays_are_reused_exactly():
         ra, rb = a.step(x, np.array([1.0, 0.0])), b.step(x, np.array([1.0, 0.0]))
         np.testing.assert_array_equal(ra.horizon, rb.horizon)
         x = ra.x_next
-    assert a._refs_of[0] is a.kept[0]
+    assert a.costs.refs.of[0] is a.kept[0]
 
 
 def test_state_velocity_reference_is_the_same_problem():
@@ -170,10 +170,11 @@ def test_exact_newton_step_of_a_state_reference():
     x, target = np.array([0.3, 0.3, 0.75, -0.25]), np.array([1.0, 0.0])
     U0 = np.random.default_rng(5).normal(0.0, 0.3, 2 * mpc.n)
     U, J, it = mpc.solve(x, target, U0)
-    assert it == 1 and mpc._boxes and mpc._skip_pot     # regions near, none in reach
+    assert it == 1 and mpc.costs.points.boxes and mpc.costs.skip_pot   # near, not in reach
     assert J == pytest.approx(mpc.cost(x, target, U), rel=1e-12)     # the analytic cost
     assert np.abs(mpc.gradient(U)).max() < 1e-9                      # at the minimum
-    np.testing.assert_allclose(mpc.predict(x, U)[1:], mpc._Z.reshape(4, mpc.n).T, atol=1e-12)
+    np.testing.assert_allclose(mpc.predict(x, U)[1:], mpc.solution.Z.reshape(4, mpc.n).T,
+                               atol=1e-12)
     assert J <= mpc.cost(x, target, U0) and J <= mpc.cost(x, target, np.zeros_like(U))
 
 
@@ -210,35 +211,83 @@ def test_gauss_newton_step_of_every_kind(case):
     U = rng.normal(0.0, 0.1, 2 * CFG.mpc.horizon)
     fd = numeric_gradient(mpc, x, target, U)
     mpc.cost(x, target, U)
-    assert mpc._ref_jacobian(0)[0] == kind
-    assert bool(mpc._cache[-1].any()) is active
-    d, g = mpc._gn_step(U, 0)
+    assert mpc.costs.reference_jacobian(0)[0] == kind
+    assert bool(mpc.costs.last.e.any()) is active
+    d, g, _ = mpc.solver.step(U, 0)
     np.testing.assert_allclose(g, fd, rtol=1e-5, atol=1e-6)
     np.testing.assert_allclose(mpc.gradient(U), fd, rtol=1e-5, atol=1e-6)
-    # the direction solves H d = -g with H from the residual Jacobian J_t (+ J_p) (+ position)
-    n = mpc.n
-    Jt = mpc._tracking_jacobian(mpc._jacobian(0))
-    H = Jt.T @ Jt + mpc.r * np.eye(2 * n)
-    if mpc._pref is not None:
-        H += mpc._position_hessian(mpc._pref[1])
-    act = mpc._potential_active(0)
-    if act is not None:
-        k, _, _, ep, et = act
-        Jp = np.concatenate([ep[:, None] * mpc.Tp[k], et[:, None] * mpc.Tp[k]], axis=1)
-        H += 2.0 * Jp.T @ Jp
+    np.testing.assert_allclose(g, mpc.gradient(U), rtol=1e-10, atol=1e-12)
+    # H = J' J + r I from the readable formulas at the predicted positions P (N, 2):
+    # dv_d/dp of ``velocity_reference`` (the flat fast path must give the same), the rate
+    # residuals' Jacobian sqrt(Q) (M_v - D M_p), the potentials' of ``potentials.residuals``
+    n, hor, m = mpc.n, mpc.horizon, CFG.mpc
+    P = mpc.predict(x, U)[1:, :2]
+    D = np.zeros((n, 2, 2)) if kind == 'zero' else mpc.velocity_reference(P, target)[1]
+    if kind == 'full':
+        np.testing.assert_allclose(mpc.costs.reference_jacobian(0)[1], D, rtol=1e-12,
+                                   atol=1e-12)
+    Mp, Mv = hor.M[:2 * n], hor.M[2 * n:]
+    Dblock = np.block([[np.diag(D[:, 0, 0]), np.diag(D[:, 0, 1])],
+                       [np.diag(D[:, 1, 0]), np.diag(D[:, 1, 1])]])
+    Jt = np.diag(np.repeat(np.sqrt([m.q_dphi, m.q_dtheta]), n)) @ (Mv - Dblock @ Mp)
+    H = Jt.T @ Jt + m.r_input * np.eye(2 * n)
+    if mpc.costs.pref is not None:
+        H += Mp.T @ np.diag(np.repeat(mpc.costs.pref[1], n)) @ Mp
+    pts = mpc.costs.points
+    _, ep, et = residuals(P[:, 0], P[:, 1], pts.pts, m.k_rep, pts.r0, m.a, m.b)   # (N, M)
+    Jp = np.concatenate([(ep.T[:, :, None] * hor.Tp).reshape(-1, n),
+                         (et.T[:, :, None] * hor.Tp).reshape(-1, n)], axis=1)
+    assert bool(np.abs(Jp).max(initial=0.0) > 0.0) is active
+    H += 2.0 * Jp.T @ Jp
     np.testing.assert_allclose(H @ d, -g, rtol=1e-8, atol=1e-9 * np.abs(g).max())
     # a descent direction; and the same point solved again gives the same step
     assert g @ d < 0.0
-    d2, _ = mpc._gn_step(U, 0)
+    d2 = mpc.solver.step(U, 0)[0]
     np.testing.assert_array_equal(d, d2)
+
+
+@pytest.mark.parametrize('case', sorted(GN_CASES))
+def test_cost_is_the_readable_formula(case):
+    """
+    J of a batch is the cost written out from the prediction, the hooks and potentials.py.
+
+    The flat evaluation (the own reference inlined, the potentials' residuals formed only
+    near a region) against J = sum_k [1/2 q (v_k - v_d(p_k))^2 + potentials] + 1/2 r |U|^2
+    (+ the position term) computed from ``predict``, ``velocity_reference`` and
+    ``potentials.potential_value`` with the faded radii.
+    """
+    cls, x, target, _, _ = GN_CASES[case]
+    m = CFG.mpc
+    mpc = cls(CFG)
+    x, target = np.asarray(x, dtype=float), np.asarray(target, dtype=float)
+    U = np.random.default_rng(3).normal(0.0, 2.0, (6, 2 * mpc.n))
+    U[0] = 0.0
+    J = mpc.cost(x, target, U)
+    pts, r0 = mpc.potential_points(x, target)
+    rt = np.hypot((target[0] - pts[:, 0]) / m.a, (target[1] - pts[:, 1]) / m.b)
+    np.testing.assert_array_equal(r0, faded_radii(m.r0, rt, m.fade))
+    assert np.all(rt > r0)                          # the target is outside every region
+    for row, u in zip(J, U):
+        hor = mpc.predict(x, u)[1:]
+        vs = mpc.state_velocity_reference(x, target)
+        vd = mpc.velocity_reference(hor[:, :2], target)[0] if vs is None else vs
+        expect = 0.5 * (m.q_dphi * ((hor[:, 2] - vd[:, 0]) ** 2).sum()
+                        + m.q_dtheta * ((hor[:, 3] - vd[:, 1]) ** 2).sum())
+        expect += 0.5 * m.r_input * float(u @ u)
+        expect += potential_value(hor[:, 0], hor[:, 1], pts, m.k_rep, r0, m.a, m.b).sum()
+        ref = mpc.position_reference(x, target)
+        if ref is not None:
+            expect += 0.5 * float((ref[1] * (hor[:, :2] - ref[0]) ** 2).sum())
+        assert row == pytest.approx(expect, rel=1e-11, abs=1e-12)
 
 
 def inside_a_region(mpc, Z):
     """Tell whether a predicted position of rows Z (B, 4N) lies inside a prepared region."""
     n = mpc.n
-    d2 = ((Z[:, :n, None] - mpc._pphi) / CFG.mpc.a) ** 2 + \
-        ((Z[:, n:2 * n, None] - mpc._pth) / CFG.mpc.b) ** 2
-    return bool((d2 < mpc._r0 ** 2).any())
+    pts = mpc.costs.points
+    d2 = ((Z[:, :n, None] - pts.phi) / CFG.mpc.a) ** 2 + \
+        ((Z[:, n:2 * n, None] - pts.theta) / CFG.mpc.b) ** 2
+    return bool((d2 < pts.r0 ** 2).any())
 
 
 @settings(max_examples=150, deadline=None)
@@ -250,11 +299,11 @@ def test_potential_skip_is_conservative(phi, theta, dphi, dtheta, tphi, ttheta, 
     x, target = np.array([phi, theta, dphi, dtheta]), np.array([tphi, ttheta])
     mpc.prepare(x, target)
     U = np.random.default_rng(rows).normal(0.0, scale, (rows, 2 * mpc.n))
-    Z = mpc._zfree + U @ mpc.MT
-    if not mpc._pphi.size:
+    Z = mpc.costs.zfree + U @ mpc.horizon.MT
+    if not mpc.costs.points.phi.size:
         return
     if inside_a_region(mpc, Z):
-        assert mpc._near(Z[:, :2 * mpc.n])
+        assert mpc.costs.points.near(Z[:, :2 * mpc.n], mpc.n)
 
 
 @settings(max_examples=150, deadline=None)
@@ -265,17 +314,17 @@ def test_out_of_reach_is_conservative(phi, theta, dphi, dtheta, tphi, ttheta, co
     mpc = Mpc(CFG)
     x, target = np.array([phi, theta, dphi, dtheta]), np.array([tphi, ttheta])
     mpc.prepare(x, target)
-    if not mpc._boxes or not mpc._out_of_reach(cost):
+    if not mpc.costs.points.boxes or not mpc.costs.out_of_reach(cost):
         return
-    n, bound = mpc.n, np.sqrt(2.0 * cost / mpc.r)
+    n, bound = mpc.n, np.sqrt(2.0 * cost / CFG.mpc.r_input)
     rng = np.random.default_rng(seed)
     U = rng.normal(size=(20, 2 * n))
     worst = np.zeros((4, 2 * n))                     # the directions that reach furthest
     for j, (axis, sign) in enumerate(((0, 1), (0, -1), (1, 1), (1, -1))):
-        worst[j, axis * n:(axis + 1) * n] = sign * mpc.Tp[-1]
+        worst[j, axis * n:(axis + 1) * n] = sign * mpc.horizon.Tp[-1]
     U = np.vstack([U, worst])
     U *= bound / np.linalg.norm(U, axis=1, keepdims=True)    # 1/2 r |U|^2 = J exactly
-    Z = mpc._zfree + U @ mpc.MT
+    Z = mpc.costs.zfree + U @ mpc.horizon.MT
     assert not inside_a_region(mpc, Z)
 
 
@@ -371,7 +420,7 @@ def test_paper_mode_diverges_above_the_step_bound():
     n2 = 2 * CFG.mpc.horizon
     U0 = np.zeros(n2)
     base.cost(x, target, U0)
-    assert not base._cache[-1].any()
+    assert not base.costs.last.e.any()
 
     def grad(U):
         base.cost(x, target, U)
