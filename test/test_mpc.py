@@ -6,6 +6,7 @@ from cob_mpc_base.config import default_config
 from cob_mpc_base.evaluation.metrics import reversals
 from cob_mpc_base.evaluation.scenarios import design_points
 from cob_mpc_base.icm.mpc.controller import Mpc
+from cob_mpc_base.icm.mpc.paper import costates
 from cob_mpc_base.icm.pf import PotentialField
 from cob_mpc_base.icm.potentials import faded_radii, potential, potential_value, residuals
 from cob_mpc_base.model.twist_space import singular_copies, singular_points
@@ -77,7 +78,7 @@ def test_gradient_and_costates_match_finite_differences():
     mpc.cost(x, target, U)
     assert mpc.costs.last.e.any(), 'the test point should have active potentials'
     np.testing.assert_allclose(mpc.gradient(U), fd, rtol=1e-5, atol=1e-7)
-    _, bl = mpc.costates(0)
+    _, bl = costates(mpc.costs, 0)
     dH = mpc.costs.r * U + np.concatenate([bl[:, 0], bl[:, 1]])
     np.testing.assert_allclose(dH, fd, rtol=1e-5, atol=1e-7)
 
@@ -201,8 +202,8 @@ def test_gauss_newton_step_of_every_kind(case):
 
     The constant systems (reference Jacobian 'lin' or 'zero', no potential active) use a
     cached inverse; the others build and solve H. Both are checked against finite
-    differences and against H = J' J + r I formed here from a finite-difference Jacobian
-    of the residuals' model (the step must solve H d = -g).
+    differences and against H = J' J + r I formed here from the readable formulas of
+    the residuals' Jacobians (the step must solve H d = -g).
     """
     cls, x, target, kind, active = GN_CASES[case]
     mpc = cls(CFG)

@@ -3,7 +3,7 @@ The interface every ICM controller implements (MPC, PF, route-following MPC).
 
 An ICM controller moves the state x = (phi, theta, phi_dot, theta_dot) towards a target
 (phi_d, theta_d) over one control period and predicts where it is heading. It knows
-nothing of rho, wheels or limits: the pipeline (``pipeline.py``) does the rest.
+nothing of rho, wheels or limits: the pipeline (``BaseController``) does the rest.
 """
 
 from dataclasses import dataclass

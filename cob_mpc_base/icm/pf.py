@@ -1,5 +1,5 @@
 """
-The potential-field controller of spec §4: the ICM as a damped virtual mass.
+The potential-field controller (Care-O-bot 3's baseline): the ICM as a damped virtual mass.
 
 m * x'' = -k_p (x - x_d) - k_v x' - grad U_rep(x), |x'| <= v_max, U_rep = eta (1/r - 1/d0)^2
 for r <= d0 in the PF's own ellipse. Integrated with the control period (semi-implicit

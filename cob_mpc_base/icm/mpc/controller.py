@@ -71,7 +71,7 @@ import numpy as np
 from . import costs as _costs
 from .costs import CostModel
 from .gauss_newton import GaussNewton, Solution
-from .paper import costates, solve_pmp
+from .paper import solve_pmp
 from .problem import horizon
 from ..base import IcmController, IcmStep
 from ..potentials import faded_radii
@@ -192,12 +192,13 @@ class Mpc(IcmController):
         return c if U.ndim == 2 else float(c[0])
 
     def gradient(self, U: np.ndarray, i: int = 0) -> np.ndarray:
-        """Return dJ/dU at the row i of the last evaluation (condensed chain rule)."""
-        return self.costs.gradient(U, i)
+        """
+        Return dJ/dU at the row i of the last evaluation (condensed chain rule).
 
-    def costates(self, i: int = 0) -> Tuple[np.ndarray, np.ndarray]:
-        """Return the costates lambda_1..N (N, 4) and B' lambda_{k+1} (N, 2) of row i."""
-        return costates(self.costs, i)
+        The readable gradient, dJ/dz of every term mapped through M'; the Gauss-Newton
+        step forms it as one product A X where its system is constant.
+        """
+        return self.costs.gradient(U, i)
 
     # ------------------------------------------------------------------ solvers
     def solve(self, x: np.ndarray, target: np.ndarray,
@@ -216,7 +217,12 @@ class Mpc(IcmController):
 
     # ------------------------------------------------------------------ interface
     def predict(self, x: np.ndarray, U: np.ndarray) -> np.ndarray:
-        """Return the predicted states (N+1, 4) of U from x; row 0 is x."""
+        """
+        Return the predicted states (N+1, 4) of U from x; row 0 is x.
+
+        The readable prediction: ``step`` takes its horizon from the solver's last
+        evaluation instead (the same numbers, no second product).
+        """
         return self.horizon.predict(np.asarray(x, dtype=float), U)
 
     def step(self, x: np.ndarray, target: np.ndarray) -> IcmStep:
