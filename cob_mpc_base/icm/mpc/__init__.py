@@ -1,1 +1,7 @@
-"""The model-predictive controller of the ICM state."""
+"""
+The model-predictive controller of the ICM state.
+
+``problem`` the prediction over the horizon, ``costs`` the cost terms, ``gauss_newton`` the
+default solver, ``paper`` the paper's gradient method, ``controller`` the ICM controller
+(``Mpc``) that puts them together.
+"""

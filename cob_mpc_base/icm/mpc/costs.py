@@ -146,7 +146,7 @@ class CostModel:
         m, n = settings, hor.n
         self.n, self.hor = n, hor
         self.a, self.b = float(m.a), float(m.b)
-        self.qv = np.array([m.q_dphi, m.q_dtheta])
+        qv = np.array([m.q_dphi, m.q_dtheta])
         self.gain = np.array([m.q_phi / m.q_dphi, m.q_theta / m.q_dtheta])
         self.rdot_max = float(m.rdot_max)
         self.rdot2 = self.rdot_max ** 2
@@ -154,9 +154,9 @@ class CostModel:
         self.r = float(m.r_input)
         self.sk = float(np.sqrt(m.k_rep))
         self.ia, self.ib = 1.0 / m.a, 1.0 / m.b
-        self.sq_rows = np.repeat(np.sqrt(self.qv), n)[:, None]
+        self.sq_rows = np.repeat(np.sqrt(qv), n)[:, None]
         self.g_rep = np.repeat(self.gain, n)
-        self.q_rep = np.repeat(self.qv, n)
+        self.q_rep = np.repeat(qv, n)
         self.sq_rep = np.sqrt(self.q_rep)
         self._hq_rep, self._hr = 0.5 * self.q_rep, 0.5 * self.r
         self._MT = hor.MT
