@@ -286,8 +286,8 @@ def inside_a_region(mpc, Z):
     """Tell whether a predicted position of rows Z (B, 4N) lies inside a prepared region."""
     n = mpc.n
     pts = mpc.costs.points
-    d2 = ((Z[:, :n, None] - pts.phi) / CFG.mpc.a) ** 2 + \
-        ((Z[:, n:2 * n, None] - pts.theta) / CFG.mpc.b) ** 2
+    d2 = ((Z[:, :n, None] - pts.pts[:, 0]) / CFG.mpc.a) ** 2 + \
+        ((Z[:, n:2 * n, None] - pts.pts[:, 1]) / CFG.mpc.b) ** 2
     return bool((d2 < pts.r0 ** 2).any())
 
 
@@ -301,7 +301,7 @@ def test_potential_skip_is_conservative(phi, theta, dphi, dtheta, tphi, ttheta, 
     mpc.prepare(x, target)
     U = np.random.default_rng(rows).normal(0.0, scale, (rows, 2 * mpc.n))
     Z = mpc.costs.zfree + U @ mpc.horizon.MT
-    if not mpc.costs.points.phi.size:
+    if not len(mpc.costs.points.pts):
         return
     if inside_a_region(mpc, Z):
         assert mpc.costs.points.near(Z[:, :2 * mpc.n], mpc.n)
@@ -381,7 +381,7 @@ def test_gauss_newton_never_diverges(phi, theta, dphi, dtheta, tphi, ttheta, r_i
         assert np.all(np.diff(costs) <= 0.0)
         assert math.isfinite(res.cost) and res.cost == costs[-1]
         assert np.all(np.isfinite(res.x_next)) and np.all(np.isfinite(res.horizon))
-        # the bound of the module docstring: J(U) <= J(0), so |U|^2 <= 2 J(0) / r
+        # the bound of gauss_newton.py: J(U) <= J(0), so |U|^2 <= 2 J(0) / r
         j0 = mpc.cost(x, target, np.zeros_like(mpc._U))
         assert res.cost <= j0 * (1 + 1e-12)
         assert 0.5 * r_input * float(mpc._U @ mpc._U) <= j0 * (1 + 1e-9) + 1e-12

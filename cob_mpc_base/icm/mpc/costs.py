@@ -61,8 +61,6 @@ class PointSet(NamedTuple):
 
     pts: np.ndarray          # (M, 2) the points as the hook returned them
     r0: np.ndarray           # (M,) faded radii (the array the hook returned)
-    phi: np.ndarray          # (M,)
-    theta: np.ndarray        # (M,)
     phi_a: np.ndarray        # (M,) phi / a
     theta_b: np.ndarray      # (M,) theta / b
     ir0: np.ndarray          # (M,) 1 / r0
@@ -91,8 +89,7 @@ class PointSet(NamedTuple):
 
 def point_set(pts: np.ndarray, r0: np.ndarray, a: float, b: float) -> PointSet:
     """Return the ``PointSet`` of points (M, 2) with radii r0 (M,) in the ellipse (a, b)."""
-    return PointSet(pts=pts, r0=r0, phi=pts[:, 0], theta=pts[:, 1],
-                    phi_a=pts[:, 0] * (1.0 / a), theta_b=pts[:, 1] * (1.0 / b),
+    return PointSet(pts=pts, r0=r0, phi_a=pts[:, 0] * (1.0 / a), theta_b=pts[:, 1] * (1.0 / b),
                     ir0=1.0 / r0, r0sq=r0 * r0,
                     boxes=[(p - a * r, p + a * r, t - b * r, t + b * r)
                            for p, t, r in zip(pts[:, 0].tolist(), pts[:, 1].tolist(),
