@@ -10,6 +10,12 @@ exceeds its limits whatever it is sent.
 Commands take effect after the transport delay. The base moves with the least-squares
 twist of the four contact-point velocities; the fit residual is the slip the wheels would
 fight with.
+
+``command_interface`` says what kind of driver the plant stands for: ``joint_state`` (the
+default) follows position targets with the commanded rates as feed-forward, as above;
+``velocity`` is a driver in velocity mode, which ignores positions and realises the
+commanded rates only, plus ``steer_rate_bias`` (an uncalibrated velocity loop): nothing
+corrects the steer angles but the commands.
 """
 
 from collections import deque
@@ -22,6 +28,7 @@ import numpy as np
 from ..config import Geometry, Limits
 
 MAX_SETPOINT_PERIOD = 0.1      # s: setpoints further apart than this count as this far
+COMMAND_INTERFACES = ('joint_state', 'velocity')
 
 
 @dataclass
@@ -61,7 +68,11 @@ class Plant:
     def __init__(self, geometry: Geometry, limits: Limits, dt: float = 0.01, delay: float = 0.01,
                  pose: Sequence[float] = (0.0, 0.0, 0.0), steer: Optional[Sequence[float]] = None,
                  position_gain: float = 10.0, noise_steer: float = 0.0, noise_rate: float = 0.0,
-                 seed: int = 0):
+                 seed: int = 0, command_interface: str = 'joint_state',
+                 steer_rate_bias: Optional[Sequence[float]] = None):
+        if command_interface not in COMMAND_INTERFACES:
+            raise ValueError(f'command_interface must be one of {", ".join(COMMAND_INTERFACES)}'
+                             f', got {command_interface!r}')
         self.g, self.lim, self.dt, self.delay = geometry, limits, float(dt), float(delay)
         self._ax, self._ay = geometry.axes[:, 0].tolist(), geometry.axes[:, 1].tolist()
         n = geometry.n
@@ -81,6 +92,11 @@ class Plant:
         self._queue = deque()          # (time it takes effect, steer, steer_rate, drive_rate)
         self._active = (list(self._steer), [0.0] * n, [0.0] * n)
         self._since, self._period = 0.0, 0.02
+        self.command_interface = command_interface
+        self._bias = [0.0] * n if steer_rate_bias is None else \
+            np.asarray(steer_rate_bias, dtype=float).reshape(n).tolist()
+        if command_interface == 'velocity':    # no position loop: rate 0 (plus bias) at start
+            self._active = ([math.nan] * n, list(self._bias), [0.0] * n)
 
     steer = _list_property('steer', 'Steer angles [rad] (a copy).')
     steer_rate = _list_property('steer_rate', 'Steer rates [rad/s] (a copy).')
@@ -107,14 +123,23 @@ class Plant:
         For callers that hold the setpoint as lists already (the simulation loop, which
         logs them too): no conversion. The lists are kept (not copied) until the setpoint
         is replaced, so they must not be changed afterwards. Non-finite rates are refused.
+        A ``velocity`` plant ignores ``steer`` and realises ``steer_rate`` plus its bias.
         """
         if not (all(map(math.isfinite, steer_rate)) and all(map(math.isfinite, drive_rate))):
             return False
+        if self.command_interface == 'velocity':
+            steer = [math.nan] * len(steer_rate)
+            steer_rate = [v + b for v, b in zip(steer_rate, self._bias)]
         nan = math.nan                                # NaN position: follow the rate only
         s = [v if math.isfinite(v) else nan for v in steer]
         self._queue.append(((self.t if t is None else t) + self.delay - 1e-9, s, steer_rate,
                             drive_rate))
         return True
+
+    @property
+    def steer_rate_bias(self) -> np.ndarray:
+        """Steer rate bias of the velocity loops [rad/s] (a copy; ``velocity`` plants only)."""
+        return np.array(self._bias)
 
     def step(self) -> PlantState:
         """Advance one plant period."""
@@ -214,3 +239,44 @@ class Plant:
         t, steer, sr, dpos, dr, pose, twist, res = self.sample(noisy)
         return PlantState(t, np.array(steer), np.array(sr), np.array(dpos), np.array(dr),
                           np.array(pose), np.array(twist), res)
+
+
+class PositionSetpoints:
+    """
+    Position setpoints of a position controller, interpolated as a servo drive does.
+
+    For drivers that get positions only (no rates): a new setpoint is approached from where
+    the interpolation stands, at the rate that gets there in the interval since the one
+    before, and then held (a position controller keeps its last command). ``command``
+    gives a ``joint_state`` plant the position and rate of each plant step. Angle
+    differences are taken the short way round; without an interval in
+    (0, MAX_SETPOINT_PERIOD] (the first setpoint, or one after a long gap) it is a step.
+    """
+
+    def __init__(self, start: Sequence[float]):
+        self._start = [float(v) for v in start]
+        self._end, self._rate = list(self._start), [0.0] * len(self._start)
+        self._t0, self._length = 0.0, 0.0
+
+    def at(self, t: float) -> list:
+        """Return the interpolated positions at time t."""
+        tau = t - self._t0
+        if tau >= self._length:
+            return list(self._end)
+        return [s + r * tau for s, r in zip(self._start, self._rate)]
+
+    def take(self, target: Sequence[float], t: float, interval: float) -> None:
+        """Take a new setpoint at time t, ``interval`` after the one before."""
+        start = self.at(t)
+        two_pi, pi = 2.0 * math.pi, math.pi
+        if 0.0 < interval <= MAX_SETPOINT_PERIOD:
+            rate = [((c - p + pi) % two_pi - pi) / interval for p, c in zip(start, target)]
+        else:
+            rate, interval = [0.0] * len(start), 0.0
+        self._start, self._end, self._rate = start, [float(v) for v in target], rate
+        self._t0, self._length = t, interval
+
+    def command(self, t: float, dt: float) -> tuple:
+        """Return (positions, rates) to queue at t for the plant step from t to t + dt."""
+        moving = t - self._t0 < self._length - 1e-9
+        return self.at(t + dt), list(self._rate) if moving else [0.0] * len(self._rate)
