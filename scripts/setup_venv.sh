@@ -7,6 +7,9 @@
 #
 # Reruns are quick: pip is only called when an import check fails, a console script is missing,
 # or the requirement list / packaging files changed (hashes kept in stamp files in the venv).
+# tf2_msgs (for the odom -> base_link broadcast on /tf) is not on PyPI: it is built from its
+# definition by scripts/build_tf2_msgs.sh (once, about a minute); if that fails, setup still
+# succeeds and the controller runs without TF.
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 VENV="${VENV:-$ROOT/.venv}"
@@ -87,5 +90,11 @@ if [ "$need_pkg" = 1 ]; then
     [ -x "$VENV/bin/$exe" ] || { log "ERROR: console script $exe missing from $VENV/bin" >&2; exit 1; }
   done
   echo "$PKG_HASH" > "$PKG_STAMP"
+fi
+# 3) tf2_msgs, built from its definition (skipped when it imports); optional.
+if ! "$VENV/bin/python" -c 'import tf2_msgs.msg' >/dev/null 2>&1; then
+  if ! VENV="$VENV" bash "$ROOT/scripts/build_tf2_msgs.sh"; then
+    log "WARNING: tf2_msgs could not be built; mpc_controller runs without TF (/tf)" >&2
+  fi
 fi
 log "ok: $("$VENV/bin/python" --version) in $VENV"
