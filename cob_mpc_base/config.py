@@ -411,13 +411,29 @@ def flatten(tree: Mapping[str, Any], prefix: str = '') -> Dict[str, Any]:
     return out
 
 
+def _section_matches(key: str, node: str) -> bool:
+    """Tell whether a parameter file section applies to ``node``: ``/**``, or its name."""
+    if key == '/**':
+        return True
+    parts = key.strip('/').split('/')
+    return parts[-1] == node and '' not in parts
+
+
 def read_param_file(path: str, node: str = 'mpc_controller') -> Dict[str, Any]:
-    """Flat parameter values of ``node`` from a ROS parameter YAML (``/**`` then the node)."""
+    """
+    Flat parameter values of ``node`` from a ROS parameter YAML.
+
+    The ``/**`` section first, then every section named after the node, in any namespace
+    (``mpc_controller``, ``/mpc_controller``, ``/**/mpc_controller``, ``/base/mpc_controller``),
+    in file order: later values win.
+    """
     import yaml
     with open(path, encoding='utf-8') as fh:
         doc = yaml.safe_load(fh) or {}
     out: Dict[str, Any] = {}
-    for section in ('/**', node, '/' + node):
+    keys = [k for k in doc if k == '/**'] + \
+        [k for k in doc if k != '/**' and isinstance(k, str) and _section_matches(k, node)]
+    for section in keys:
         body = doc.get(section) or {}
         out.update(flatten(body.get('ros__parameters') or {}))
     return out
@@ -433,15 +449,38 @@ def load_config(path: Optional[str] = None, node: str = 'mpc_controller',
 
 
 def default_config_path() -> str:
-    """config/cob3.yaml of the source tree, or of the installed share directory."""
+    """
+    Return the path of the package's config/cob3.yaml.
+
+    Looked up in the source tree this module runs from, then through the ament index
+    (``AMENT_PREFIX_PATH``, as after sourcing a colcon install), then in the install prefix
+    this module lies in (an install that was not sourced), then under ``sys.prefix`` (pip).
+    """
     import os
-    here = os.path.dirname(os.path.abspath(__file__))
-    candidates = [os.path.join(here, '..', 'config', 'cob3.yaml'),
-                  os.path.join(here, 'config', 'cob3.yaml')]
     import sys
-    candidates.append(os.path.join(sys.prefix, 'share', 'cob_mpc_base', 'config', 'cob3.yaml'))
+    return find_config(os.path.dirname(os.path.abspath(__file__)),
+                       os.environ.get('AMENT_PREFIX_PATH', ''), sys.prefix)
+
+
+def find_config(module_dir: str, ament_prefix_path: str, sys_prefix: str) -> str:
+    """Find config/cob3.yaml as ``default_config_path`` says; FileNotFoundError lists where."""
+    import os
+    package, rel = 'cob_mpc_base', os.path.join('config', 'cob3.yaml')
+    root = os.path.dirname(module_dir)
+    candidates = []
+    if os.path.isfile(os.path.join(root, 'package.xml')):           # the source tree
+        candidates.append(os.path.join(root, rel))
+    for prefix in filter(None, ament_prefix_path.split(os.pathsep)):  # the ament index
+        if os.path.isfile(os.path.join(prefix, 'share', 'ament_index', 'resource_index',
+                                       'packages', package)):
+            candidates.append(os.path.join(prefix, 'share', package, rel))
+    up = module_dir                                   # <prefix>/lib/python3.X/site-packages/..
+    while os.path.dirname(up) != up:
+        up = os.path.dirname(up)
+        candidates.append(os.path.join(up, 'share', package, rel))
+    candidates.append(os.path.join(sys_prefix, 'share', package, rel))
     for c in candidates:
-        if os.path.exists(c):
+        if os.path.isfile(c):
             return os.path.normpath(c)
     raise FileNotFoundError('config/cob3.yaml not found in ' + ', '.join(candidates))
 

@@ -1,5 +1,6 @@
-# Care-O-bot 3 undercarriage: parameters of cob_mpc_base (spec §1).
-# The /** section is read by every node (geometry and limits, once); each node has its own.
+# Care-O-bot 3 undercarriage: parameters of cob_mpc_base.
+# The /** section is read by every node (geometry and limits, once); each node has its own,
+# written /**/<node> so that it also applies to a node started in a namespace (-r __ns:=/base).
 /**:
   ros__parameters:
     wheel_names: [fl, bl, br, fr]
@@ -21,12 +22,14 @@
     max_drive_acc: 25.0                          # [rad/s^2]
     period: 0.02                                 # control period [s]
 
-mpc_controller:
+/**/mpc_controller:
   ros__parameters:
     controller: mpc_route                        # mpc_route (default), mpc, mpc_paper or pf
     cmd_vel_timeout: 0.2                         # [s]
 
-mock_plant:
+/**/mock_plant:
   ros__parameters:
     rate: 100.0                                  # [Hz]
     transport_delay: 0.01                        # [s]
+    # command_interface: velocity or forward_controllers (default joint_state) for the other
+    # kinds of driver, see `mock_plant --help`
