@@ -6,6 +6,9 @@ import os
 from setuptools import find_packages, setup
 
 package_name = 'cob_mpc_base'
+# the same as in package.xml (a test checks)
+MAINTAINER = 'Cobmpcbase maintainers'
+MAINTAINER_EMAIL = 'maintainers@users.noreply.cobmpcbase.example'
 
 setup(
     name=package_name,
@@ -15,11 +18,12 @@ setup(
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
         (os.path.join('share', package_name, 'config'), sorted(glob('config/*.yaml'))),
+        (os.path.join('share', package_name, 'launch'), sorted(glob('launch/*.launch.xml'))),
     ],
     install_requires=['numpy', 'scipy', 'pyyaml', 'rosbags', 'matplotlib'],
     zip_safe=True,
-    maintainer='cob_mpc_base maintainers',
-    maintainer_email='cob_mpc_base@todo.todo',
+    maintainer=MAINTAINER,
+    maintainer_email=MAINTAINER_EMAIL,
     description='MPC base controller for the Care-O-bot omnidirectional base.',
     license='Apache-2.0',
     # `colcon test` runs pytest when it finds pytest here (setuptools >= 72 no longer knows

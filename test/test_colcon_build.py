@@ -2,9 +2,14 @@
 Build the package with colcon in a scratch workspace and check what it installs.
 
 This is what a robot with ROS 2 and colcon does (`colcon build`, then `ros2 run cob_mpc_base
-<exe>`, which looks in `install/cob_mpc_base/lib/cob_mpc_base/`). The colcon found beside the
-running interpreter is used (the venv's, from `make test`), so the build runs with the same
-Python and finds rclpy etc. there; otherwise the colcon on PATH.
+<exe>`, which looks in `install/cob_mpc_base/lib/cob_mpc_base/`, and `ros2 launch
+cob_mpc_base cob_mpc_base.launch.xml`, which looks in `share/cob_mpc_base/launch`). The colcon
+found beside the running interpreter is used (the venv's, from `make test`), so the build
+runs with the same Python and finds rclpy etc. there; otherwise the colcon on PATH.
+
+The installed executables are run three ways: after sourcing the workspace, without sourcing
+anything (started by their path), and with only the installed Python code on the path (no
+ament index in the environment): the tools must find their parameter file in each case.
 """
 
 import os
@@ -28,6 +33,8 @@ EXECUTABLES = (
     'cob_mpc_demo',
 )
 HELP_CHECKED = ('mock_plant', 'cob_mpc_compare')
+# what sourcing a workspace sets; left out of the environment of the runs without sourcing
+SOURCED = ('AMENT_PREFIX_PATH', 'COLCON_PREFIX_PATH', 'PYTHONPATH', 'CMAKE_PREFIX_PATH')
 # Not copied into the workspace: at the top level only ...
 TOP_LEVEL_SKIP = {'build', 'install', 'log', 'demo_out', 'compare_out', 'bench_out'}
 # ... and at any depth.
@@ -87,7 +94,7 @@ def test_colcon_build(tmp_path, symlink_install):
         shebang = path.read_text().splitlines()[0]
         assert Path(shebang[2:].split()[0]).parent == Path(sys.executable).parent, \
             f'{exe}: {shebang!r} is not the interpreter of this test ({sys.executable})'
-    for rel in ('config/cob3.yaml', 'package.xml'):
+    for rel in ('config/cob3.yaml', 'package.xml', 'launch/cob_mpc_base.launch.xml'):
         assert (prefix / 'share' / PKG / rel).is_file(), f'share/{PKG}/{rel} missing'
     assert (prefix / 'share' / 'ament_index' / 'resource_index' / 'packages' / PKG).is_file()
 
@@ -101,3 +108,29 @@ def test_colcon_build(tmp_path, symlink_install):
         f'{PKG} imported from {where.strip()}, not from the colcon workspace'
     for exe in HELP_CHECKED:
         in_ws(f'"{prefix}/lib/{PKG}/{exe}" --help')
+
+    # Without sourcing anything: the installed executables started by their path, elsewhere.
+    bare = {k: v for k, v in env.items() if k not in SOURCED}
+    compare = [str(prefix / 'lib' / PKG / 'cob_mpc_compare'), '--controllers', 'pf',
+               '--no-plot', '--quiet']
+    _run(compare + ['--out', str(tmp_path / 'cmp_bare')], cwd=tmp_path, env=bare, timeout=60)
+    _run([str(prefix / 'lib' / PKG / 'mock_plant'), '--help'], cwd=tmp_path, env=bare,
+         timeout=60)
+
+    # Only the installed code on the Python path, no ament index in the environment: the
+    # parameter file is found in the install the module lies in; with the ament index
+    # (AMENT_PREFIX_PATH, as sourcing sets it) through the index.
+    code = ws / 'build' / PKG if symlink_install else \
+        prefix / 'lib' / f'python{sys.version_info[0]}.{sys.version_info[1]}' / 'site-packages'
+    share = (ws / 'build' / PKG / 'config' if symlink_install
+             else prefix / 'share' / PKG / 'config') / 'cob3.yaml'
+    where = (f'import {PKG}, {PKG}.config as c; print({PKG}.__file__); '
+             'print(c.default_config_path())')
+    for extra in ({}, {'AMENT_PREFIX_PATH': str(prefix)}):
+        run_env = dict(bare, PYTHONPATH=str(code), **extra)
+        module, config = _run([sys.executable, '-c', where], cwd=tmp_path, env=run_env,
+                              timeout=60).stdout.split()
+        assert Path(module).is_relative_to(code), module
+        assert Path(config) == share, config
+        _run(compare + ['--out', str(tmp_path / f'cmp_{len(extra)}')], cwd=tmp_path,
+             env=run_env, timeout=60)
