@@ -224,14 +224,6 @@ def inverse_twist(geom: Geometry, vx: float, vy: float, w: float,
     return inverse(geom, phi, theta, rho, 0.0, 0.0, prev_steer)
 
 
-def contact_points(geom: Geometry, beta):
-    """Contact points c_i = p_i + e (sin b, -cos b); shape (..., n, 2)."""
-    beta = np.asarray(beta, dtype=float)
-    cx = geom.axes[:, 0] + geom.offset * np.sin(beta)
-    cy = geom.axes[:, 1] - geom.offset * np.cos(beta)
-    return np.stack([cx, cy], axis=-1)
-
-
 def rigid_fit(geom: Geometry, beta, v_c) -> Tuple[np.ndarray, np.ndarray]:
     """
     Fit the least-squares twist of the contact velocities v_c,i along the headings.
@@ -307,5 +299,5 @@ def icm_from_steer(geom: Geometry, steer) -> Tuple[float, float, float]:
 
 __all__ = ['wheel_ab', 'wheel_ab_jacobian', 'steer_angles', 'steer_rates',
            'lookahead_table', 'lookahead_rates', 'steer_rate_gradient', 'WheelCommand',
-           'contact_speed', 'drive_rates', 'inverse', 'inverse_twist', 'contact_points',
+           'contact_speed', 'drive_rates', 'inverse', 'inverse_twist',
            'rigid_fit', 'forward', 'icm_from_steer', 'TWO_PI']

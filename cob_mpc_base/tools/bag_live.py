@@ -184,17 +184,6 @@ class Player:
         return start
 
 
-def play_bag(node: Node, bag, topic: Optional[str] = None, rate: float = 1.0,
-             stamped: bool = False, out_topic: str = 'cmd_vel', wait: float = 10.0,
-             subscribers: int = 1, stop: Optional[threading.Event] = None) -> Player:
-    """Read a bag's velocity command and play it into ``out_topic``; return the Player."""
-    vb = bags.read_velocity(bag, topic)
-    player = Player(node, out_topic, stamped)
-    player.wait_for_subscribers(subscribers, wait)
-    player.play(vb.events, rate, stop)
-    return player
-
-
 # ====================================================================== record
 TopicSpec = Union[Mapping[str, Optional[str]], Sequence[str]]
 

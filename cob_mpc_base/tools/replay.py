@@ -75,35 +75,9 @@ class Progress:
 
 
 def plot(log, path: str, title: str) -> None:
-    """Draw the replay picture with plots.plot_run, or a minimal one if it is missing."""
-    try:
-        from ..evaluation.plots import plot_run
-    except ImportError:
-        plot_run = _plot_minimal
+    """Draw the replay picture (``plots.plot_run``)."""
+    from ..evaluation.plots import plot_run
     plot_run(log, path, title)
-
-
-def _plot_minimal(log, path: str, title: str) -> None:
-    import matplotlib
-    matplotlib.use('Agg')
-    import matplotlib.pyplot as plt
-    import numpy as np
-    fig, ax = plt.subplots(3, 1, figsize=(9, 8), sharex=True)
-    lab = ('vx [m/s]', 'vy [m/s]', 'w [rad/s]')
-    for i, c in enumerate('rgb'):
-        ax[0].plot(log.t, log.cmd[:, i], c + '--', lw=1, label='cmd ' + lab[i])
-        ax[0].plot(log.plant_t, log.twist[:, i], c, lw=1, label='achieved ' + lab[i])
-    ax[0].legend(fontsize=7, ncol=3)
-    ax[1].plot(log.t, log.steer_rate)
-    ax[1].set_ylabel('steer rate [rad/s]')
-    ax[2].plot(log.t, np.unwrap(log.icm[:, 0]), label='phi')
-    ax[2].plot(log.t, log.icm[:, 1], label='theta')
-    ax[2].legend(fontsize=7)
-    ax[2].set_xlabel('t [s]')
-    fig.suptitle(title)
-    fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
 
 
 def replay(bag_path, out: Optional[str] = None, topic: Optional[str] = None,
