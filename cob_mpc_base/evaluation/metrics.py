@@ -13,7 +13,7 @@ import numpy as np
 
 from ..icm.potentials import clearance
 from ..model.twist_space import singular_copies, to_sph
-from ..sim.closed_loop import RunLog
+from ..sim.runlog import RunLog
 
 CLEARANCE_A, CLEARANCE_B = 0.5, 0.15   # the paper's ellipse: one scale for every controller
 REVERSAL_THRESHOLD = 0.05              # rad/s: a reversal goes from above +thr to below -thr

@@ -15,7 +15,7 @@ import numpy as np
 
 from ..icm.potentials import potential_value
 from ..model.twist_space import singular_copies, to_sph
-from ..sim.closed_loop import RunLog
+from ..sim.runlog import RunLog
 
 COLOURS = {'pf': '#d62728', 'mpc': '#1f77b4', 'mpc_paper': '#9467bd', 'mpc_route': '#2ca02c'}
 STYLES = {'pf': ':', 'mpc': '-', 'mpc_paper': '-.', 'mpc_route': '--'}

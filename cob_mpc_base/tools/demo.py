@@ -199,7 +199,7 @@ def _odom_arrays(msgs, wall: float):
 def analyse(cfg, rec: Recorder, out: Path):
     """Turn the recording into a RunLog, figures and a picture."""
     from cob_mpc_base.evaluation import metrics
-    from cob_mpc_base.sim.closed_loop import runlog_from_topics
+    from cob_mpc_base.sim.runlog import runlog_from_topics
     g = cfg.geometry
     wall = time.time() - time.monotonic()        # receive times (monotonic) -> wall clock
     # The commands as the script sent them (its own clock, written to its log): receive
