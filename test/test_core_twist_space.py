@@ -9,8 +9,9 @@ import math
 
 from cob_mpc_base.config import config_from_dict, default_config
 from cob_mpc_base.model import kinematics as kin
-from cob_mpc_base.model.twist_space import (equivalents, from_sph, icm, singular_copies,
-                                            singular_points, to_sph, TWO_PI, wrap)
+from cob_mpc_base.model.twist_space import (equivalents, fold_poles, from_sph, icm,
+                                            singular_copies, singular_points, to_sph, TWO_PI,
+                                            wrap)
 from hypothesis import given, settings, strategies as st
 import numpy as np
 import pytest
@@ -135,3 +136,20 @@ def test_equivalent_forms_are_the_same_twist(rho, phi, theta, ref):
     flipped = [p for r, p, t in cands if r < 0]
     assert min(abs(p - ref) for p in direct) <= math.pi + 1e-9
     assert min(abs(p - ref) for p in flipped) <= math.pi + 1e-9
+
+
+def test_fold_poles_keeps_the_direction_and_lands_within_the_poles():
+    # (phi, theta) beyond a pole and its fold are the same twist direction (rho > 0)
+    rng = np.random.default_rng(3)
+    phi = rng.uniform(-math.pi, math.pi, 400)
+    theta = rng.uniform(-math.pi, math.pi, 400)
+    fp, ft = fold_poles(phi, theta)
+    assert np.all(np.abs(ft) <= math.pi / 2)
+    np.testing.assert_allclose(np.array(from_sph(1.0, fp, ft, D)),
+                               np.array(from_sph(1.0, phi, theta, D)), atol=1e-12)
+    inside = np.abs(theta) <= math.pi / 2
+    assert np.array_equal(fp[inside], phi[inside]) and np.array_equal(ft[inside], theta[inside])
+    p, t = fold_poles(0.3, 2.0)                          # by hand: (0.3 + pi, pi - 2)
+    assert (float(p), float(t)) == (0.3 + math.pi, math.pi - 2.0)
+    p, t = fold_poles(-1.0, -2.5)                        # (-1 + pi, -pi + 2.5)
+    assert (float(p), float(t)) == (-1.0 + math.pi, -math.pi + 2.5)

@@ -12,7 +12,7 @@ from typing import Dict, List, Optional, Sequence
 import numpy as np
 
 from ..icm.potentials import clearance
-from ..model.twist_space import singular_copies, to_sph
+from ..model.twist_space import fold_poles, singular_copies, to_sph
 from ..sim.runlog import RunLog
 
 CLEARANCE_A, CLEARANCE_B = 0.5, 0.15   # the paper's ellipse: one scale for every controller
@@ -118,9 +118,7 @@ def min_clearance(log: RunLog) -> float:
         return float('inf')
     # a route over a pole leaves theta in [-pi/2, pi/2]: (phi + pi, +-pi - theta) is the
     # same ICM, and there the singular points of singular_copies apply
-    t = (theta + np.pi) % (2 * np.pi) - np.pi
-    far = np.abs(t) > np.pi / 2
-    phi, theta = np.where(far, phi + np.pi, phi), np.where(far, np.sign(t) * np.pi - t, t)
+    phi, theta = fold_poles(phi, (theta + np.pi) % (2 * np.pi) - np.pi)
     pts = singular_copies(log.cfg.geometry, float(phi[m].min()), float(phi[m].max()))
     return float(clearance(phi[m], theta[m], pts[:, :2], CLEARANCE_A, CLEARANCE_B).min())
 

@@ -14,7 +14,7 @@ from typing import Dict, Mapping, Optional, Sequence
 import numpy as np
 
 from ..icm.potentials import potential_value
-from ..model.twist_space import singular_copies, to_sph
+from ..model.twist_space import fold_poles, singular_copies, to_sph
 from ..sim.runlog import RunLog
 
 COLOURS = {'pf': '#d62728', 'mpc': '#1f77b4', 'mpc_paper': '#9467bd', 'mpc_route': '#2ca02c'}
@@ -60,10 +60,8 @@ class _View:
     @staticmethod
     def canonical(phi, theta):
         """Return (phi, theta) with theta folded into [-pi/2, pi/2]."""
-        phi, theta = np.asarray(phi, dtype=float), np.asarray(theta, dtype=float)
-        t = (theta + math.pi) % (2 * math.pi) - math.pi
-        far = np.abs(t) > math.pi / 2
-        return np.where(far, phi + math.pi, phi), np.where(far, np.sign(t) * math.pi - t, t)
+        theta = np.asarray(theta, dtype=float)
+        return fold_poles(phi, (theta + math.pi) % (2 * math.pi) - math.pi)
 
     def points(self, phi, theta):
         """Return canonical points with phi wrapped into the window."""

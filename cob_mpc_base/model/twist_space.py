@@ -35,6 +35,19 @@ def from_sph(rho, phi, theta, d_max: float):
     return rho * c * np.cos(phi), rho * c * np.sin(phi), rho * np.sin(theta) / d_max
 
 
+def fold_poles(phi, theta):
+    """
+    Fold points beyond a pole back into |theta| <= pi/2, elementwise.
+
+    (phi + pi, +-pi - theta) is the same ICM as (phi, theta): where |theta| > pi/2 that
+    form is returned (with the sign of theta), elsewhere the point is unchanged. theta is
+    expected in [-pi, pi) (wrap it first).
+    """
+    phi, theta = np.asarray(phi, dtype=float), np.asarray(theta, dtype=float)
+    far = np.abs(theta) > np.pi / 2
+    return np.where(far, phi + np.pi, phi), np.where(far, np.sign(theta) * np.pi - theta, theta)
+
+
 def icm(phi: float, theta: float, d_max: float) -> np.ndarray:
     """ICM position in base_link [m]; infinite (inf * direction) for pure translation."""
     s = np.sin(theta)
