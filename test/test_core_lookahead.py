@@ -1,7 +1,7 @@
 """
 The desaturation's lookahead against the straightforward formulas it was written from.
 
-``kinematics.lookahead_rates`` and the pipeline's rate and acceleration caps are written
+``lookahead.lookahead_rates`` and the desaturation's rate and acceleration caps are written
 for few numpy calls per period; here they meet the plain versions (``ab_and_rates``,
 ``contact_speed`` at atan2(b, a), row maxima, ``np.diff``) on random horizons, many of
 them fast enough for the caps to bind.
@@ -9,7 +9,8 @@ them fast enough for the caps to bind.
 
 from cob_mpc_base.config import default_config
 from cob_mpc_base.model import kinematics as kin
-from cob_mpc_base.pipeline.controller import ACC_MARGIN, BaseController, RATE_MARGIN, SCALE_STEPS
+from cob_mpc_base.model.lookahead import lookahead_rates, lookahead_table
+from cob_mpc_base.pipeline.desaturation import ACC_MARGIN, Desaturation, RATE_MARGIN, SCALE_STEPS
 import numpy as np
 
 CFG = default_config()
@@ -47,7 +48,7 @@ def test_steer_rates_are_those_of_ab_and_rates_and_contact_speeds_agree():
     for _ in range(300):
         h = random_horizon(rng, int(rng.integers(1, 30)))
         rho = float(rng.normal(0.0, 1.0))
-        srs, vc = kin.lookahead_rates(G, h, rho)
+        srs, vc = lookahead_rates(G, h, rho)
         a, b, ref = kin.ab_and_rates(G, h[:, 0], h[:, 1], h[:, 2], h[:, 3])
         assert np.array_equal(srs, ref)
         ref_vc = kin.contact_speed(G, h[:, 0], h[:, 1], rho, np.arctan2(b, a))
@@ -56,17 +57,19 @@ def test_steer_rates_are_those_of_ab_and_rates_and_contact_speeds_agree():
 
 def test_the_caps_match_the_plain_formulas():
     rng = np.random.default_rng(2)
-    bc = BaseController(CFG)
+    desat = Desaturation(CFG)
+    n = G.n
     bound = {'rate': 0, 'acc': 0}
     for _ in range(400):
         h = random_horizon(rng, 17)
         rho = float(rng.normal(0.0, 1.0))
         budget = float(rng.choice([LIM.steer_rate, 8.0, 2.0]))
-        bc.icm.steer_rate_budget = budget
         rate, acc = plain_caps(h[1:], rho, budget)
-        assert bc._lookahead_cap(h, rho) == min(rate, acc)
-        assert bc._acc_cap(*kin.lookahead_rates(G, h[1:], rho)) == acc
+        assert desat.lookahead_cap(h, rho, budget) == min(rate, acc)
+        srs, vc = lookahead_table(G, h[1:], rho)
+        vc = vc / G.radius
+        assert desat.acc_scale(srs[n:] - srs[:-n], vc[n:] - vc[:-n]) == acc
         bound['rate'] += rate < 1.0
         bound['acc'] += acc < 1.0
     assert min(bound.values()) > 40              # both caps bound in many of the cases
-    assert bc._lookahead_cap(None, 1.0) == 1.0 and bc._lookahead_cap(h[:1], 1.0) == 1.0
+    assert desat.lookahead_cap(None, 1.0, None) == desat.lookahead_cap(h[:1], 1.0, 2.0) == 1.0

@@ -1,16 +1,20 @@
 """
 The per-cycle scalar paths of the pipeline and the plant against the code they replaced.
 
-``BaseController._clearance`` is ``potentials.clearance`` over the points near phi, and
-``Plant.command_lists`` queues what ``Plant.command`` queues for the same setpoint.
+``BaseController._clearance`` is ``potentials.clearance`` over the points near phi;
+``Desaturation.evaluate_scale`` gives the setpoints of ``evaluate_scales`` and accepts a
+scale exactly when its overload is within the limits; ``Plant.command_lists`` queues what
+``Plant.command`` queues for the same setpoint.
 """
 
 import math
 
 from cob_mpc_base.config import default_config
 from cob_mpc_base.icm.potentials import clearance
+from cob_mpc_base.model import kinematics as kin
 from cob_mpc_base.model.plant import Plant
 from cob_mpc_base.pipeline.controller import BaseController
+from cob_mpc_base.pipeline.desaturation import Desaturation
 import numpy as np
 
 CFG = default_config()
@@ -28,6 +32,32 @@ def test_clearance_is_potentials_clearance():
         assert bc._clearance(phi, theta) == want
         assert bc._clearance(phi, theta) == float(clearance(phi, theta, pts, m.a, m.b))
     assert math.isnan(bc._clearance(0.5, math.nan))
+
+
+def test_scalar_scale_is_the_vectorised_one():
+    desat = Desaturation(CFG)
+    rng = np.random.default_rng(9)
+    accepted = rejected = 0
+    for _ in range(1500):
+        x0 = rng.uniform([-4.0, -1.5, -1.0, -1.0], [4.0, 1.5, 1.0, 1.0])
+        x1 = x0 + rng.normal(0.0, rng.choice([0.003, 0.03, 0.3]), 4)
+        rho0 = float(rng.normal(0.0, 0.5))
+        r1 = rho0 + float(rng.normal(0.0, 0.02))
+        last = kin.inverse(CFG.geometry, *x0[:2], rho0, *x0[2:])    # the setpoints at x0
+        s = float(rng.uniform(0.0, 1.0))
+        over, beta, srs, drs = desat.evaluate_scales(np.array([s]), x0, rho0, last, x1, r1)
+        fast = desat.evaluate_scale(s, x0, rho0, last, x1, r1)
+        if abs(over[0] - 1.0) < 1e-9:
+            continue                              # on a limit: rounding may go either way
+        assert (fast is not None) == (over[0] <= 1.0)
+        if fast is None:
+            rejected += 1
+            continue
+        accepted += 1
+        np.testing.assert_allclose(fast.steer, beta[0], rtol=0.0, atol=1e-12)
+        np.testing.assert_allclose(fast.steer_rate, srs[0], rtol=0.0, atol=1e-12)
+        np.testing.assert_allclose(fast.drive_rate, drs[0], rtol=0.0, atol=1e-12)
+    assert accepted > 50 and rejected > 50
 
 
 def test_command_lists_queues_what_command_queues():

@@ -1,7 +1,7 @@
-"""``pipeline.speed_limit_at`` (scalar, for one direction) is ``speed_limit`` exactly."""
+"""``pipeline.limits.speed_limit_at`` (scalar, for one direction) is ``speed_limit`` exactly."""
 
 from cob_mpc_base.config import default_config
-from cob_mpc_base.pipeline.controller import limit_twist, speed_limit, speed_limit_at
+from cob_mpc_base.pipeline.limits import limit_twist, speed_limit, speed_limit_at
 import numpy as np
 
 CFG = default_config()

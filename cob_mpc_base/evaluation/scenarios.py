@@ -266,7 +266,7 @@ def check_design(cfg: Config, points: Sequence[Tuple[float, float]],
     bc = BaseController(cfg.replace(controller='pf'))
     prev, prev_rho = (0.0, 0.0), 0.0
     for k, (p, t) in enumerate(points):
-        bc.x, bc.rho, bc._branch = np.array([prev[0], prev[1], 0.0, 0.0]), prev_rho, None
+        bc.place(prev[0], prev[1], prev_rho)
         choice = bc.choose_target(from_sph(rho, p, t, g.d_max))
         if not (abs(choice[0] - p) < 1e-6 and abs(choice[1] - t) < 1e-6 and choice[2] > 0):
             problems.append(f'target {k + 1}: the pipeline picks the equivalent '
