@@ -10,7 +10,7 @@ section per node, each with ``ros__parameters``; nested maps become dotted names
 
 from dataclasses import dataclass, field
 import math
-from typing import Any, Dict, List, Mapping, Optional, Tuple
+from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple
 
 import numpy as np
 
@@ -272,67 +272,65 @@ class Limits:
         return np.r_[np.full(n, self.steer_acc), np.full(n, self.drive_acc)]
 
 
+_KIND_TYPES = {'bool': bool, 'int': int, 'float': float, 'str': str}
+# the top-level parameters that are fields of Config itself (the rest build Geometry, Limits)
+CONFIG_SCALARS = ('controller', 'period', 'cmd_vel_timeout', 'target_hysteresis',
+                  'rho_epsilon', 'stop_deceleration')
+
+
+def from_table(prefix: str = '', names: Optional[Sequence[str]] = None):
+    """
+    Return a class decorator that adds settings fields from the parameter table.
+
+    Each parameter ``prefix + name`` (or each of ``names``, without prefix) becomes the
+    field ``name`` with the table's default and type, in the table's order: the defaults
+    are written once, in ``PARAMS``. Apply it under ``@dataclass``.
+    """
+    if names is None:
+        specs = [p for p in PARAMS if p.name.startswith(prefix) and '.' not in
+                 p.name[len(prefix):]] if prefix else []
+    else:
+        specs = [PARAM_BY_NAME[prefix + n] for n in names]
+
+    def add_fields(cls):
+        notes = dict(cls.__dict__.get('__annotations__', {}))
+        for spec in specs:
+            name = spec.name[len(prefix):]
+            notes[name] = _KIND_TYPES[spec.kind]
+            setattr(cls, name, spec.default)
+        cls.__annotations__ = notes
+        return cls
+    return add_fields
+
+
 @dataclass(frozen=True)
+@from_table('mpc.')
 class MpcSettings:
-    """The MPC of spec §3 (weights, potentials, solver)."""
-
-    horizon: int = 16
-    q_phi: float = 50.0
-    q_theta: float = 320.0
-    q_dphi: float = 5.0
-    q_dtheta: float = 5.0
-    r_input: float = 0.01
-    rdot_max: float = 2.0
-    k_rep: float = 40.0
-    r0: float = 1.3
-    a: float = 0.5
-    b: float = 0.25
-    fade: float = 0.1
-    steer_rate_budget: float = 3.6
-    solver: str = 'gauss_newton'
-    max_iterations: int = 3
-    pmp_step: float = 0.065
-    tolerance: float = 1e-3
+    """The MPC (weights, potentials, solver): the ``mpc.*`` parameters."""
 
 
 @dataclass(frozen=True)
+@from_table('pf.')
 class PfSettings:
-    """The potential-field baseline of spec §4."""
-
-    kp: float = 16.0
-    kv: float = 4.0
-    mass: float = 0.25
-    v_max: float = math.pi / 2
-    eta: float = 8.0
-    d0: float = 1.0
-    a: float = 0.75
-    b: float = 0.45
+    """The potential-field baseline: the ``pf.*`` parameters."""
 
 
 @dataclass(frozen=True)
+@from_table('rho_filter.')
 class RhoFilter:
-    """Second-order filter that brings rho to its target."""
-
-    stiffness: float = 16.0
-    damping: float = 4.0
-    mass: float = 0.2
+    """Second-order filter that brings rho to its target: the ``rho_filter.*`` parameters."""
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
+@from_table(names=CONFIG_SCALARS)
 class Config:
-    """Everything the core needs, validated."""
+    """Everything the core needs, validated (built by keyword)."""
 
     geometry: Geometry
     limits: Limits
     mpc: MpcSettings = field(default_factory=MpcSettings)
     pf: PfSettings = field(default_factory=PfSettings)
     rho_filter: RhoFilter = field(default_factory=RhoFilter)
-    controller: str = 'mpc_route'
-    period: float = 0.02
-    cmd_vel_timeout: float = 0.2
-    target_hysteresis: float = 0.2
-    rho_epsilon: float = 1e-3
-    stop_deceleration: float = 1.5
     values: Mapping[str, Any] = field(default_factory=dict)
 
     def replace(self, **overrides: Any) -> 'Config':
@@ -394,9 +392,8 @@ def config_from_dict(values: Optional[Mapping[str, Any]] = None, strict: bool = 
     mpc = MpcSettings(**{k: v['mpc.' + k] for k in _sub(v, 'mpc.')})
     pf = PfSettings(**{k: v['pf.' + k] for k in _sub(v, 'pf.')})
     rho = RhoFilter(**{k: v['rho_filter.' + k] for k in _sub(v, 'rho_filter.')})
-    return Config(geometry, limits, mpc, pf, rho, v['controller'], v['period'],
-                  v['cmd_vel_timeout'], v['target_hysteresis'], v['rho_epsilon'],
-                  v['stop_deceleration'], v)
+    return Config(geometry=geometry, limits=limits, mpc=mpc, pf=pf, rho_filter=rho,
+                  values=v, **{k: v[k] for k in CONFIG_SCALARS})
 
 
 def flatten(tree: Mapping[str, Any], prefix: str = '') -> Dict[str, Any]:

@@ -1,9 +1,15 @@
-"""Parameter validation: a bad value raises ParamError naming the key and the rule."""
+"""
+Parameter validation: a bad value raises ParamError naming the key and the rule.
 
+The settings objects are the table's sections: one field per parameter, the same default.
+"""
+
+import dataclasses
 import math
 
-from cob_mpc_base.config import (config_from_dict, default_config, default_config_path,
-                                 load_config, ParamError, PARAMS, read_param_file)
+from cob_mpc_base.config import (Config, config_from_dict, CONFIG_SCALARS, default_config,
+                                 default_config_path, load_config, MpcSettings, ParamError,
+                                 PARAMS, PfSettings, read_param_file, RhoFilter)
 import pytest
 
 
@@ -113,3 +119,25 @@ def test_replace_validates_and_keeps_the_rest():
     with pytest.raises(ParamError):
         cfg.replace(**{'pf.v_max': -1.0})
     assert cfg.controller == 'mpc_route' and cfg.mpc.horizon == 16  # unchanged
+
+
+def test_settings_objects_are_the_sections_of_the_table():
+    for cls, prefix in ((MpcSettings, 'mpc.'), (PfSettings, 'pf.'), (RhoFilter, 'rho_filter.')):
+        section = [p for p in PARAMS if p.name.startswith(prefix)]
+        fields = dataclasses.fields(cls)
+        assert [prefix + f.name for f in fields] == [p.name for p in section]
+        assert [f.default for f in fields] == [p.default for p in section]
+        assert [f.type for f in fields] == [type(p.default) for p in section]
+    cfg = default_config()
+    by_name = {p.name: p for p in PARAMS}
+    for name in CONFIG_SCALARS:
+        assert getattr(cfg, name) == by_name[name].default
+        assert getattr(Config, name) == by_name[name].default
+
+
+def test_config_is_built_by_keyword():
+    cfg = default_config()
+    with pytest.raises(TypeError):
+        Config(cfg.geometry, cfg.limits)
+    c2 = Config(geometry=cfg.geometry, limits=cfg.limits)
+    assert c2.mpc == MpcSettings() and c2.controller == 'mpc_route' and c2.period == 0.02
