@@ -9,9 +9,10 @@ and the bounds of issue 2 with plain arithmetic on ``metrics.figures`` of the cl
 import json
 import math
 
-from cob_mpc_base.config import default_config
+from cob_mpc_base.config import CONTROLLERS, default_config, MpcSettings, PARAMS, PfSettings
 from cob_mpc_base.evaluation import scenarios as sc
 from cob_mpc_base.evaluation.metrics import figures
+from cob_mpc_base.evaluation.plots import CONTROLLER_STYLES
 from cob_mpc_base.model.twist_space import singular_points, to_sph
 from cob_mpc_base.sim.closed_loop import simulate
 from cob_mpc_base.tools import compare
@@ -52,6 +53,17 @@ def test_compare_cli_writes_json_and_png(tmp_path, capsys):
     if 'mpc_paper' in ran:
         assert doc['settings']['mpc_paper']['pmp_step'] == 0.065
         assert doc['settings']['mpc_paper']['solver'] == 'pmp'
+    # the settings are the controller's section of the parameter table (defaults here)
+    table_of = {p.name: p.default for p in PARAMS}
+    assert doc['settings']['pf'] == {k[3:]: v for k, v in table_of.items()
+                                     if k.startswith('pf.')}
+    for c in ran:
+        if c != 'pf':
+            want = {k[4:]: v for k, v in table_of.items() if k.startswith('mpc.')
+                    and k[4:] not in ('steer_rate_budget', 'pmp_step', 'tolerance')}
+            if c == 'mpc_paper':
+                want.update(solver='pmp', pmp_step=table_of['mpc.pmp_step'])
+            assert doc['settings'][c] == want
     png = (out / 'compare.png').read_bytes()
     assert png[:8] == b'\x89PNG\r\n\x1a\n' and len(png) > 50_000
     md = (out / 'compare.md').read_text()
@@ -60,6 +72,15 @@ def test_compare_cli_writes_json_and_png(tmp_path, capsys):
     for c in ran:
         assert c in table
     assert 'max_steer_rate' in table and 'xpf' in table
+
+
+def test_every_controller_has_a_style_and_is_compared_by_default():
+    assert set(CONTROLLER_STYLES) == set(CONTROLLERS)
+    assert len({s.colour for s in CONTROLLER_STYLES.values()}) == len(CONTROLLERS)
+    assert compare.DEFAULT_CONTROLLERS[0] == compare.BASELINE == 'pf'
+    assert sorted(compare.DEFAULT_CONTROLLERS) == sorted(CONTROLLERS)
+    assert set(compare.settings_of(CFG, 'pf')) == set(PfSettings.__dataclass_fields__)
+    assert set(compare.settings_of(CFG, 'mpc')) < set(MpcSettings.__dataclass_fields__)
 
 
 def test_compare_cli_help_and_bad_arguments(tmp_path, capsys):

@@ -9,7 +9,7 @@ run: commanded against achieved twist, steering rates and the ICM path.
 """
 
 import math
-from typing import Dict, Mapping, Optional, Sequence
+from typing import Dict, Mapping, NamedTuple, Optional, Sequence
 
 import numpy as np
 
@@ -17,11 +17,22 @@ from ..icm.potentials import potential_value
 from ..model.twist_space import fold_poles, singular_copies, to_sph
 from ..sim.runlog import RunLog
 
-COLOURS = {'pf': '#d62728', 'mpc': '#1f77b4', 'mpc_paper': '#9467bd', 'mpc_route': '#2ca02c'}
-STYLES = {'pf': ':', 'mpc': '-', 'mpc_paper': '-.', 'mpc_route': '--'}
-LABELS = {'pf': 'PF (potential field, spec §4)', 'mpc': 'MPC (Gauss-Newton, local)',
-          'mpc_paper': 'MPC, paper solver (PMP, K = 0.065)',
-          'mpc_route': 'MPC + least-steering route (default)'}
+
+class Style(NamedTuple):
+    """How one controller is drawn: line colour, line style and legend label."""
+
+    colour: str
+    line: str
+    label: str
+
+
+# one entry per name of config.CONTROLLERS (a test checks it); other names get EXTRA_COLOURS
+CONTROLLER_STYLES: Dict[str, Style] = {
+    'mpc': Style('#1f77b4', '-', 'MPC (Gauss-Newton, local)'),
+    'mpc_route': Style('#2ca02c', '--', 'MPC + least-steering route (default)'),
+    'mpc_paper': Style('#9467bd', '-.', 'MPC, paper solver (PMP, K = 0.065)'),
+    'pf': Style('#d62728', ':', 'PF (potential field, spec §4)'),
+}
 WHEEL_COLOURS = ('#ff7f0e', '#17becf', '#8c564b', '#e377c2', '#7f7f7f', '#bcbd22')
 EXTRA_COLOURS = ('#ff7f0e', '#8c564b', '#17becf', '#e377c2')
 TWIST_NAMES = (('vx', 'm/s'), ('vy', 'm/s'), ('w', 'rad/s'))
@@ -36,8 +47,10 @@ def _figure(w: float, h: float):
 
 
 def _style(name: str, i: int):
-    colour = COLOURS.get(name, EXTRA_COLOURS[i % len(EXTRA_COLOURS)])
-    return colour, STYLES.get(name, '-'), LABELS.get(name, name)
+    style = CONTROLLER_STYLES.get(name)
+    if style is None:
+        return EXTRA_COLOURS[i % len(EXTRA_COLOURS)], '-', name
+    return style
 
 
 class _View:

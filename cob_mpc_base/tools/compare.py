@@ -14,6 +14,7 @@ Exit status: 0 when it ran (whatever the figures; ``--check`` makes failed bound
 """
 
 import argparse
+import dataclasses
 import json
 import math
 import os
@@ -26,7 +27,11 @@ from ..config import CONTROLLERS, load_config, ParamError
 from ..evaluation import scenarios as sc
 from ..evaluation.metrics import figures
 
-DEFAULT_CONTROLLERS = ('pf', 'mpc', 'mpc_paper', 'mpc_route')
+BASELINE = 'pf'        # the controller the others are measured against
+# the baseline first, then the others by name
+DEFAULT_CONTROLLERS = (BASELINE,) + tuple(sorted(c for c in CONTROLLERS if c != BASELINE))
+# MPC settings left out of compare.json (pmp_step only for the paper's solver)
+MPC_UNLISTED = ('steer_rate_budget', 'pmp_step', 'tolerance')
 FIGURE_KEYS = ('time_to_targets', 'max_steer_rate', 'p99_steer_rate', 'reversals',
                'min_clearance', 'fighting_max', 'fighting_rms', 'limit_violations',
                'nonfinite', 'tracking_rms')
@@ -49,16 +54,11 @@ def available(cfg, name: str) -> Optional[str]:
 
 def settings_of(cfg, name: str) -> Dict[str, object]:
     """Return the settings that make controller ``name`` what it is (for compare.json)."""
-    m, p = cfg.mpc, cfg.pf
-    if name == 'pf':
-        return {'kp': p.kp, 'kv': p.kv, 'mass': p.mass, 'v_max': p.v_max, 'eta': p.eta,
-                'd0': p.d0, 'a': p.a, 'b': p.b}
-    out = {'horizon': m.horizon, 'q_phi': m.q_phi, 'q_theta': m.q_theta, 'q_dphi': m.q_dphi,
-           'q_dtheta': m.q_dtheta, 'r_input': m.r_input, 'rdot_max': m.rdot_max,
-           'k_rep': m.k_rep, 'r0': m.r0, 'a': m.a, 'b': m.b, 'fade': m.fade,
-           'solver': m.solver, 'max_iterations': m.max_iterations}
+    if name == BASELINE:
+        return dataclasses.asdict(cfg.pf)
+    out = {k: v for k, v in dataclasses.asdict(cfg.mpc).items() if k not in MPC_UNLISTED}
     if name == 'mpc_paper':
-        out.update(solver='pmp', pmp_step=m.pmp_step)
+        out.update(solver='pmp', pmp_step=cfg.mpc.pmp_step)
     return out
 
 
@@ -148,7 +148,7 @@ def _fmt(v) -> str:
     return str(v)
 
 
-def table(figs: Dict[str, Dict], base_name: str = 'pf') -> str:
+def table(figs: Dict[str, Dict], base_name: str = BASELINE) -> str:
     """Return the figures side by side, each non-PF controller with its ratio to PF."""
     names = list(figs)
     base = figs.get(base_name)
@@ -184,7 +184,7 @@ def table(figs: Dict[str, Dict], base_name: str = 'pf') -> str:
     return '\n'.join(lines)
 
 
-def markdown_table(figs: Dict[str, Dict], base_name: str = 'pf') -> str:
+def markdown_table(figs: Dict[str, Dict], base_name: str = BASELINE) -> str:
     """Return the main figures as a Markdown table, ratios against PF in brackets."""
     names = list(figs)
     base = figs.get(base_name)
@@ -219,7 +219,7 @@ def parse_args(argv: Optional[Sequence[str]]):
     """Parse the command line."""
     p = argparse.ArgumentParser(
         prog='cob_mpc_compare',
-        description='Run the ICM controllers (pf, mpc, mpc_paper, mpc_route) through the '
+        description=f'Run the ICM controllers ({", ".join(DEFAULT_CONTROLLERS)}) through the '
                     'simulated plant on one scenario; print the figures side by side with '
                     'ratios against PF; write DIR/compare.json and DIR/compare.png.',
         epilog='Scenario file: {"targets": [{"twist": [vx, vy, w], "hold_s": 3.0}, ...]} '
@@ -231,8 +231,8 @@ def parse_args(argv: Optional[Sequence[str]]):
     src.add_argument('--seed', type=int, metavar='N',
                      help='a random variant of the built-in scenario (same N, same scenario)')
     p.add_argument('--controllers', metavar='LIST',
-                   help='comma-separated controllers (default: pf,mpc,mpc_paper and '
-                        'mpc_route when available); known: ' + ', '.join(CONTROLLERS))
+                   help=f'comma-separated controllers (default: {",".join(DEFAULT_CONTROLLERS)}, '
+                        'those available); known: ' + ', '.join(CONTROLLERS))
     p.add_argument('--config', metavar='YAML',
                    help='parameter file (default: the package config/cob3.yaml)')
     p.add_argument('--check', action='store_true',
@@ -296,12 +296,12 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         log, fig, wall = run_one(cfg, scenario, c)
         runs[c], figs[c], walls[c] = log, fig, round(wall, 2)
         say(f'  {c}: simulated in {wall:.1f} s')
-    base = figs.get('pf')
+    base = figs.get(BASELINE)
     doc: Dict[str, object] = {'scenario': scenario.to_json()}
     for c in names:
         doc[c] = figs[c]
-    doc['ratios_vs_pf'] = {c: ratios(figs[c], base) for c in names if c != 'pf' and base}
-    doc['checks'] = {c: check_bounds(figs[c], base) for c in names if c != 'pf'}
+    doc['ratios_vs_pf'] = {c: ratios(figs[c], base) for c in names if c != BASELINE and base}
+    doc['checks'] = {c: check_bounds(figs[c], base) for c in names if c != BASELINE}
     doc['settings'] = {c: settings_of(cfg, c) for c in names}
     doc['pf_unreachable_targets'] = [i + 1 for i in unreachable]
     doc['unavailable'] = unavailable
