@@ -32,6 +32,7 @@ import sys
 import threading
 import time
 
+from cob_mpc_base.interface.conventions import yaw_from_quaternion
 from geometry_msgs.msg import Twist
 import numpy as np
 from rcl_interfaces.srv import DescribeParameters, GetParameters, SetParameters
@@ -112,7 +113,7 @@ def stamp_s(msg) -> float:
 
 def yaw_of(q) -> float:
     """Return the yaw of a geometry_msgs/Quaternion."""
-    return math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
+    return yaw_from_quaternion(q.x, q.y, q.z, q.w)
 
 
 class Proc:

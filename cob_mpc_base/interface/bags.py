@@ -17,12 +17,14 @@ Every failure to read a bag is a ``BagError`` with a one-line message that says 
 """
 
 from dataclasses import dataclass, field
-import math
 from pathlib import Path
 import shutil
 from typing import Dict, Iterable, List, Optional, Sequence, Tuple
 
 import numpy as np
+
+from .conventions import (BASE_FRAME, CMD_VEL, GROUND_TRUTH, JOINT_COMMAND,
+                          joint_command_arrays, JOINT_STATES, ODOM_FRAME, quaternion_from_yaw)
 
 TWIST = 'geometry_msgs/msg/Twist'
 TWIST_STAMPED = 'geometry_msgs/msg/TwistStamped'
@@ -33,9 +35,10 @@ STORAGES = ('mcap', 'sqlite3')
 
 # Topics of a replay bag and their types (the names the nodes use, made absolute as
 # `ros2 bag record` stores them).
-RUN_TOPICS = (('/cmd_vel', TWIST), ('/joint_command', JOINT_STATE),
-              ('/joint_states', JOINT_STATE), ('/ground_truth/odom', ODOMETRY))
-ODOM_FRAME, BASE_FRAME = 'odom', 'base_link'
+CMD_VEL_TOPIC, JOINT_COMMAND_TOPIC = '/' + CMD_VEL, '/' + JOINT_COMMAND
+JOINT_STATES_TOPIC, GROUND_TRUTH_TOPIC = '/' + JOINT_STATES, '/' + GROUND_TRUTH
+RUN_TOPICS = ((CMD_VEL_TOPIC, TWIST), (JOINT_COMMAND_TOPIC, JOINT_STATE),
+              (JOINT_STATES_TOPIC, JOINT_STATE), (GROUND_TRUTH_TOPIC, ODOMETRY))
 
 
 class BagError(Exception):
@@ -367,11 +370,11 @@ def odometry_msg(t_ns: int, pose: Sequence[float], twist: Sequence[float]):
     T = typestore().types
     V3, cov = T['geometry_msgs/msg/Vector3'], np.zeros(36, dtype=np.float64)
     x, y, yaw = (float(v) for v in pose)
+    qx, qy, qz, qw = quaternion_from_yaw(yaw)
     pose_msg = T['geometry_msgs/msg/PoseWithCovariance'](
         pose=T['geometry_msgs/msg/Pose'](
             position=T['geometry_msgs/msg/Point'](x=x, y=y, z=0.0),
-            orientation=T['geometry_msgs/msg/Quaternion'](
-                x=0.0, y=0.0, z=math.sin(0.5 * yaw), w=math.cos(0.5 * yaw))),
+            orientation=T['geometry_msgs/msg/Quaternion'](x=qx, y=qy, z=qz, w=qw)),
         covariance=cov)
     twist_cov = T['geometry_msgs/msg/TwistWithCovariance'](
         twist=T[TWIST](linear=V3(x=float(twist[0]), y=float(twist[1]), z=0.0),
@@ -398,31 +401,30 @@ def write_run(log, path, start_ns: int, storage: str = 'mcap',
     """
     g = log.cfg.geometry
     names = g.joint_names
-    nan = np.full(g.n, np.nan)
     if cmd_events is None:
         cmd_events = [(start_ns + _ns(t), v) for t, v in log.events]
     with BagWriter(path, storage, overwrite=True) as w:
         for topic, msgtype in RUN_TOPICS:
             w.add(topic, msgtype)
         for t_ns, v in cmd_events:
-            w.write('/cmd_vel', t_ns, twist_msg(v))
+            w.write(CMD_VEL_TOPIC, t_ns, twist_msg(v))
         for k in range(len(log.t)):
             t_ns = start_ns + _ns(log.t[k])
-            w.write('/joint_command', t_ns, joint_state_msg(
-                t_ns, names, np.r_[log.steer[k], nan],
-                np.r_[log.steer_rate[k], log.drive_rate[k]]))
+            w.write(JOINT_COMMAND_TOPIC, t_ns, joint_state_msg(
+                t_ns, names, *joint_command_arrays(log.steer[k], log.steer_rate[k],
+                                                   log.drive_rate[k])))
         for j in range(len(log.plant_t)):
             t_ns = start_ns + _ns(log.plant_t[j])
-            w.write('/joint_states', t_ns, joint_state_msg(
+            w.write(JOINT_STATES_TOPIC, t_ns, joint_state_msg(
                 t_ns, names, np.r_[log.plant_steer[j], log.plant_drive_pos[j]],
                 np.r_[log.plant_steer_rate[j], log.plant_drive_rate[j]]))
-            w.write('/ground_truth/odom', t_ns, odometry_msg(t_ns, log.pose[j], log.twist[j]))
+            w.write(GROUND_TRUTH_TOPIC, t_ns, odometry_msg(t_ns, log.pose[j], log.twist[j]))
         return dict(w.counts)
 
 
 # ---------------------------------------------------------------- velocity bags
 def write_velocity_bag(path, events: Sequence[Tuple[int, Sequence[float]]],
-                       storage: str = 'mcap', topic: str = '/cmd_vel', stamped: bool = False,
+                       storage: str = 'mcap', topic: str = CMD_VEL_TOPIC, stamped: bool = False,
                        frame: str = BASE_FRAME) -> None:
     """
     Write a bag holding only a velocity topic: ``events`` = [(t_ns, (vx, vy, w))].

@@ -8,7 +8,6 @@ carry other joints too) and validated; anything malformed raises ``JointStateErr
 the reason, so a node can drop that one message and say why.
 """
 
-import math
 import sys
 from typing import Callable, Dict, Iterable, List, Optional, Sequence, Tuple
 
@@ -25,6 +24,7 @@ from sensor_msgs.msg import JointState
 
 from .signals import hand_signals_to_rclpy, signal_received
 from ..config import coerce, ParamError, ParamSpec
+from ..interface.conventions import quaternion_from_yaw
 
 _TYPES = {'bool': ParameterType.PARAMETER_BOOL, 'int': ParameterType.PARAMETER_INTEGER,
           'float': ParameterType.PARAMETER_DOUBLE, 'str': ParameterType.PARAMETER_STRING,
@@ -158,11 +158,6 @@ def joint_state_msg(stamp, names: Sequence[str], position: Sequence[float],
 
 
 # ====================================================================== odometry
-def quaternion_from_yaw(yaw: float) -> Tuple[float, float, float, float]:
-    """Return the quaternion (x, y, z, w) of a rotation by ``yaw`` about z."""
-    return 0.0, 0.0, math.sin(0.5 * yaw), math.cos(0.5 * yaw)
-
-
 def planar_covariance(var_x: float, var_y: float, var_yaw: float) -> List[float]:
     """Build a row-major 6x6 covariance for (x, y, z, roll, pitch, yaw) of a planar estimate."""
     cov = [0.0] * 36
