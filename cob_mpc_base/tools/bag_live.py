@@ -34,9 +34,10 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
 from ..interface import bags
+from ..interface.conventions import CMD_VEL, RUN_TOPICS
 
 Event = Tuple[float, Sequence[float]]
-DEFAULT_RECORD_TOPICS = ('cmd_vel', 'joint_command', 'joint_states', 'ground_truth/odom', 'odom')
+DEFAULT_RECORD_TOPICS = RUN_TOPICS
 
 
 class LiveError(Exception):
@@ -100,6 +101,12 @@ class LiveNode:
         """Process callbacks in the calling thread (when constructed with spin=False)."""
         self.executor.spin_once(timeout_sec=timeout)
 
+    def spin_for(self, seconds: float) -> None:
+        """Process callbacks in the calling thread for ``seconds`` (spin=False)."""
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self.executor.spin_once(timeout_sec=min(0.02, max(0.0, end - time.monotonic())))
+
     def close(self) -> None:
         """Stop the thread, destroy the node, shut the context down (idempotent)."""
         self._stop.set()
@@ -128,7 +135,7 @@ class LiveNode:
 class Player:
     """Publish velocity commands on a topic with a given timing."""
 
-    def __init__(self, node: Node, topic: str = 'cmd_vel', stamped: bool = False,
+    def __init__(self, node: Node, topic: str = CMD_VEL, stamped: bool = False,
                  frame_id: str = bags.BASE_FRAME, depth: int = 10):
         from geometry_msgs.msg import Twist, TwistStamped
         self.node, self.stamped, self.frame_id = node, stamped, frame_id
@@ -281,6 +288,17 @@ class Recorder:
         with self._lock:
             return len(self.messages.get(self._resolve(topic), ()))
 
+    def decode(self, topic: str, last: Optional[int] = None) -> List[Tuple[int, object]]:
+        """Return [(receive time [ns], message)] of ``topic`` (only the ``last`` few if set)."""
+        from rclpy.serialization import deserialize_message
+        t = self._resolve(topic)
+        if t not in self.types:
+            return []
+        cls = message_class(self.types[t])
+        with self._lock:
+            msgs = list(self.messages[t][-last:] if last else self.messages[t])
+        return [(ts, deserialize_message(data, cls)) for ts, data in msgs]
+
     def wait_for_publishers(self, count: int = 1, timeout: float = 10.0) -> None:
         """Wait until every recorded topic has ``count`` matched publishers (raise LiveError)."""
         def ok() -> bool:
@@ -351,7 +369,7 @@ def play_parser() -> argparse.ArgumentParser:
     p.add_argument('--topic', help='velocity topic in the bag (needed when it has several)')
     p.add_argument('--rate', type=float, default=1.0, help='playback speed factor (default 1)')
     p.add_argument('--stamped', action='store_true', help='publish TwistStamped, not Twist')
-    p.add_argument('--out-topic', default='cmd_vel', help='topic to publish on (cmd_vel)')
+    p.add_argument('--out-topic', default=CMD_VEL, help='topic to publish on (cmd_vel)')
     p.add_argument('--wait', type=float, default=10.0,
                    help='seconds to wait for a matched subscriber (default 10)')
     p.add_argument('--subscribers', type=int, default=1,

@@ -12,7 +12,6 @@ writes ``OUT/demo.png``, ``OUT/figures.json`` and a rosbag2 ``OUT/bag`` of the r
 
 import argparse
 import json
-import math
 import os
 from pathlib import Path
 import random
@@ -24,6 +23,9 @@ import time
 from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
+
+from ..interface.conventions import (CMD_VEL, GROUND_TRUTH, JOINT_COMMAND, JOINT_STATES, ODOM,
+                                     RUN_TOPICS, yaw_from_quaternion)
 
 # The scripted drive: (twist vx, vy, w; seconds held). A tour of what a base does: drive
 # straight, curve, the comparison's targets near singular points, rotate on the spot,
@@ -40,7 +42,11 @@ SCRIPT: List[Tuple[Tuple[float, float, float], float]] = [
     ((0.0, 0.0, 0.0), 1.5),
 ]
 RATE_HZ = 50.0
-TOPICS = ('cmd_vel', 'joint_command', 'joint_states', 'ground_truth/odom', 'odom')
+TOPICS = RUN_TOPICS
+_JOINT_STATE, _ODOMETRY = 'sensor_msgs/msg/JointState', 'nav_msgs/msg/Odometry'
+TYPES = {CMD_VEL: 'geometry_msgs/msg/Twist', JOINT_COMMAND: _JOINT_STATE,
+         JOINT_STATES: _JOINT_STATE, GROUND_TRUTH: _ODOMETRY, ODOM: _ODOMETRY}
+RECORDER_NODE = 'cob_mpc_demo'
 
 
 def parse_args(argv: Optional[Sequence[str]] = None) -> argparse.Namespace:
@@ -76,11 +82,11 @@ def publish_script() -> int:
     from geometry_msgs.msg import Twist
     rclpy.init()
     node = rclpy.create_node('demo_cmd_vel_script')
-    pub = node.create_publisher(Twist, 'cmd_vel', 10)
+    pub = node.create_publisher(Twist, CMD_VEL, 10)
 
     def controller_listens():                # the controller must hear it, not just the recorder
         return any(i.node_name == 'mpc_controller'
-                   for i in node.get_subscriptions_info_by_topic('cmd_vel'))
+                   for i in node.get_subscriptions_info_by_topic(CMD_VEL))
     deadline = time.monotonic() + 10.0
     while not controller_listens() and time.monotonic() < deadline:
         rclpy.spin_once(node, timeout_sec=0.05)
@@ -105,53 +111,17 @@ def publish_script() -> int:
     return 0
 
 
-class Recorder:
-    """A node of this process recording the package's topics from raw subscriptions."""
+def _start_recording(domain: int):
+    """Return (LiveNode, Recorder) of this process recording the package's topics."""
+    from .bag_live import LiveNode, Recorder
+    live = LiveNode(RECORDER_NODE, domain_id=domain, spin=False)
+    return live, Recorder(live.node, TYPES, depth=100)
 
-    def __init__(self, domain: int):
-        import rclpy
-        from rclpy.context import Context
-        from rclpy.executors import SingleThreadedExecutor
-        from geometry_msgs.msg import Twist
-        from nav_msgs.msg import Odometry
-        from sensor_msgs.msg import JointState
-        self.types = {'cmd_vel': Twist, 'joint_command': JointState,
-                      'joint_states': JointState, 'ground_truth/odom': Odometry,
-                      'odom': Odometry}
-        self.ctx = Context()
-        rclpy.init(context=self.ctx, domain_id=domain)
-        self.node = rclpy.create_node('cob_mpc_demo', context=self.ctx)
-        self.rec: Dict[str, list] = {t: [] for t in TOPICS}
-        for topic in TOPICS:
-            self.node.create_subscription(
-                self.types[topic], topic,
-                lambda data, k=topic: self.rec[k].append((time.monotonic(), data)), 100,
-                raw=True)
-        self.executor = SingleThreadedExecutor(context=self.ctx)
-        self.executor.add_node(self.node)
 
-    def spin_for(self, seconds: float) -> None:
-        """Process callbacks for a while."""
-        end = time.monotonic() + seconds
-        while time.monotonic() < end:
-            self.executor.spin_once(timeout_sec=min(0.02, max(0.0, end - time.monotonic())))
-
-    def decode(self, topic: str) -> list:
-        """Return [(receive time, message)] of a topic."""
-        from rclpy.serialization import deserialize_message
-        return [(t, deserialize_message(d, self.types[topic])) for t, d in self.rec[topic]]
-
-    def subscribers(self, topic: str) -> int:
-        """Count subscribers of a topic other than this node."""
-        return sum(1 for i in self.node.get_subscriptions_info_by_topic(topic)
-                   if i.node_name != 'cob_mpc_demo')
-
-    def close(self) -> None:
-        """Shut the node down."""
-        import rclpy
-        self.executor.shutdown()
-        self.node.destroy_node()
-        rclpy.try_shutdown(context=self.ctx)
+def _subscribers(node, topic: str) -> int:
+    """Count subscribers of a topic other than the recording node."""
+    return sum(1 for i in node.get_subscriptions_info_by_topic(topic)
+               if i.node_name != RECORDER_NODE)
 
 
 def _stop(procs: Dict[str, subprocess.Popen]) -> Dict[str, Optional[int]]:
@@ -168,8 +138,12 @@ def _stop(procs: Dict[str, subprocess.Popen]) -> Dict[str, Optional[int]]:
     return codes
 
 
-def _joint_arrays(msgs, names: Sequence[str], wall: float):
-    """Return stamps and (N, len(names)) positions and velocities in ``names`` order."""
+def _joint_arrays(msgs, names: Sequence[str]):
+    """
+    Return stamps and (N, len(names)) positions and velocities in ``names`` order.
+
+    msgs: [(receive time [ns], message)]; a message without a stamp takes its receive time.
+    """
     t, pos, vel = [], [], []
     for tr, m in msgs:
         idx = {n: i for i, n in enumerate(m.name)}
@@ -177,31 +151,30 @@ def _joint_arrays(msgs, names: Sequence[str], wall: float):
                 or len(m.velocity) != len(m.name):
             continue
         stamp = m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec
-        t.append(stamp if stamp > 0 else tr + wall)
+        t.append(stamp if stamp > 0 else 1e-9 * tr)
         pos.append([m.position[idx[n]] for n in names])
         vel.append([m.velocity[idx[n]] for n in names])
     k = len(names)
     return (np.array(t), np.array(pos).reshape(-1, k), np.array(vel).reshape(-1, k))
 
 
-def _odom_arrays(msgs, wall: float):
+def _odom_arrays(msgs):
     t, pose, tw = [], [], []
     for tr, m in msgs:
         q, p, v = m.pose.pose.orientation, m.pose.pose.position, m.twist.twist
-        yaw = math.atan2(2 * (q.w * q.z + q.x * q.y), 1 - 2 * (q.y * q.y + q.z * q.z))
+        yaw = yaw_from_quaternion(q.x, q.y, q.z, q.w)
         stamp = m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec
-        t.append(stamp if stamp > 0 else tr + wall)
+        t.append(stamp if stamp > 0 else 1e-9 * tr)
         pose.append((p.x, p.y, yaw))
         tw.append((v.linear.x, v.linear.y, v.angular.z))
     return np.array(t), np.array(pose).reshape(-1, 3), np.array(tw).reshape(-1, 3)
 
 
-def analyse(cfg, rec: Recorder, out: Path):
-    """Turn the recording into a RunLog, figures and a picture."""
+def analyse(cfg, rec, out: Path):
+    """Turn the recording (a ``bag_live.Recorder``) into a RunLog, figures and a picture."""
     from cob_mpc_base.evaluation import metrics
     from cob_mpc_base.sim.runlog import runlog_from_topics
     g = cfg.geometry
-    wall = time.time() - time.monotonic()        # receive times (monotonic) -> wall clock
     # The commands as the script sent them (its own clock, written to its log): receive
     # times in this process lag behind when its executor is busy, header stamps do not.
     start = None
@@ -216,9 +189,9 @@ def analyse(cfg, rec: Recorder, out: Path):
         for _ in range(int(round(dur * RATE_HZ))):
             cmds.append((t, tuple(float(v) for v in twist)))
             t += 1.0 / RATE_HZ
-    jt, jp, jv = _joint_arrays(rec.decode('joint_command'), g.joint_names, wall)
-    st, sp, sv = _joint_arrays(rec.decode('joint_states'), g.joint_names, wall)
-    gt, gpose, gtw = _odom_arrays(rec.decode('ground_truth/odom'), wall)
+    jt, jp, jv = _joint_arrays(rec.decode(JOINT_COMMAND), g.joint_names)
+    st, sp, sv = _joint_arrays(rec.decode(JOINT_STATES), g.joint_names)
+    gt, gpose, gtw = _odom_arrays(rec.decode(GROUND_TRUTH))
     n = g.n
     log = runlog_from_topics(cfg, cmds, jt - t_origin, jp[:, :n], jv[:, :n], jv[:, n:],
                              st - t_origin, sp[:, :n], sv[:, :n], sp[:, n:], sv[:, n:],
@@ -233,7 +206,7 @@ def analyse(cfg, rec: Recorder, out: Path):
     fig = metrics.figures(log, [switches[i] for i in keep], [targets[i] for i in keep])
     fig['joint_command_rate_hz'] = round((len(jt) - 1) / (jt[-1] - jt[0]), 2) \
         if len(jt) > 1 else 0.0
-    fig['messages'] = {t: len(rec.rec[t]) for t in TOPICS}
+    fig['messages'] = {t: rec.count(t) for t in TOPICS}
     try:
         from cob_mpc_base.evaluation import plots
         plots.plot_run(log, str(out / 'demo.png'), 'cob_mpc_demo: mock_plant + '
@@ -243,23 +216,11 @@ def analyse(cfg, rec: Recorder, out: Path):
     return fig
 
 
-def write_bag(rec: Recorder, path: Path) -> None:
-    """Write the raw recording as a rosbag2 (sqlite3)."""
-    from rosbags.rosbag2 import Writer
-    from rosbags.typesys import get_typestore, Stores
-    ts = get_typestore(Stores.ROS2_JAZZY)
+def write_bag(rec, path: Path) -> None:
+    """Write the raw recording as a rosbag2 (sqlite3), receive times as timestamps."""
     if path.exists():
         shutil.rmtree(path)
-    wall = time.time() - time.monotonic()
-    with Writer(path, version=9) as w:
-        for topic in TOPICS:
-            if not rec.rec[topic]:
-                continue
-            typ = rec.types[topic]
-            msgtype = typ.__module__.split('.')[0] + '/msg/' + typ.__name__
-            c = w.add_connection('/' + topic, msgtype, typestore=ts)
-            for t, data in rec.rec[topic]:
-                w.write(c, int((t + wall) * 1e9), bytes(data))
+    rec.write(path, 'sqlite3')
 
 
 def print_table(fig: dict) -> None:
@@ -311,17 +272,17 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     spawn('mock_plant', [_exe('mock_plant')] + ros)
     spawn('mpc_controller',
           [_exe('mpc_controller')] + ros + ['-p', f'controller:={cfg.controller}'])
-    rec = Recorder(domain)
+    live, rec = _start_recording(domain)
     try:
         deadline = time.monotonic() + args.ready_timeout
-        while not (rec.subscribers('cmd_vel') and len(rec.rec['joint_command']) > 10
-                   and len(rec.rec['joint_states']) > 10):
+        while not (_subscribers(live.node, CMD_VEL) and rec.count(JOINT_COMMAND) > 10
+                   and rec.count(JOINT_STATES) > 10):
             dead = [n for n, p in procs.items() if p.poll() is not None]
             if dead or time.monotonic() > deadline:
                 why = f'{dead} exited' if dead else 'topics did not appear in time'
                 print(f'[demo] ERROR: the nodes did not come up ({why}); logs in {out}/logs')
                 return 1
-            rec.spin_for(0.05)
+            live.spin_for(0.05)
         print('[demo] nodes up; driving the script '
               f'({len(SCRIPT)} commands, {total:.0f} s)')
         t_origin = time.time()
@@ -329,18 +290,19 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
                                  '--publish-script'])
         next_report = time.monotonic() + 1.0
         while procs['cmd_vel_script'].poll() is None:
-            rec.spin_for(0.05)
+            live.spin_for(0.05)
             if time.monotonic() >= next_report:
                 next_report += 1.0
                 _progress(rec, t_origin, total)
-        rec.spin_for(1.5)                             # the base comes to rest
+        live.spin_for(1.5)                            # the base comes to rest
     finally:
         codes = _stop(procs)
-        rec.spin_for(0.1)
+        live.spin_for(0.1)
     fig = analyse(cfg, rec, out)
     fig['exit_codes'] = codes
     write_bag(rec, out / 'bag')
-    rec.close()
+    rec.stop()
+    live.close()
     print_table(fig)
     (out / 'figures.json').write_text(json.dumps(fig, indent=1))
     print(f'[demo] wrote {out}/demo.png, {out}/figures.json, {out}/bag (rosbag2); '
@@ -348,14 +310,11 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     return 0 if fig['nonfinite'] == 0 else 1
 
 
-def _progress(rec: Recorder, t_origin: float, total: float) -> None:
-    from rclpy.serialization import deserialize_message
-    if not rec.rec['cmd_vel'] or not rec.rec['ground_truth/odom']:
+def _progress(rec, t_origin: float, total: float) -> None:
+    last = {t: rec.decode(t, last=1) for t in (CMD_VEL, GROUND_TRUTH, JOINT_COMMAND)}
+    if not all(last.values()):
         return
-    cmd = deserialize_message(rec.rec['cmd_vel'][-1][1], rec.types['cmd_vel'])
-    gt = deserialize_message(rec.rec['ground_truth/odom'][-1][1],
-                             rec.types['ground_truth/odom'])
-    jc = deserialize_message(rec.rec['joint_command'][-1][1], rec.types['joint_command'])
+    cmd, gt, jc = (last[t][0][1] for t in (CMD_VEL, GROUND_TRUTH, JOINT_COMMAND))
     t = time.time() - t_origin
     v = gt.twist.twist
     sr = max((abs(x) for x in jc.velocity[:len(jc.velocity) // 2]), default=0.0)
