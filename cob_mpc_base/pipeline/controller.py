@@ -32,9 +32,9 @@ from ..model import kinematics as kin
 ICM_BRAKE = 20.0          # rad/s^2: the ICM of a stopped base comes to rest at this rate
 
 
-@dataclass
+@dataclass(kw_only=True)
 class Output:
-    """Setpoints and what the controller knows about them."""
+    """Setpoints and what the controller knows about them (built by keyword)."""
 
     command: kin.WheelCommand
     phi: float
