@@ -58,3 +58,14 @@ def potential_value(phi, theta, points: np.ndarray, k, r0, a: float, b: float):
     """Total potential only (for maps and line searches)."""
     e, _, _ = residuals(phi, theta, points, k, r0, a, b)
     return (e * e).sum(axis=-1)
+
+
+def faded_radii(r0: float, r_target, fade: float):
+    """
+    Return the potentials' radii faded at the target: min(r0, r_target / (1 + fade)).
+
+    ``r_target`` (M,) is the normalised distance of the target from each point; the region
+    of a point shrinks as the target comes near it, so that at the target the potentials
+    and their gradients vanish and the target stays reachable.
+    """
+    return np.minimum(r0, r_target / (1.0 + fade))
