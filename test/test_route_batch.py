@@ -325,14 +325,3 @@ def test_speed_profile_is_the_original(planner, scale):
         assert same_profile(got, ref_speed_profile(m, pts, *args, **kw))
         small += len(got.s) - 1 <= SCALAR_PROFILE
     assert 0 < small or scale > 0.1
-
-
-def test_rho_prediction_is_the_stacked_product():
-    m = RouteMpc(CFG)
-    rng = np.random.default_rng(8)
-    for _ in range(500):
-        rho, rho_dot, goal = rng.normal(size=3) * rng.choice([0.01, 1.0, 30.0])
-        m.rho_context = (rho, rho_dot, goal)
-        traj = m._rho_powers @ np.array([rho - goal, rho_dot])
-        want = np.vstack([m._rho_times, np.abs(traj[:, 0] + goal)])
-        assert np.array_equal(m._rho_prediction(), want)

@@ -2,8 +2,11 @@
 The interface every ICM controller implements (MPC, PF, route-following MPC).
 
 An ICM controller moves the state x = (phi, theta, phi_dot, theta_dot) towards a target
-(phi_d, theta_d) over one control period and predicts where it is heading. It knows
-nothing of rho, wheels or limits: the pipeline (``pipeline.py``) does the rest.
+(phi_d, theta_d) over one control period and predicts where it is heading. It does not
+move rho, wheels or limits: the pipeline (``pipeline``) does the rest. What the pipeline
+knows of rho at the step (its value, rate, goal and filter) it hands over in a
+``StepContext``, for a controller that plans with the speed to come (the route's speed
+profile); the others ignore it.
 """
 
 from dataclasses import dataclass
@@ -12,6 +15,7 @@ from typing import Optional
 import numpy as np
 
 from ..config import Config
+from ..model.rho_filter import RhoDynamics
 from ..model.twist_space import singular_copies
 
 
@@ -23,6 +27,16 @@ class IcmStep:
     horizon: Optional[np.ndarray]      # (N+1, 4) predicted states, horizon[0] = x; or None
     cost: float = 0.0
     iterations: int = 0
+
+
+@dataclass(frozen=True)
+class StepContext:
+    """What the pipeline knows of rho at a step: now, its goal, and how it will get there."""
+
+    rho: float                         # the speed now
+    rho_dot: float                     # its rate
+    rho_goal: float                    # the speed the filter aims at (the command's)
+    rho_filter: RhoDynamics            # the filter that moves rho
 
 
 class IcmController:
@@ -49,6 +63,7 @@ class IcmController:
             self._pts = singular_copies(self.cfg.geometry, lo, hi)
         return self._pts
 
-    def step(self, x: np.ndarray, target: np.ndarray) -> IcmStep:
-        """Advance x one period towards target; subclasses implement this."""
+    def step(self, x: np.ndarray, target: np.ndarray,
+             context: Optional[StepContext] = None) -> IcmStep:
+        """Advance x one period towards target (context: rho's, if known); in subclasses."""
         raise NotImplementedError

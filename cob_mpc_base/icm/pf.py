@@ -69,8 +69,8 @@ class PotentialField(IcmController):
         x1 = min(max(x1 + self.dt * v1, -math.pi / 2), math.pi / 2)
         return x0, x1, v0, v1
 
-    def step(self, x: np.ndarray, target: np.ndarray) -> IcmStep:
-        """Advance one period; the horizon is the PF's own forward simulation."""
+    def step(self, x: np.ndarray, target: np.ndarray, context=None) -> IcmStep:
+        """Advance one period; the horizon is the PF's own forward simulation (no context)."""
         x = np.asarray(x, dtype=float)
         target = np.asarray(target, dtype=float)
         pts = self.points_near(min(x[0], target[0]), max(x[0], target[0]))

@@ -18,10 +18,11 @@ from typing import Dict, Optional, Sequence
 import numpy as np
 
 from ..config import Config
-from ..icm.base import IcmController
+from ..icm.base import IcmController, StepContext
 from ..icm.potentials import clearance
 from ..icm.registry import make_icm_controller
 from ..model import kinematics as kin
+from ..model.rho_filter import RhoDynamics
 from ..model.twist_space import equivalents, to_sph, wrap
 
 ALIGN_TOL = 0.05          # rad: wheels further than this from one ICM are aligned first
@@ -252,8 +253,9 @@ class BaseController:
             return Output(self.last, x[0], x[1], 0.0,
                           self.target.copy(), 1.0, math.inf, 1e3 * (time.perf_counter() - t0),
                           0, 0.0, False, limited)
-        self.icm.rho_context = (float(self.rho), float(self.rho_dot), float(self.target[2]))
-        res = self.icm.step(self.x, self.target[:2])
+        ctx = StepContext(rho=float(self.rho), rho_dot=float(self.rho_dot),
+                          rho_goal=float(self.target[2]), rho_filter=RhoDynamics.of(cfg))
+        res = self.icm.step(self.x, self.target[:2], context=ctx)
         x1 = np.array(res.x_next, dtype=float)          # a copy: desaturation may blend it
         if not math.isfinite(x1.sum()) or settled:
             # a controller must never break the loop; and once the base has stopped and is
@@ -337,14 +339,12 @@ class BaseController:
         instead of easing out through the filter: the base should not coast for a second
         when nobody commands it (the desaturation keeps the drive limits).
         """
-        f, dt = self.cfg.rho_filter, self.cfg.period
         if self._stopping:
+            dt = self.cfg.period
             dv = self.cfg.stop_deceleration * dt
             rho = self.rho - min(max(self.rho, -dv), dv)
             return rho, (0.0 if rho == 0.0 else (rho - self.rho) / dt)
-        acc = (f.stiffness * (goal - self.rho) - f.damping * self.rho_dot) / f.mass
-        rd = self.rho_dot + dt * acc
-        return self.rho + dt * rd, rd
+        return RhoDynamics.of(self.cfg).step(self.rho, self.rho_dot, goal)
 
     def _fold(self, steer: np.ndarray) -> np.ndarray:
         """Shift steer targets by 2 pi into the joint ranges where they left them."""

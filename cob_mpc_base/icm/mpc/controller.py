@@ -691,8 +691,8 @@ class Mpc(IcmController):
         hor[1:] = (self.Kx @ x + self.M @ U).reshape(4, self.n).T
         return hor
 
-    def step(self, x: np.ndarray, target: np.ndarray) -> IcmStep:
-        """Solve one cycle; x_next is the state after the first input is applied."""
+    def step(self, x: np.ndarray, target: np.ndarray, context=None) -> IcmStep:
+        """Solve one cycle; x_next is the state after the first input (context: unused)."""
         x = np.asarray(x, dtype=float)
         if self.paper:                      # may diverge: overflows are expected there
             with np.errstate(over='ignore', invalid='ignore'):

@@ -55,8 +55,9 @@ except ImportError:      # pragma: no cover (numpy < 2)
     def _c_interp(x, xp, fp, left, right):
         return np.interp(x, xp, fp, left, right)
 
-from ..base import IcmStep
+from ..base import IcmStep, StepContext
 from ..mpc.controller import Mpc
+from ..potentials import faded_radii
 from ...config import Config, Geometry
 from ...model.twist_space import singular_points, TWO_PI
 
@@ -1058,18 +1059,6 @@ class RouteMpc(Mpc):
         self._pp_sel, self._pp_set, self._pp_val = None, None, None
         self._pd_for, self._pd = None, None
         self._fresh = False
-        # powers F^k of the rho filter's step (pipeline._rho_step) on (rho - goal, rho_dot)
-        f, dt = cfg.rho_filter, self.dt
-        kk, cc = dt * f.stiffness / f.mass, dt * f.damping / f.mass
-        step = np.array([[1.0 - dt * kk, dt * (1.0 - cc)], [-kk, 1.0 - cc]])
-        pw = [np.eye(2)]
-        for _ in range(RHO_STEPS):
-            pw.append(step @ pw[-1])
-        self._rho_powers = np.array(pw)[:, :, :]           # (K+1, 2, 2)
-        self._rho_times = np.arange(RHO_STEPS + 1) * dt
-        # the rows of phi's component alone, one matrix: one gemv (the stacked product's
-        # values, a seventh of its time)
-        self._rho_row0 = np.ascontiguousarray(self._rho_powers[:, 0, :])   # (K+1, 2)
         self.reset()
 
     # ------------------------------------------------------------ state
@@ -1098,7 +1087,8 @@ class RouteMpc(Mpc):
         return self.planner.route_costs(x_from, goals)
 
     # ------------------------------------------------------------ planning
-    def _plan(self, x: np.ndarray, target: np.ndarray, full: bool) -> None:
+    def _plan(self, x: np.ndarray, target: np.ndarray, full: bool,
+              context: Optional[StepContext]) -> None:
         """
         Plan a route from x to target (full) or only move its end (small target moves).
 
@@ -1126,7 +1116,7 @@ class RouteMpc(Mpc):
         v0 = float(x[2:] @ d / nrm) if nrm > 1e-12 else 0.0
         self.profile = speed_profile(self.planner.metric, pts, self.steer_rate,
                                      self.speed, self.accel, v0, corner_dv=self.corner_dv,
-                                     rho_t=self._rho_prediction(),
+                                     rho_t=self._rho_prediction(context),
                                      contact_acc=self.contact_acc)
         d = pts[1:] - pts[:-1]
         self._way_s = np.zeros(len(pts))
@@ -1135,47 +1125,40 @@ class RouteMpc(Mpc):
         self._fresh = True
         self.plan_ms = 1e3 * (time.perf_counter() - t0)
 
-    def _rho_prediction(self) -> Optional[np.ndarray]:
-        """
-        Return (times, |rho|) of the pipeline's rho filter run towards its goal, or None.
-
-        From ``rho_context`` = (rho, rho_dot, rho_goal), which the pipeline sets before each
-        step; the filter is linear, so its powers are precomputed (``_rho_powers``).
-        """
-        ctx = getattr(self, 'rho_context', None)
-        if ctx is None:
+    @staticmethod
+    def _rho_prediction(context: Optional[StepContext]) -> Optional[np.ndarray]:
+        """Return (times, |rho|) of the pipeline's rho filter run towards its goal, or None."""
+        if context is None:
             return None
-        rho, rho_dot, goal = (float(v) for v in ctx)
-        out = np.empty((2, len(self._rho_times)))
-        out[0] = self._rho_times
-        np.abs(self._rho_row0 @ np.array([rho - goal, rho_dot]) + goal, out=out[1])
-        return out
+        return context.rho_filter.prediction(float(context.rho), float(context.rho_dot),
+                                             float(context.rho_goal), RHO_STEPS)
 
-    def _update_route(self, x: np.ndarray, target: np.ndarray) -> None:
+    def _update_route(self, x: np.ndarray, target: np.ndarray,
+                      context: Optional[StepContext]) -> None:
         """Plan when the target changed (or the ICM left its route), else keep the route."""
         self.plan_ms = 0.0
         self._since_plan += 1
         if self.route is None or self._plan_target is None:
-            self._plan(x, target, True)
+            self._plan(x, target, True, context)
             return
         pt = self._plan_target
         if target[0] == pt[0] and target[1] == pt[1]:
             # the same target: nearest_rep gives pt itself, moved = 0
             if self._project(x) > REPLAN_DEVIATION:
-                self._plan(x, target, True)
+                self._plan(x, target, True, context)
             return
         q = nearest_rep(target, pt)
         moved = np.hypot(q[0] - float(pt[0]), q[1] - float(pt[1]))
         if moved > 1e-9:
             small = moved < SMALL_MOVE and self._since_plan < REPLAN_PERIOD
             if not small:
-                self._plan(x, target, True)
+                self._plan(x, target, True, context)
                 return
             self._project(x)                    # the waypoints still ahead are kept
-            self._plan(x, target, False)
+            self._plan(x, target, False, context)
             return
         if self._project(x) > REPLAN_DEVIATION:
-            self._plan(x, target, True)
+            self._plan(x, target, True, context)
 
     def _project(self, x: np.ndarray) -> float:
         """
@@ -1341,7 +1324,7 @@ class RouteMpc(Mpc):
         pts = allp[:, :2]
         pts = pts[(pts[:, 0] > lo) & (pts[:, 0] < hi) & (pts[:, 1] > tl) & (pts[:, 1] < th)]
         rt = np.sqrt(((target[0] - pts[:, 0]) / m.a) ** 2 + ((target[1] - pts[:, 1]) / m.b) ** 2)
-        r0 = np.minimum(m.r0, rt / (1.0 + m.fade))
+        r0 = faded_radii(m.r0, rt, m.fade)
         keep = r0 > 1e-9           # a target on a singular point: that point's region is gone
         self._pp_sel, self._pp_set, self._pp_val = sel, allp, (pts[keep], r0[keep])
         return self._pp_val
@@ -1360,12 +1343,17 @@ class RouteMpc(Mpc):
         return np.concatenate([acc[:, 0], acc[:, 1]])
 
     # ------------------------------------------------------------ one cycle
-    def step(self, x: np.ndarray, target: np.ndarray) -> IcmStep:
-        """Plan if needed, set the route reference, solve the MPC towards the route's end."""
+    def step(self, x: np.ndarray, target: np.ndarray,
+             context: Optional[StepContext] = None) -> IcmStep:
+        """
+        Plan if needed, set the route reference, solve the MPC towards the route's end.
+
+        ``context``: rho as the pipeline knows it, for the speed profile's contact cap.
+        """
         x = np.asarray(x, dtype=float)
         target = np.asarray(target, dtype=float)
         self._theta = float(x[1])
         self._fresh = False
-        self._update_route(x, target)
+        self._update_route(x, target, context)
         self._reference()
-        return super().step(x, self.route.goal)
+        return super().step(x, self.route.goal, context)
