@@ -1,5 +1,5 @@
 """
-The least-steering route planner and the route-following MPC (issue 5).
+The least-steering route planner and the route-following MPC.
 
 Oracles: the metric recomputed here from ``kinematics.steer_angles`` alone (sum over small
 steps of max(max_i |wrapped d beta_i|, kappa |d q|)), evaluated on the route's points; a
@@ -16,8 +16,10 @@ import time
 
 from cob_mpc_base.config import default_config
 from cob_mpc_base.evaluation.metrics import figures
-from cob_mpc_base.icm.route.follower import (canonical_path, extended_points, RouteMpc,
-                                             RoutePlanner, speed_profile)
+from cob_mpc_base.icm.route.follower import RouteMpc
+from cob_mpc_base.icm.route.metric import extended_points
+from cob_mpc_base.icm.route.planner import RoutePlanner
+from cob_mpc_base.icm.route.speed import speed_profile
 from cob_mpc_base.model import kinematics as kin
 from cob_mpc_base.model.twist_space import from_sph, singular_points, to_sph
 from cob_mpc_base.pipeline.controller import BaseController
@@ -222,16 +224,6 @@ def test_speed_profile_keeps_its_caps(planner):
     assert p.v.max() <= v_max + 1e-9
     assert np.abs(np.diff(p.v ** 2) / (2 * np.diff(p.s))).max() <= acc * (1 + 1e-6)
     assert abs(p.length - r.length) < 1e-9
-
-
-def test_canonical_path_keeps_the_icm_and_breaks_at_the_pole():
-    phi = np.linspace(0.2, 0.3, 30)
-    theta = np.linspace(1.2, 2.0, 30)                 # crosses pi/2
-    p, t = canonical_path(phi, theta)
-    assert np.isnan(p).sum() == 1 and np.all(np.abs(t[~np.isnan(t)]) <= math.pi / 2)
-    keep = ~np.isnan(p)
-    for q0, q1 in zip(np.column_stack([phi, theta]), np.column_stack([p[keep], t[keep]])):
-        assert same_direction(q0, q1)
 
 
 def test_extended_points_are_singular():

@@ -2,18 +2,22 @@
 The route planner's batched and cached paths give exactly what the plain computations give.
 
 Oracles: the planner's computations as first written, copied here (segment costs over flat
-samples; ``route_cost`` as one attachment batch and one table read per goal; ``plan``
-costing its straight segment itself; the speed profile all in numpy arrays), run side by
-side with the planner's; equality is exact, signs of zero included (the batched and scalar
-versions do the same floating-point operations in the same order).
+samples; the speed profile all in numpy arrays), and the readable formulas the product keeps
+beside its batches (``Metric.segment`` for one segment, ``RoutePlanner.route_cost`` for one
+question computed afresh, ``plan`` from uncached pieces); equality is exact, signs of zero
+included (the batched and scalar versions do the same floating-point operations in the same
+order).
 """
 
 import math
 
 from cob_mpc_base.config import default_config
-from cob_mpc_base.icm.route.follower import (CORNER_DV, NEAR_GOAL, nearest_rep, Profile,
-                                             PROFILE_STEP, Route, RouteMpc, RoutePlanner,
-                                             SCALAR_PROFILE, speed_profile)
+from cob_mpc_base.icm.route import planner as planner_module
+from cob_mpc_base.icm.route.follower import RouteMpc
+from cob_mpc_base.icm.route.metric import nearest_rep
+from cob_mpc_base.icm.route.planner import Route, RoutePlanner
+from cob_mpc_base.icm.route.speed import (CORNER_DV, Profile, PROFILE_STEP, SCALAR_PROFILE,
+                                          speed_profile)
 from cob_mpc_base.model.twist_space import equivalents
 from cob_mpc_base.pipeline.controller import BaseController
 import numpy as np
@@ -46,86 +50,53 @@ def ref_segments(metric, p0, p1):
     return np.add.reduceat(cost, first), np.add.reduceat(steer, first)
 
 
-class _RefMetric:
-    """The metric with the oracle's segment costs."""
+class Oracle:
+    """
+    ``route_cost`` and ``plan`` as their formulas read, one question at a time (the oracle).
 
-    def __init__(self, metric):
-        self.m = metric
+    Nothing is kept but what stands for a point: the planner answers by points rounded to
+    1e-9 rad (``_key``), and the first point asked under a key stands for all later ones (the
+    2 pi copies of a goal, brought near the start, differ in their last bits: they are one
+    question). Attachments by ``_attachment`` (one metric call per point), straight segments
+    by ``Metric.segment``, the table by ``_through_table``.
+    """
 
-    def segments(self, p0, p1):
-        return ref_segments(self.m, p0, p1)
+    def __init__(self, planner):
+        self.p = planner
+        self.points, self.costs = {}, {}
 
+    def first(self, q):
+        """Return the point asked first under q's key."""
+        return self.points.setdefault(self.p._key(q), np.asarray(q, dtype=float))
 
-class RefPlanner(RoutePlanner):
-    """``route_cost`` and ``plan`` as first written: one question, one batch (the oracle)."""
-
-    def __init__(self, *args):
-        super().__init__(*args)
-        self.metric = _RefMetric(self.grid.metric)
-
-    def _attachments(self, start, goal, extra=()):
-        todo, src, rep, p1, got = [], [], [], [], []
-        at = 0
-        for q in (start, goal):
-            key = self._key(q)
-            hit = self._attach_cache.get(key)
-            got.append(hit)
-            if hit is None:
-                nodes, pos = self.grid.around(q)
-                todo.append((key, len(got) - 1, nodes, at))
-                src.append(q)
-                rep.append(len(pos))
-                p1.append(pos)
-                at += len(pos)
-        for a, b in extra:
-            src.append(a)
-            rep.append(1)
-            p1.append(np.reshape(np.asarray(b, dtype=float), (1, 2)))
-        if not src:
-            return got[0], got[1], (np.zeros(0), np.zeros(0))
-        c, s = self.metric.segments(np.repeat(np.array(src, dtype=float), rep, axis=0),
-                                    np.concatenate(p1))
-        if len(self._attach_cache) > 256:
-            self._attach_cache.clear()
-        for key, i, nodes, at in todo:
-            got[i] = (nodes, np.where(self.grid.alive[nodes], c[at:at + len(nodes)], np.inf))
-            self._attach_cache[key] = got[i]
-        k = len(extra)
-        return got[0], got[1], (c[len(c) - k:], s[len(s) - k:])
+    def table(self, start, goal):
+        """Return the table read between the points standing for start and goal."""
+        return self.p._through_table(self.p._attachment(self.first(start)),
+                                     self.p._attachment(self.first(goal)))
 
     def route_cost(self, start, goal):
-        start = np.asarray(start, dtype=float)
-        gp, gt = nearest_rep(goal, start)
-        key = self._key(start) + self._key((gp, gt))
-        hit = self._cost_cache.get(key)
-        if hit is not None:
-            return hit
-        g_near = np.array([gp, gt])
-        near = np.hypot(gp - float(start[0]), gt - float(start[1])) < NEAR_GOAL * self.grid.h
-        (ns, cs), (ng, cg), (c, _) = self._attachments(
-            start, g_near, [(start, g_near)] if near else [])
-        cost = self._through_table(ns, cs, ng, cg)[0]
-        if near:
-            cost = min(cost, float(c[0]))
-        if len(self._cost_cache) > 64:
-            self._cost_cache.clear()
-        self._cost_cache[key] = cost
-        return cost
-
-    def route_costs(self, start, goals):
-        return np.array([self.route_cost(start, g) for g in goals])
+        """Return the route cost of a question (the first answer of its pair of keys)."""
+        g = nearest_rep(goal, start)
+        kc = self.p._key(start) + self.p._key(g)
+        if kc not in self.costs:
+            cost = self.table(start, g).cost
+            if self.p._near(start, g):
+                cost = min(cost, self.p.metric.segment(start, g)[0])
+            self.costs[kc] = cost
+        return self.costs[kc]
 
     def plan(self, start, goal):
+        """Return the route of a question."""
         start = np.asarray(start, dtype=float)
         g_near = np.array(nearest_rep(goal, start))
-        (ns, cs), (ng, cg), (c, s) = self._attachments(start, g_near, [(start, g_near)])
-        straight, straight_steer = float(c[0]), float(s[0])
-        table, a, b = self._through_table(ns, cs, ng, cg)
+        straight, straight_steer = self.p.metric.segment(start, g_near)
+        table = self.table(start, g_near)
         best = np.array([start, g_near])
         best_cost, best_steer = straight, straight_steer
-        if table < straight - 1e-12:
-            pts = self._unfold(start, self._node_path(a, b), goal)
-            pts, c, s = self._shortcut(pts)
+        if table.cost < straight - 1e-12:
+            pts = self.p._unfold(start, self.p._node_path(table.start_node, table.goal_node),
+                                 goal)
+            pts, c, s = self.p._shortcut(pts)
             if c < best_cost:
                 best, best_cost, best_steer = pts, c, s
         length = float(np.sqrt(((best[1:] - best[:-1]) ** 2).sum(axis=1)).sum())
@@ -252,9 +223,28 @@ def same_route(a, b):
         (b.cost, b.steer, b.length, b.straight_cost)
 
 
-def test_route_costs_and_plans_are_the_originals_question_by_question():
+def test_segments_are_the_segment_formula(planner):
+    """Listed ``alone``, a batch gives ``segment``'s sums; else the last one does, bit for bit."""
+    rng = np.random.default_rng(6)
+    m = planner.metric
+    for _ in range(200):
+        b = int(rng.integers(1, 12))
+        p0 = rng.normal(size=(b, 2)) * rng.choice([0.01, 0.3, 2.0])
+        p1 = p0 + rng.normal(size=(b, 2)) * rng.choice([0.0, 0.01, 0.3, 2.0])
+        want = np.array([m.segment(a, c) for a, c in zip(p0, p1)])      # (b, 2)
+        alone = np.column_stack(m.segments(p0, p1, range(b)))
+        assert np.array_equal(alone, want)
+        batch = np.column_stack(m.segments(p0, p1))
+        assert np.array_equal(batch[-1], want[-1])
+        assert np.allclose(batch, want, rtol=1e-14, atol=0.0)      # the order of a sum
+
+
+def test_route_costs_and_plans_are_the_formulas_question_by_question(monkeypatch):
     """The pipeline's sequence: six targets per command, then a plan (or two, or none)."""
-    new, ref = RoutePlanner(CFG, 2.0, 3.0), RefPlanner(CFG, 2.0, 3.0)
+    # (caches that are never emptied: then the first point asked under a key stays)
+    monkeypatch.setattr(planner_module, 'ATTACH_CACHE', 10 ** 6)
+    monkeypatch.setattr(planner_module, 'COST_CACHE', 10 ** 6)
+    new, ref = RoutePlanner(CFG, 2.0, 3.0), Oracle(RoutePlanner(CFG, 2.0, 3.0))
     rng = np.random.default_rng(2)
     x = np.zeros(2)
     for it, (x1, cands) in enumerate(random_queries(400, 2)):
@@ -264,34 +254,48 @@ def test_route_costs_and_plans_are_the_originals_question_by_question():
             x = x1
         if rng.random() < 0.2:     # a target that stays (its attachments are kept)
             cands = cands[rng.permutation(len(cands))]
-        a, b = new.route_costs(x, cands), ref.route_costs(x, cands)
-        assert a.tolist() == b.tolist(), it
+        a = new.route_costs(x, cands)
+        assert a.tolist() == [ref.route_cost(x, g) for g in cands], it
         for _ in range(int(rng.integers(0, 3))):
             k = int(rng.integers(0, len(cands)))
             assert same_route(new.plan(x, cands[k]), ref.plan(x, cands[k])), it
         if rng.random() < 0.2:     # a replan from elsewhere (the ICM left its route)
             x2 = x + rng.normal(scale=0.4, size=2)
             assert same_route(new.plan(x2, cands[0]), ref.plan(x2, cands[0])), it
-        assert new._attach_cache.keys() == ref._attach_cache.keys()
-        assert new._cost_cache == ref._cost_cache
-    for k, v in new._attach_cache.items():
-        assert np.array_equal(v[1], ref._attach_cache[k][1])
+    assert not ref.p._attached and not ref.p._costs       # the oracle kept nothing else
 
 
-def test_route_cost_is_the_original():
-    new, ref = RoutePlanner(CFG, 2.0, 3.0), RefPlanner(CFG, 2.0, 3.0)
+def test_copies_of_a_target_tie_exactly(planner):
+    """The 2 pi copies are one question: the pipeline's choice among them is the first."""
+    for x, cands in random_queries(100, 7):
+        c = planner.route_costs(x, cands)
+        assert c[0] == c[1] == c[2] and c[3] == c[4] == c[5]
+        assert np.allclose(c, [planner.route_cost(x, g) for g in cands], rtol=1e-12)
+
+
+def test_route_cost_is_route_costs_of_one_goal():
+    new, ref = RoutePlanner(CFG, 2.0, 3.0), RoutePlanner(CFG, 2.0, 3.0)
     for x, cands in random_queries(100, 5):
-        for g in cands:
-            assert new.route_cost(x, g) == ref.route_cost(x, g)
+        for g in cands[[0, 3]]:
+            assert new.route_costs(x, [g])[0] == ref.route_cost(x, g)
+
+
+def test_table_batch_is_the_table_read_goal_by_goal(planner):
+    for x, cands in random_queries(50, 6):
+        a_s = planner._attachment(x)
+        a_gs = [planner._attachment(nearest_rep(g, x)) for g in cands]
+        assert planner._through_tables(a_s, a_gs) == \
+            [planner._through_table(a_s, a_g) for a_g in a_gs]
 
 
 def test_pipeline_uses_the_batch_and_chooses_as_route_cost_does():
     bc = BaseController(CFG)
     assert isinstance(bc.icm, RouteMpc)
     rng = np.random.default_rng(4)
+    ref = Oracle(RoutePlanner(CFG, bc.icm.steer_rate, bc.icm.speed))
     for x, cands in random_queries(40, 4):
         bc.x = np.array([x[0], x[1], 0.0, 0.0])
-        want = np.array([bc.icm.planner.route_cost(x, g) for g in cands])
+        want = np.array([ref.route_cost(x, g) for g in cands])
         assert np.array_equal(bc.path_costs(cands), want)
         bc.choose_target(rng.normal(size=3) * 0.3)
     assert math.isfinite(float(bc.target[0]))

@@ -1,17 +1,21 @@
 """
-The route MPC's per-cycle fast paths give exactly what their vectorised originals give.
+The route MPC's per-cycle fast paths give exactly what their readable formulas give.
 
-Oracles: np.interp itself, and the plain numpy formulas the scalar and cached paths of
-``RouteMpc`` replace (projection onto the route, the horizon reference, the singular points
-near the motion, the broadcast velocity reference), recomputed here; equality is exact
-(the fast paths do the same floating-point operations in the same order).
+Oracles: np.interp itself, np.linalg.norm, the readable formulas kept beside the fast paths
+(``speed.project``, ``speed.horizon_reference``, ``RouteMpc.window_points``) and the plain
+numpy formulas recomputed here (the horizon reference, the singular points near the motion
+and their faded radii, the broadcast velocity reference); equality is exact (the fast paths
+do the same floating-point operations in the same order).
 """
 
 import math
 
 from cob_mpc_base.config import default_config
 from cob_mpc_base.icm.route import follower as rt
-from cob_mpc_base.icm.route.follower import _interp1, RouteMpc, speed_profile
+from cob_mpc_base.icm.route.follower import RouteMpc
+from cob_mpc_base.icm.route.metric import extended_points, path_length
+from cob_mpc_base.icm.route.speed import (horizon_reference, interp1, ProfileData, project,
+                                          speed_profile)
 import numpy as np
 import pytest
 
@@ -39,26 +43,36 @@ def test_interp1_is_np_interp():
         fp = rng.normal(size=n)
         xs = np.concatenate([rng.uniform(xp[0] - 1, xp[-1] + 1, 4), xp])
         for x in xs.tolist():
-            assert _interp1(x, xp.tolist(), fp.tolist()) == np.interp(x, xp, fp)
-    assert math.isnan(_interp1(math.nan, [0.0, 1.0], [0.0, 1.0]))
+            assert interp1(x, xp.tolist(), fp.tolist()) == np.interp(x, xp, fp)
+    assert math.isnan(interp1(math.nan, [0.0, 1.0], [0.0, 1.0]))
 
 
 @pytest.mark.parametrize('k', [1, 3, 20])
-def test_scalar_projection_is_the_vectorised_one(mpc, monkeypatch, k):
+def test_scalar_projection_is_the_vectorised_one(mpc, k):
     rng = np.random.default_rng(k)
     for _ in range(20):
-        mpc.profile = _profile(mpc, rng, k)
-        p = mpc.profile
+        p = _profile(mpc, rng, k)
+        pd = ProfileData(p)
+        for _ in range(10):
+            x = np.r_[p.pts[rng.integers(len(p.pts))] + rng.normal(scale=0.2, size=2), 0, 0]
+            lo = int(rng.integers(0, len(p.s) - 1))
+            assert pd.project(lo, float(x[0]), float(x[1])) == project(p, lo, x)
+
+
+@pytest.mark.parametrize('scalar', [10 ** 6, -1])
+def test_route_mpc_projects_with_either_path(mpc, monkeypatch, scalar):
+    """``_project`` gives ``project``'s answer, from the last projection on, both ways."""
+    monkeypatch.setattr(rt, 'SCALAR_SEGMENTS', scalar)
+    rng = np.random.default_rng(7)
+    for _ in range(20):
+        mpc.profile = p = _profile(mpc, rng, 6)
         for _ in range(10):
             x = np.r_[p.pts[rng.integers(len(p.pts))] + rng.normal(scale=0.2, size=2), 0, 0]
             s0 = float(rng.uniform(0, p.s[-1]))
             mpc._s0 = s0
-            monkeypatch.setattr(rt, 'SCALAR_SEGMENTS', 10 ** 6)
-            d_fast, s_fast = mpc._project(x), mpc._s0
-            mpc._s0 = s0
-            monkeypatch.setattr(rt, 'SCALAR_SEGMENTS', -1)
-            d_vec, s_vec = mpc._project(x), mpc._s0
-            assert (d_fast, s_fast) == (d_vec, s_vec)
+            lo = int(np.searchsorted(p.s, s0 - 0.1, side='left'))
+            want = project(p, lo, x)
+            assert mpc._project(x) == want[1] and mpc._s0 == want[0]
 
 
 @pytest.mark.parametrize('k', [1, 4, 30])
@@ -75,8 +89,10 @@ def test_reference_is_np_interp_of_the_profile(mpc, k):
                                     np.interp(sk, p.s, p.pts[:, 1])])
             j = np.clip(np.searchsorted(p.s, sk, side='right') - 1, 0, len(p.s) - 1)
             vref = np.interp(sk, p.s, p.v)[:, None] * p.tangent[j]
-            assert np.array_equal(mpc._ref[0], pref)
-            assert np.array_equal(mpc._ref[1], vref)
+            assert np.array_equal(mpc._ref.pos, pref)
+            assert np.array_equal(mpc._ref.vel, vref)
+            ref = horizon_reference(p, s0, mpc.kdt)
+            assert np.array_equal(ref[0], pref) and np.array_equal(ref[1], vref)
 
 
 def test_potential_points_cache_is_the_computation(mpc):
@@ -93,13 +109,16 @@ def test_potential_points_cache_is_the_computation(mpc):
         lo, hi = min(x[0], target[0]) - w, max(x[0], target[0]) + w
         tl = min(x[1], target[1]) - 1.2 - m.b * m.r0
         th = max(x[1], target[1]) + 1.2 + m.b * m.r0
-        ref = mpc._points(lo, hi, tl, th)[:, :2]
+        ref = extended_points(CFG.geometry, math.floor(lo), math.ceil(hi), math.floor(tl),
+                              math.ceil(th))[:, :2]
         ref = ref[(ref[:, 0] > lo) & (ref[:, 0] < hi) & (ref[:, 1] > tl) & (ref[:, 1] < th)]
         rt_ = np.sqrt(((target[0] - ref[:, 0]) / m.a) ** 2
                       + ((target[1] - ref[:, 1]) / m.b) ** 2)
         ref_r0 = np.minimum(m.r0, rt_ / (1.0 + m.fade))
         keep = ref_r0 > 1e-9
         assert np.array_equal(pts, ref[keep]) and np.array_equal(r0, ref_r0[keep])
+        plain = mpc.window_points(x, target)
+        assert np.array_equal(pts, plain[0]) and np.array_equal(r0, plain[1])
 
 
 def test_velocity_reference_is_the_broadcast_route_velocity(mpc):
@@ -107,7 +126,7 @@ def test_velocity_reference_is_the_broadcast_route_velocity(mpc):
     mpc.profile = _profile(mpc, rng, 5)
     mpc._s0 = 0.1
     mpc._reference()
-    vref = mpc._ref[1]
+    vref = mpc._ref.vel
     for shape in [(mpc.n, 2), (1, mpc.n, 2), (5, mpc.n, 2), (2, mpc.n, 2), (12, mpc.n, 2),
                   (3, 2, mpc.n, 2)]:
         v, jac = mpc.velocity_reference(np.zeros(shape), None)
@@ -120,4 +139,4 @@ def test_length_is_the_sum_of_norms():
     rng = np.random.default_rng(5)
     for _ in range(500):
         pts = rng.normal(size=(int(rng.integers(2, 30)), 2)) * rng.choice([1e-6, 1.0, 100.0])
-        assert rt._length(pts) == float(np.linalg.norm(np.diff(pts, axis=0), axis=1).sum())
+        assert path_length(pts) == float(np.linalg.norm(np.diff(pts, axis=0), axis=1).sum())

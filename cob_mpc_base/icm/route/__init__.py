@@ -1,1 +1,9 @@
-"""The least-steering route: planner over the twist sphere and the MPC that follows it."""
+"""
+The least-steering route of the ICM and the MPC that follows it (controller ``mpc_route``).
+
+- ``metric``: extended (phi, theta) coordinates over the poles and the steering-cost metric.
+- ``grid``: the grid over the extended twist space and its all-pairs table of costs.
+- ``planner``: ``RoutePlanner`` (routes and route costs between two ICMs) and ``Route``.
+- ``speed``: the speed profile along a route and the horizon reference read from it.
+- ``follower``: ``RouteMpc``, the MPC with the route as its reference.
+"""
