@@ -10,6 +10,7 @@ followed here by the core MPC (``mpc.controller.Mpc``) with the route as its ref
 """
 
 import bisect
+import dataclasses
 import math
 import time
 from typing import List, NamedTuple, Optional, Tuple
@@ -135,8 +136,7 @@ class RouteMpc(Mpc):
             length = path_length(pts)
             # cost and steering stay those of the last full plan (an estimate: not needed
             # to follow the route, and a full plan follows within REPLAN_PERIOD cycles)
-            self.route = Route(pts, self.route.cost, self.route.steer, length,
-                               self.route.straight_cost)
+            self.route = dataclasses.replace(self.route, points=pts, length=length)
         self._plan_target = np.array(target, dtype=float)
         pts = self.route.points
         d = pts[1] - pts[0] if len(pts) > 1 else np.zeros(2)

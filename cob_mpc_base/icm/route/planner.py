@@ -245,7 +245,8 @@ class RoutePlanner:
             pts, c, s = self._shortcut(pts)
             if c < best_cost:
                 best, best_cost, best_steer = pts, c, s
-        return Route(best, best_cost, best_steer, path_length(best), straight)
+        return Route(points=best, cost=best_cost, steer=best_steer, length=path_length(best),
+                     straight_cost=straight)
 
     def _node_path(self, a: int, b: int) -> list:
         path = [b]
