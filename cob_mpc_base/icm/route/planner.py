@@ -112,34 +112,33 @@ class RoutePlanner:
         The ``_attachment`` of each point not cached and the ``extra`` segments (p0, p1),
         each as if costed alone (``Metric.segments``' ``alone``), in one batch.
         """
-        have = {}
-        todo = {}
+        have, todo, keys = {}, {}, []
         for q in points:
             k = self._key(q)
+            keys.append(k)
             hit = self._attached.get(k)
             if hit is not None:
                 have[k] = hit
             elif k not in todo:
                 todo[k] = q
-        if todo or extra:
-            cells = [self.grid.around(q) for q in todo.values()]
-            nb = 16 * len(cells)
-            p0 = np.empty((nb + len(extra), 2))
-            if cells:
-                p0[:nb] = np.repeat(np.array(list(todo.values()), dtype=float), 16, axis=0)
-            p1 = [c.pos for c in cells]
-            for i, (a, b) in enumerate(extra):
-                p0[nb + i] = a
-                p1.append(np.reshape(np.asarray(b, dtype=float), (1, 2)))
-            alone = [16 * i + 15 for i in range(len(cells))] + list(range(nb, len(p0)))
-            c, s = self.metric.segments(p0, np.concatenate(p1), alone)
-            for i, (k, cell) in enumerate(zip(todo, cells)):
-                have[k] = _put(self._attached, k, self._attached_to(cell, c[16 * i:16 * i + 16]),
-                               ATTACH_CACHE)
-            c, s = c[nb:], s[nb:]
-        else:
-            c, s = np.zeros(0), np.zeros(0)
-        return [have[self._key(q)] for q in points], (c, s)
+        if not todo and not len(extra):
+            return [have[k] for k in keys], (np.zeros(0), np.zeros(0))
+        cells = [self.grid.around(q) for q in todo.values()]
+        nb = 16 * len(cells)
+        p0 = np.empty((nb + len(extra), 2))
+        p1 = np.empty((nb + len(extra), 2))
+        if cells:
+            p0[:nb] = np.repeat(np.array(list(todo.values()), dtype=float), 16, axis=0)
+            p1[:nb] = np.concatenate([c.pos for c in cells])
+        if len(extra):
+            p0[nb:] = [a for a, _ in extra]
+            p1[nb:] = [b for _, b in extra]
+        alone = [16 * i + 15 for i in range(len(cells))] + list(range(nb, len(p0)))
+        c, s = self.metric.segments(p0, p1, alone)
+        for i, (k, cell) in enumerate(zip(todo, cells)):
+            have[k] = _put(self._attached, k, self._attached_to(cell, c[16 * i:16 * i + 16]),
+                           ATTACH_CACHE)
+        return [have[k] for k in keys], (c[nb:], s[nb:])
 
     # ------------------------------------------------------------ the table
     def _through_table(self, att_s: Attachment, att_g: Attachment) -> Through:
