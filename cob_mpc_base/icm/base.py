@@ -29,9 +29,14 @@ class IcmStep:
     iterations: int = 0
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)
 class StepContext:
-    """What the pipeline knows of rho at a step: now, its goal, and how it will get there."""
+    """
+    What the pipeline knows of rho at a step: now, its goal, and how it will get there.
+
+    Made anew for every step and only read by the controller (a slotted record: it costs a
+    third of a frozen one to build, once per period).
+    """
 
     rho: float                         # the speed now
     rho_dot: float                     # its rate

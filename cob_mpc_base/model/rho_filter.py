@@ -27,9 +27,13 @@ class RhoDynamics:
     @staticmethod
     def of(cfg: Config) -> 'RhoDynamics':
         """Return the filter of a configuration (one object per setting, kept)."""
-        f = cfg.rho_filter
-        return _dynamics(float(f.stiffness), float(f.damping), float(f.mass),
-                         float(cfg.period))
+        f, period = cfg.rho_filter, cfg.period
+        last = _LAST
+        if last[0] is f and last[1] == period:      # asked twice per period: the last answer
+            return last[2]
+        dyn = _dynamics(float(f.stiffness), float(f.damping), float(f.mass), float(period))
+        last[:] = [f, period, dyn]
+        return dyn
 
     def step(self, rho: float, rho_dot: float, goal: float) -> Tuple[float, float]:
         """Return (rho, rho_dot) one period later, aiming at goal."""
@@ -68,6 +72,9 @@ class RhoDynamics:
         out[0] = times
         np.abs(row0 @ np.array([rho - goal, rho_dot]) + goal, out=out[1])
         return out
+
+
+_LAST = [None, None, None]              # (settings, period, RhoDynamics) of the last ``of``
 
 
 @functools.lru_cache(maxsize=16)

@@ -229,11 +229,13 @@ class RoutePlanner:
         """Plan the least-cost route from start (its own representation) to goal (any rep)."""
         start = np.asarray(start, dtype=float)
         g_near = np.array(nearest_rep(goal, start))
-        a_s, a_g = self._attach((start, g_near))[0]
         key = (float(start[0]), float(start[1]), float(g_near[0]), float(g_near[1]))
         known = self._straight.get(key)
+        # (what is missing in one batch: the attachments and the straight segment)
+        (a_s, a_g), (c, s) = self._attach((start, g_near),
+                                          [(start, g_near)] if known is None else ())
         if known is None:
-            known = _put(self._straight, key, self.metric.segment(start, g_near), COST_CACHE)
+            known = _put(self._straight, key, (float(c[0]), float(s[0])), COST_CACHE)
         straight, straight_steer = known
         through = self._through_table(a_s, a_g)
         best = np.array([start, g_near])
