@@ -62,9 +62,10 @@ def potential_value(phi, theta, points: np.ndarray, k, r0, a: float, b: float):
 
 def faded_radii(r0: float, r_target, fade: float):
     """
-    Return the radii r0_i = min(r0, r_t,i / (1 + fade)) of regions faded at a target.
+    Return the potentials' radii faded at the target: min(r0, r_target / (1 + fade)).
 
-    r_target: the normalised distances of the target from the points; the target then lies
-    outside every region, by the margin ``fade``.
+    ``r_target`` (M,) is the normalised distance of the target from each point; the region
+    of a point shrinks as the target comes near it, so that at the target the potentials
+    and their gradients vanish and the target stays reachable.
     """
     return np.minimum(r0, r_target / (1.0 + fade))

@@ -25,9 +25,10 @@ from .desaturation import Desaturation
 from .limits import limit_twist, speed_floor, speed_limit, speed_limit_at, TwistLimiter
 from .targets import path_costs, TargetChoice
 from ..config import Config
-from ..icm.base import IcmController
+from ..icm.base import IcmController, StepContext
 from ..icm.registry import make_icm_controller
 from ..model import kinematics as kin
+from ..model.rho_filter import RhoDynamics
 
 ICM_BRAKE = 20.0          # rad/s^2: the ICM of a stopped base comes to rest at this rate
 
@@ -148,8 +149,9 @@ class BaseController:
                           target=self.target.copy(), scale=1.0, clearance=math.inf,
                           solve_ms=1e3 * (time.perf_counter() - t0), iterations=0, cost=0.0,
                           aligning=False, limited=limited)
-        self.icm.rho_context = (float(self.rho), float(self.rho_dot), float(self.target[2]))
-        res = self.icm.step(self.x, self.target[:2])
+        ctx = StepContext(rho=float(self.rho), rho_dot=float(self.rho_dot),
+                          rho_goal=float(self.target[2]), rho_filter=RhoDynamics.of(cfg))
+        res = self.icm.step(self.x, self.target[:2], context=ctx)
         x1 = np.array(res.x_next, dtype=float)          # a copy: desaturation may blend it
         if not math.isfinite(x1.sum()) or settled:
             # a controller must never break the loop; and once the base has stopped and is
@@ -235,14 +237,12 @@ class BaseController:
         instead of easing out through the filter: the base should not coast for a second
         when nobody commands it (the desaturation keeps the drive limits).
         """
-        f, dt = self.cfg.rho_filter, self.cfg.period
         if self._stopping:
+            dt = self.cfg.period
             dv = self.cfg.stop_deceleration * dt
             rho = self.rho - min(max(self.rho, -dv), dv)
             return rho, (0.0 if rho == 0.0 else (rho - self.rho) / dt)
-        acc = (f.stiffness * (goal - self.rho) - f.damping * self.rho_dot) / f.mass
-        rd = self.rho_dot + dt * acc
-        return self.rho + dt * rd, rd
+        return RhoDynamics.of(self.cfg).step(self.rho, self.rho_dot, goal)
 
     @staticmethod
     def _finite(cmd: kin.WheelCommand) -> bool:
