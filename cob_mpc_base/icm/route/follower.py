@@ -33,6 +33,11 @@ CONTACT_ACC = 0.45       # m/s^2: turning rate of a wheel's contact velocity (se
 REPLAN_DEVIATION = 0.3   # rad: the ICM further than this from its route -> plan again
 REPLAN_PERIOD = 25       # cycles: while the target moves, a full plan at least this often
 SMALL_MOVE = 0.05        # rad: a target moving less than this only moves the route's end
+REPLAN_MARGIN = 0.1      # rad of steering: a new route must beat the old one's rest by this
+REPLAN_SHARE = 0.1       # ... plus this share of the old route's remaining cost
+LEAD_SPEED = 0.05        # rad/s: an ICM slower than this has no motion a new route must keep
+LEAD_ANGLE = 0.05        # rad: a first segment this close to the motion is tangent to it
+LEAD_MAX = 0.3           # rad: the longest lead (the stopping distance of 3.5 rad/s at 20)
 SCALAR_SEGMENTS = 64     # projection: up to this many segments in plain floats (numpy above)
 POINT_CACHE = 64         # windows whose singular points are kept
 POINT_WINDOW = 1.2       # rad: points further than this (+ their region) from the motion: left out
@@ -106,6 +111,7 @@ class RouteMpc(Mpc):
         self._theta = 0.0
         self.plan_ms = 0.0
         self.replans = 0
+        self.kept = 0
 
     def route_cost(self, x_from, x_to) -> float:
         """Cost of the least-steering route between two ICMs (for the equivalent targets)."""
@@ -117,18 +123,29 @@ class RouteMpc(Mpc):
 
     # ------------------------------------------------------------ planning
     def _plan(self, x: np.ndarray, target: np.ndarray, full: bool,
-              context: Optional[StepContext]) -> None:
+              context: Optional[StepContext], hold: bool = False) -> None:
         """
         Plan a route from x to target (full) or only move its end (small target moves).
 
         A small move keeps the waypoints still ahead of the state and replaces the end; the
         speed profile always starts at the state with its current speed along the route.
+        A full plan starts along the state's motion (``_fresh_route``), so the reference
+        velocity at the plan is the ICM's own, not its projection; with ``hold`` (the target
+        moved) the new route replaces the old one only when it is cheaper than the old
+        route's rest by the margin (``_keeps_old``), so a target near the tie between two
+        sides of a singular point does not flip the route from one side to the other.
         """
         t0 = time.perf_counter()
         if full or self.route is None:
-            self.route = self.planner.plan(x[:2], target)
-            self._since_plan = 0
+            route = self._fresh_route(x, target)
+            if hold and self.route is not None:
+                rest = self._rest(x, target)
+                if self._keeps_old(route.cost, rest.cost):
+                    route = rest
+                    self.kept += 1
             self.replans += 1
+            self.route = route
+            self._since_plan = 0
         else:
             ahead = self.route.points[1:-1][self._way_s[1:-1] > self._s0 + 1e-9]
             pts = np.concatenate([x[None, :2], ahead,
@@ -152,6 +169,75 @@ class RouteMpc(Mpc):
         self._s0 = 0.0
         self._fresh = True
         self.plan_ms = 1e3 * (time.perf_counter() - t0)
+
+    @staticmethod
+    def _keeps_old(new_cost: float, old_cost: float) -> bool:
+        """Tell whether the old route stays: the new one is not cheaper by the margin."""
+        return not new_cost < old_cost - (REPLAN_MARGIN + REPLAN_SHARE * old_cost)
+
+    def _lead(self, x: np.ndarray) -> Optional[np.ndarray]:
+        """
+        Return the end of the lead along the ICM's motion, or None when it is (nearly) still.
+
+        The lead is the stopping distance |v|^2 / (2 accel) along the ICM velocity v (at
+        most LEAD_MAX): a route that starts with it can begin at the current velocity and
+        still turn at its corner within the profile's acceleration and corner caps.
+        """
+        v0, v1 = float(x[2]), float(x[3])
+        speed = math.hypot(v0, v1)
+        if not speed > LEAD_SPEED or not math.isfinite(speed):
+            return None
+        ell = min(LEAD_MAX, speed * speed / (2.0 * self.accel))
+        return np.array([float(x[0]) + ell * v0 / speed, float(x[1]) + ell * v1 / speed])
+
+    def _tangent(self, x: np.ndarray, pts: np.ndarray) -> bool:
+        """Tell whether the first segment of pts leaves x along its motion (or x is still)."""
+        speed = math.hypot(float(x[2]), float(x[3]))
+        if not speed > LEAD_SPEED or len(pts) < 2:
+            return True
+        d0, d1 = float(pts[1][0] - pts[0][0]), float(pts[1][1] - pts[0][1])
+        nrm = math.hypot(d0, d1)
+        if nrm < 1e-12:
+            return True
+        cos = (d0 * float(x[2]) + d1 * float(x[3])) / (nrm * speed)
+        return cos > math.cos(LEAD_ANGLE)
+
+    def _fresh_route(self, x: np.ndarray, target: np.ndarray) -> Route:
+        """
+        Return the least-cost route from the state, starting along its motion.
+
+        The planner's route from x when its first segment leaves x along the ICM velocity
+        (or the ICM is nearly still); else the lead along the motion (``_lead``) and the
+        planner's route from the lead's end, costed together.
+        """
+        route = self.planner.plan(x[:2], target)
+        if self._tangent(x, route.points):
+            return route
+        p1 = self._lead(x)
+        rest = self.planner.plan(p1, target)
+        pts = np.concatenate([x[None, :2], rest.points])
+        c, s = self.planner.metric.segments(pts[:1], pts[1:2])
+        return Route(points=pts, cost=float(c[0]) + rest.cost, steer=float(s[0]) + rest.steer,
+                     length=path_length(pts), straight_cost=route.straight_cost)
+
+    def _rest(self, x: np.ndarray, target: np.ndarray) -> Route:
+        """
+        Return the old route's rest from the state to the moved target, costed afresh.
+
+        The state, the waypoints still ahead of it and the target (in the representation
+        nearest the old end), with the lead along the motion first where the rest does
+        not leave the state along it: costed by the same metric and from the same state as
+        a new route, so the two compare fairly.
+        """
+        self._project(x)
+        ahead = self.route.points[1:-1][self._way_s[1:-1] > self._s0 + 1e-9]
+        pts = np.concatenate([x[None, :2], ahead,
+                              [nearest_rep(target, self.route.points[-1])]])
+        if not self._tangent(x, pts):
+            pts = np.concatenate([x[None, :2], [self._lead(x)], pts[1:]])
+        c, s = self.planner.metric.segments(pts[:-1], pts[1:])
+        return Route(points=pts, cost=float(c.sum()), steer=float(s.sum()),
+                     length=path_length(pts), straight_cost=self.route.straight_cost)
 
     @staticmethod
     def _rho_prediction(context: Optional[StepContext]) -> Optional[np.ndarray]:
@@ -180,7 +266,7 @@ class RouteMpc(Mpc):
         if moved > 1e-9:
             small = moved < SMALL_MOVE and self._since_plan < REPLAN_PERIOD
             if not small:
-                self._plan(x, target, True, context)
+                self._plan(x, target, True, context, hold=True)
                 return
             self._project(x)                    # the waypoints still ahead are kept
             self._plan(x, target, False, context)
