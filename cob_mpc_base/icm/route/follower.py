@@ -131,16 +131,20 @@ class RouteMpc(Mpc):
         speed profile always starts at the state with its current speed along the route.
         A full plan starts along the state's motion (``_fresh_route``), so the reference
         velocity at the plan is the ICM's own, not its projection; with ``hold`` (the target
-        moved) the new route replaces the old one only when it is cheaper than the old
-        route's rest by the margin (``_keeps_old``), so a target near the tie between two
-        sides of a singular point does not flip the route from one side to the other.
+        moved) a new route round the other side of a singular point (``_other_side``)
+        replaces the old one only when it is cheaper than the old route's rest by the
+        margin (``_keeps_old``) or the ICM does not move along the old one (``_follows``),
+        so a target near the tie between two sides does not flip the route from one side
+        to the other; a new route on the same side is taken as before.
         """
         t0 = time.perf_counter()
         if full or self.route is None:
             route = self._fresh_route(x, target)
             if hold and self.route is not None:
                 rest = self._rest(x, target)
-                if self._keeps_old(route.cost, rest.cost):
+                if self._follows(x, rest.points) and \
+                        self._other_side(route.points, rest.points) and \
+                        self._keeps_old(route.cost, rest.cost):
                     route = rest
                     self.kept += 1
             self.replans += 1
@@ -174,6 +178,40 @@ class RouteMpc(Mpc):
     def _keeps_old(new_cost: float, old_cost: float) -> bool:
         """Tell whether the old route stays: the new one is not cheaper by the margin."""
         return not new_cost < old_cost - (REPLAN_MARGIN + REPLAN_SHARE * old_cost)
+
+    def _other_side(self, new: np.ndarray, old: np.ndarray) -> bool:
+        """
+        Tell whether two routes from the state pass a singular point on different sides.
+
+        They do when the closed loop of the one and the other reversed winds round a
+        singular point (extended coordinates, so over a pole too), or when they end in
+        different representations of the target.
+        """
+        if abs(float(new[-1][0] - old[-1][0])) + abs(float(new[-1][1] - old[-1][1])) > 1e-6:
+            return True
+        loop = np.concatenate([new, old[::-1]])
+        lo, hi = loop.min(axis=0), loop.max(axis=0)
+        q = self._window(float(lo[0]), float(hi[0]), float(lo[1]), float(hi[1])).points
+        q = q[(q[:, 0] > lo[0]) & (q[:, 0] < hi[0]) & (q[:, 1] > lo[1]) & (q[:, 1] < hi[1])]
+        if not len(q):
+            return False
+        z = (loop[:, 0][None, :] - q[:, :1]) + 1j * (loop[:, 1][None, :] - q[:, 1:2])
+        turn = np.angle(z[:, 1:] * np.conj(z[:, :-1])).sum(axis=1)
+        return bool((np.abs(turn) > math.pi).any())
+
+    @staticmethod
+    def _follows(x: np.ndarray, pts: np.ndarray) -> bool:
+        """
+        Tell whether the ICM moves along the first segment of pts (faster than LEAD_SPEED).
+
+        Only a route the ICM makes progress on is worth holding: one it stalls on (e.g. at
+        a potential's region it runs through) is replaced by the cheapest at once.
+        """
+        if len(pts) < 2:
+            return False
+        d0, d1 = float(pts[1][0] - pts[0][0]), float(pts[1][1] - pts[0][1])
+        nrm = math.hypot(d0, d1)
+        return nrm > 1e-12 and (d0 * float(x[2]) + d1 * float(x[3])) / nrm > LEAD_SPEED
 
     def _lead(self, x: np.ndarray) -> Optional[np.ndarray]:
         """
@@ -225,16 +263,13 @@ class RouteMpc(Mpc):
         Return the old route's rest from the state to the moved target, costed afresh.
 
         The state, the waypoints still ahead of it and the target (in the representation
-        nearest the old end), with the lead along the motion first where the rest does
-        not leave the state along it: costed by the same metric and from the same state as
-        a new route, so the two compare fairly.
+        nearest the old end): costed by the same metric and from the same state as a new
+        route, so the two compare fairly.
         """
         self._project(x)
         ahead = self.route.points[1:-1][self._way_s[1:-1] > self._s0 + 1e-9]
         pts = np.concatenate([x[None, :2], ahead,
                               [nearest_rep(target, self.route.points[-1])]])
-        if not self._tangent(x, pts):
-            pts = np.concatenate([x[None, :2], [self._lead(x)], pts[1:]])
         c, s = self.planner.metric.segments(pts[:-1], pts[1:])
         return Route(points=pts, cost=float(c.sum()), steer=float(s.sum()),
                      length=path_length(pts), straight_cost=self.route.straight_cost)
