@@ -35,6 +35,8 @@ REPLAN_PERIOD = 25       # cycles: while the target moves, a full plan at least 
 SMALL_MOVE = 0.05        # rad: a target moving less than this only moves the route's end
 REPLAN_MARGIN = 0.1      # rad of steering: a new route must beat the old one's rest by this
 REPLAN_SHARE = 0.1       # ... plus this share of the old route's remaining cost
+STALL_SPEED = 0.1        # rad/s: an ICM slower than this short of its goal is stalled ...
+STALL_CYCLES = 5         # ... for this many cycles: the route is planned again, held or not
 LEAD_SPEED = 0.05        # rad/s: an ICM slower than this has no motion a new route must keep
 LEAD_ANGLE = 0.05        # rad: a first segment this close to the motion is tangent to it
 LEAD_MAX = 0.3           # rad: the longest lead (the stopping distance of 3.5 rad/s at 20)
@@ -112,6 +114,7 @@ class RouteMpc(Mpc):
         self.plan_ms = 0.0
         self.replans = 0
         self.kept = 0
+        self._stalled = 0
 
     def route_cost(self, x_from, x_to) -> float:
         """Cost of the least-steering route between two ICMs (for the equivalent targets)."""
@@ -151,7 +154,7 @@ class RouteMpc(Mpc):
             self.route = route
             self._since_plan = 0
         else:
-            ahead = self.route.points[1:-1][self._way_s[1:-1] > self._s0 + 1e-9]
+            ahead = self._ahead(x)
             pts = np.concatenate([x[None, :2], ahead,
                                   [nearest_rep(target, self.route.points[-1])]])
             length = path_length(pts)
@@ -258,6 +261,20 @@ class RouteMpc(Mpc):
         return Route(points=pts, cost=float(c[0]) + rest.cost, steer=float(s[0]) + rest.steer,
                      length=path_length(pts), straight_cost=route.straight_cost)
 
+    def _ahead(self, x: np.ndarray) -> np.ndarray:
+        """
+        Return the route's waypoints still ahead of the state (past its projection).
+
+        A first one the moving ICM has already turned away from (behind its motion, e.g. a
+        lead's corner it cut) is left out, so the route never leads back to it.
+        """
+        ahead = self.route.points[1:-1][self._way_s[1:-1] > self._s0 + 1e-9]
+        v0, v1 = float(x[2]), float(x[3])
+        if len(ahead) and math.hypot(v0, v1) > LEAD_SPEED and \
+                (ahead[0][0] - x[0]) * v0 + (ahead[0][1] - x[1]) * v1 < 0.0:
+            ahead = ahead[1:]
+        return ahead
+
     def _rest(self, x: np.ndarray, target: np.ndarray) -> Route:
         """
         Return the old route's rest from the state to the moved target, costed afresh.
@@ -267,7 +284,7 @@ class RouteMpc(Mpc):
         route, so the two compare fairly.
         """
         self._project(x)
-        ahead = self.route.points[1:-1][self._way_s[1:-1] > self._s0 + 1e-9]
+        ahead = self._ahead(x)
         pts = np.concatenate([x[None, :2], ahead,
                               [nearest_rep(target, self.route.points[-1])]])
         c, s = self.planner.metric.segments(pts[:-1], pts[1:])
@@ -291,6 +308,9 @@ class RouteMpc(Mpc):
             self._plan(x, target, True, context)
             return
         pt = self._plan_target
+        if self._stall(x):
+            self._plan(x, target, True, context)
+            return
         if target[0] == pt[0] and target[1] == pt[1]:
             # the same target: nearest_rep gives pt itself, moved = 0
             if self._project(x) > REPLAN_DEVIATION:
@@ -308,6 +328,24 @@ class RouteMpc(Mpc):
             return
         if self._project(x) > REPLAN_DEVIATION:
             self._plan(x, target, True, context)
+
+    def _stall(self, x: np.ndarray) -> bool:
+        """
+        Tell whether the ICM has stalled on its route (then it is planned again, unheld).
+
+        Stalled: slower than STALL_SPEED for STALL_CYCLES cycles while its goal is still
+        further than SMALL_MOVE (e.g. held at a potential's region the route runs through).
+        """
+        g = self.route.points[-1]
+        far = math.hypot(float(g[0] - x[0]), float(g[1] - x[1])) > SMALL_MOVE
+        if far and math.hypot(float(x[2]), float(x[3])) < STALL_SPEED:
+            self._stalled += 1
+        else:
+            self._stalled = 0
+        if self._stalled >= STALL_CYCLES:
+            self._stalled = 0
+            return True
+        return False
 
     def _project(self, x: np.ndarray) -> float:
         """
