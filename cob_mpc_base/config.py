@@ -111,6 +111,18 @@ PARAMS: Tuple[ParamSpec, ...] = (
               'Deceleration [m/s^2] of the stop after a command timeout, a NaN command or '
               'lost feedback (a zero command stops through the rho filter instead).',
               0.0, 100.0, lo_open=True),
+    ParamSpec('max_linear_velocity', 0.0,
+              'Base speed limit |(vx, vy)| [m/s], the twist scaled keeping its direction; '
+              '0 = only the joint limits.', 0.0, 100.0),
+    ParamSpec('max_angular_velocity', 0.0,
+              'Base turn rate limit |w| [rad/s], the twist scaled keeping its direction; '
+              '0 = only the joint limits.', 0.0, 100.0),
+    ParamSpec('max_linear_acceleration', 0.0,
+              'Limit of the change of the commanded (vx, vy) [m/s^2], all components scaled '
+              'together; 0 = only the joint limits.', 0.0, 1000.0),
+    ParamSpec('max_angular_acceleration', 0.0,
+              'Limit of the change of the commanded w [rad/s^2], all components scaled '
+              'together; 0 = only the joint limits.', 0.0, 1000.0),
     # ---------------------------------------------------------------- MPC
     ParamSpec('mpc.horizon', 16, 'Prediction horizon N [steps].', 2, 200),
     ParamSpec('mpc.q_phi', 50.0, 'q11: position weight of phi in the velocity reference.',

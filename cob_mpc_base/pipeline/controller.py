@@ -17,12 +17,13 @@ from typing import Dict, Optional, Sequence
 
 import numpy as np
 
+from .base_limits import BaseLimits, limit_base_twist
 from ..config import Config
 from ..icm.base import IcmController
 from ..icm.potentials import clearance
 from ..icm.registry import make_icm_controller
 from ..model import kinematics as kin
-from ..model.twist_space import equivalents, to_sph, wrap
+from ..model.twist_space import equivalents, from_sph, to_sph, wrap
 
 ALIGN_TOL = 0.05          # rad: wheels further than this from one ICM are aligned first
 ALIGN_CLEARANCE = 1.0     # normalised distance from a singular point an aligned ICM keeps
@@ -130,6 +131,7 @@ class BaseController:
         goal = kin.steer_angles(g, phi, theta, steer)
         self.align_goal = goal if mis > ALIGN_TOL else None
         self.icm.reset()
+        self._base_prev = (0.0, 0.0, 0.0)       # base limits: the last limited command
 
     def _alignment_icm(self, steer: np.ndarray):
         """
@@ -170,6 +172,7 @@ class BaseController:
         self._steer_limits = g.has_steer_limits
         self._axes = [tuple(p) for p in g.axes.tolist()]
         self._limit_key = None
+        self._base_limits = BaseLimits.from_values(self.cfg.values, self.cfg.period)
         # the speed limit is never below this anywhere on the sphere (grid, 2 % margin)
         p, t = np.meshgrid(np.linspace(-np.pi, np.pi, 91), np.linspace(-1.57, 1.57, 61))
         self._speed_floor = 0.98 * float(speed_limit(self.cfg, p.ravel(), t.ravel()).min())
@@ -235,7 +238,12 @@ class BaseController:
             not all(map(math.isfinite, twist))
         if self._stopping:
             twist = (0.0, 0.0, 0.0)
+            if self._base_limits.limits_acceleration:    # base limits: ramp from the stop
+                self._base_prev = tuple(float(v) for v in from_sph(self.rho, self.x[0],
+                                                                   self.x[1], g.d_max))
         else:
+            twist = limit_base_twist(self._base_limits, twist, self._base_prev)
+            self._base_prev = twist
             key = tuple(twist)
             if key != self._limit_key:
                 self._limit_key, self._limited = key, limit_twist(cfg, twist)
