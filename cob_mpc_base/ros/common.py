@@ -10,6 +10,8 @@ the reason, so a node can drop that one message and say why.
 
 import math
 import sys
+import time
+import traceback
 from typing import Callable, Dict, Iterable, List, Optional, Sequence, Tuple
 
 from nav_msgs.msg import Odometry
@@ -18,12 +20,13 @@ from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescri
 from rcl_interfaces.msg import ParameterType
 import rclpy
 from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.logging import get_logger
 from rclpy.parameter import Parameter
+from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
 
-from .signals import hand_signals_to_rclpy, signal_received
+from .signals import hand_signals_to_rclpy, signal_count, signal_received
 from ..config import coerce, ParamError, ParamSpec
 
 _TYPES = {'bool': ParameterType.PARAMETER_BOOL, 'int': ParameterType.PARAMETER_INTEGER,
@@ -172,6 +175,14 @@ def planar_covariance(var_x: float, var_y: float, var_yaw: float) -> List[float]
     return cov
 
 
+def diagonal_covariance(diagonal: Sequence[float]) -> List[float]:
+    """Build a row-major 6x6 covariance from its diagonal (6 variances)."""
+    cov = [0.0] * 36
+    for i, v in enumerate(diagonal):
+        cov[7 * i] = float(v)
+    return cov
+
+
 def odometry_msg(stamp, frame_id: str, child_frame_id: str, pose: Sequence[float],
                  twist: Sequence[float], pose_cov: Optional[List[float]] = None,
                  twist_cov: Optional[List[float]] = None) -> Odometry:
@@ -244,15 +255,25 @@ def command_line_overrides(argv: Sequence[str]) -> List[Parameter]:
     return out
 
 
+EXIT_WALL_TIMEOUT = 3.0        # [s] of wall time an exit sequence may take at most
+SPIN_TIMEOUT = 0.05            # [s] one wait of the spin loop (signals are looked at between)
+
+
 def run(make_node: Callable[..., object], name: str, usage: str,
         argv: Optional[List[str]] = None) -> int:
     """
     Run a node executable (the entry point); return the exit code.
 
     ``--help`` prints the usage without starting ROS. ``make_node`` is called with the
-    command-line parameter overrides (see ``command_line_overrides``). SIGINT and SIGTERM
-    (rclpy installs handlers for both) end the node cleanly with exit code 0; a start-up
-    error (a bad parameter) is logged without a traceback and gives exit code 2.
+    command-line parameter overrides (see ``command_line_overrides``). A start-up error (a
+    bad parameter) is logged without a traceback and gives exit code 2.
+
+    SIGINT and SIGTERM end the node with exit code 0. A node may have an exit sequence: a
+    method ``request_exit(immediate)`` that returns True when it wants to go on spinning
+    until its ``finished`` attribute is true (the controller brakes and publishes a final
+    hold), and ``finish_now()`` that ends it at once (a second signal, or the sequence
+    taking longer than ``EXIT_WALL_TIMEOUT``). An unhandled error in a callback of such a
+    node starts the same sequence, and the exit code is 1; a node without one ends.
     """
     argv = list(sys.argv if argv is None else argv)
     if wants_help(argv[1:]):
@@ -261,13 +282,11 @@ def run(make_node: Callable[..., object], name: str, usage: str,
     node, code = None, 0
     try:
         hand_signals_to_rclpy()
-        rclpy.init(args=argv)
-        if signal_received():       # arrived before rclpy's handlers were in place
+        rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
+        if signal_received():       # arrived before the node existed
             return 0
         node = make_node(parameter_overrides=command_line_overrides(argv))
-        if signal_received():
-            return 0
-        rclpy.spin(node)
+        code = _spin(node, name)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except StartupError as e:
@@ -275,13 +294,56 @@ def run(make_node: Callable[..., object], name: str, usage: str,
             get_logger(name).fatal(f'cannot start: {e}')
             code = 2
     except Exception:
-        if rclpy.ok():          # a real error, not a signal arriving during start-up
+        if rclpy.ok() and not signal_received():    # a real error, not a signal at start-up
             raise
     finally:
         if node is not None:
             try:
                 node.destroy_node()
-            except Exception:   # the context may already be gone after a signal
+            except Exception:   # the context may already be gone
                 pass
         rclpy.try_shutdown()
     return code
+
+
+def _spin(node, name: str) -> int:
+    """Spin until a signal (and the node's exit sequence) or an error ends it; exit code."""
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    request_exit = getattr(node, 'request_exit', None)
+    seen, code, exit_started = 0, 0, None
+    try:
+        while rclpy.ok():
+            count = signal_count()
+            if count > seen:
+                if exit_started is not None or request_exit is None:
+                    if exit_started is not None:
+                        node.finish_now()
+                    return code
+                seen, exit_started = count, time.monotonic()
+                if not request_exit(False):
+                    return code
+            if exit_started is not None:
+                if getattr(node, 'finished', True):
+                    return code
+                if time.monotonic() - exit_started > EXIT_WALL_TIMEOUT:
+                    node.finish_now()
+                    return code
+            try:
+                executor.spin_once(timeout_sec=SPIN_TIMEOUT)
+            except Exception:
+                if request_exit is None:
+                    raise
+                get_logger(name).error('unhandled error, stopping the base:\n'
+                                       + traceback.format_exc())
+                code = 1
+                if exit_started is not None:
+                    node.finish_now()
+                    return code
+                exit_started = time.monotonic()
+                if not request_exit(False):
+                    return code
+        return code
+    finally:
+        executor.remove_node(node)
+        executor.shutdown(timeout_sec=0.5)

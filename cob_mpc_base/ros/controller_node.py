@@ -1,67 +1,133 @@
 """
 The ``mpc_controller`` node: cmd_vel and measured joint states in, wheel setpoints out.
 
-A thin adapter around ``pipeline.BaseController``: every period (timer on the node clock,
-so ``use_sim_time`` works) it passes the latest valid command (or None once it is older than
-``cmd_vel_timeout``) and whether the feedback is fresh to ``BaseController.update`` and
-publishes the result as ``joint_command``. Odometry comes from the measured joint states
-through the core's ``Odometry``; ``/diagnostics`` reports the controller's health.
+A thin adapter around ``pipeline.BaseController`` and the command gate
+(``pipeline.gate.CommandGate``): the inputs go to the gate with their receive time on the
+node clock (so ``use_sim_time`` works); every period the gate says what the controller may
+do (wait, run with or without a command and feedback, hold for the e-stop, brake and hold
+for an exit) and the node publishes the result in its output mode. Odometry comes from the
+measured joint states through the core's ``Odometry``, stamped with the joint states it
+comes from, and is broadcast as odom -> base_link on ``/tf`` too; ``/diagnostics`` reports
+the controller's health.
+
+Output modes (``output_mode``):
+
+- ``joint_state``: ``joint_command`` (sensor_msgs/JointState): steer targets as positions
+  (NaN for the drive joints), steer rates then drive rates as velocities.
+- ``joint_state_velocity``: the same message with NaN positions; the steer rates close the
+  loop on the measured angles (``pipeline.steer_loop``), the drive rates carry the coupling
+  compensation of the steer rates actually sent.
+- ``forward_controllers``: two std_msgs/Float64MultiArray, steer values on
+  ``steer_command_topic`` (positions, or the closed-loop rates with ``steer_interface``
+  velocity) and drive rates on ``drive_command_topic``, in joint order.
 
 Behaviour at the edges (each one tested in test/test_nodes_*.py):
 
-- Start-up: nothing is published on ``joint_command`` until the first valid ``joint_states``
-  arrives. Before that no steer angle is known, and any position target (0 or otherwise)
-  would turn the wheels of a position-controlled driver; silence is what a driver's own
-  watchdog handles. A throttled warning and /diagnostics (ERROR) say what is missing. The
-  first valid message resets the controller to the measured steer angles, and the core
-  aligns wheels that disagree with one ICM before any drive motion.
+- Start-up: nothing is published until the first valid ``joint_states`` arrives. Before
+  that no steer angle is known, and any position target (0 or otherwise) would turn the
+  wheels of a position-controlled driver; silence is what a driver's own watchdog handles.
+  A throttled warning and /diagnostics (ERROR) say what is missing. The first valid message
+  resets the controller to the measured steer angles, and the core aligns wheels that
+  disagree with one ICM before any drive motion.
 - ``joint_states`` stale (older than ``joint_state_timeout``) or only malformed (wrong
   lengths, unknown or missing joint names, non-finite values; extra joints are fine): the
   controller runs with ``feedback_ok=False``, i.e. brings the base to rest within the limits
   and holds the steering. Malformed messages are dropped one by one, so a bad publisher
-  beside a good one does not make the good feedback look stale. When good feedback returns
-  with the base at rest, the controller restarts from the measured angles.
+  beside a good one does not make the good feedback look stale. Messages that hold none of
+  the base's joints (an arm, a torso) are not for this node: ignored, without a warning.
+  When good feedback returns with the base at rest, the controller restarts from the
+  measured angles.
 - ``cmd_vel`` with NaN/Inf is ignored (throttled warning); the last good command ages out.
   A command the drives cannot follow is scaled down by the core keeping its direction
   (throttled warning).
-- ``joint_command`` never carries a non-finite value except the NaN drive positions: a
-  non-finite setpoint (which the core guarantees not to produce) is replaced by a hold at
-  the last published steer angles with zero rates, and logged as an error.
+- ``emergency_stop`` true: drive rates 0 and the steering held, whatever cmd_vel says; after
+  the release the controller restarts from the measured wheel state.
+- SIGINT, SIGTERM or an unhandled error: the base brakes (all rates slowed by one factor,
+  within the acceleration limits) and a final hold (drive rates 0, steering at the measured
+  angles) is published before the node ends (``hold_on_exit``); a second signal holds at
+  once.
+- No setpoint is ever non-finite (except the NaN positions of the convention): a non-finite
+  setpoint (which the core guarantees not to produce) is replaced by a hold at the last
+  published steer angles with zero rates, and logged as an error.
 """
 
 import math
 from typing import Optional
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from geometry_msgs.msg import Twist, TwistStamped
+from geometry_msgs.msg import TransformStamped, Twist, TwistStamped
 from nav_msgs.msg import Odometry as OdometryMsg
 import numpy as np
 from rcl_interfaces.msg import SetParametersResult
+from rclpy.duration import Duration
 from rclpy.node import Node
-from rclpy.time import Time
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
+from std_msgs.msg import Bool, Float64MultiArray
+from std_srvs.srv import Empty
 
 from . import common
-from ..config import config_from_dict, PARAM_BY_NAME, ParamError, PARAMS, ParamSpec
+from ..config import (config_from_dict, CONTROLLERS, PARAM_BY_NAME, ParamError, PARAMS,
+                      ParamSpec)
 from ..icm.registry import make_icm_controller
 from ..model.odometry import Odometry
+from ..pipeline import gate as gt
 from ..pipeline.controller import BaseController
+from ..pipeline.steer_loop import angle_error, close_steer_loop, SteerLoopLimits
+
+try:
+    from tf2_msgs.msg import TFMessage
+except ImportError:         # not on PyPI: the venv may lack it; the node runs without TF
+    TFMessage = None
 
 NODE_NAME = 'mpc_controller'
 QOS_DEPTH = 10
-HUGE_TWIST = 1e3          # components beyond this are scaled down first (no float overflow)
-POSE_VARIANCE = (1e-3, 1e-3, 1e-3)   # odom pose covariance diagonal (x, y, yaw)
-TWIST_STD = 0.01          # odom twist standard deviation [m/s] on top of the fit residual
 WARN_PERIOD = 2.0         # [s] between repeats of a throttled warning
 ODOM_MAX_GAP = 0.5        # [s] joint_states further apart are not integrated across
+OUTPUT_MODES = ('joint_state', 'joint_state_velocity', 'forward_controllers')
+RATE_MARGIN = 0.995       # fraction of each rate limit the closed steering loop may use
+ACC_MARGIN = 0.98         # fraction of each acceleration limit per period
+UNOBSERVED = 1e6          # variance of what a planar base does not observe (z, roll, pitch)
 
 OWN_PARAMS = (
     ParamSpec('use_stamped_cmd_vel', False,
               'Subscribe cmd_vel as geometry_msgs/TwistStamped instead of Twist.',
               read_only=True),
+    ParamSpec('output_mode', 'joint_state',
+              'What the driver is sent: joint_state (steer positions and rates), '
+              'joint_state_velocity (rates only, steering loop closed on the measured '
+              'angles) or forward_controllers (two Float64MultiArray topics).',
+              choices=OUTPUT_MODES, read_only=True),
+    ParamSpec('steer_interface', 'position',
+              'forward_controllers: the steer values are positions or (velocity) the '
+              'closed-loop steer rates.', choices=('position', 'velocity'), read_only=True),
+    ParamSpec('steer_command_topic', 'steer_controller/commands',
+              'forward_controllers: topic of the steer values (std_msgs/Float64MultiArray).',
+              read_only=True),
+    ParamSpec('drive_command_topic', 'drive_controller/commands',
+              'forward_controllers: topic of the drive rates (std_msgs/Float64MultiArray).',
+              read_only=True),
+    ParamSpec('steer_position_gain', 10.0,
+              'Closed steering loop: steer rate added per rad of angle error [1/s] (output '
+              'modes that send steer rates only).', 0.0, 1000.0),
+    ParamSpec('steer_error_warning', 0.2,
+              'Steer tracking error (measured vs planned angle, max over the wheels) above '
+              'which /diagnostics warns [rad].', 0.0, 10.0, lo_open=True),
+    ParamSpec('hold_on_exit', True,
+              'On SIGINT, SIGTERM or an error: brake within the limits and publish a final '
+              'hold (drive rates 0, steering at the measured angles) before exiting.'),
     ParamSpec('odom_frame', 'odom', 'Frame id of odom (header.frame_id).'),
     ParamSpec('base_frame', 'base_link', 'Frame id of the base (odom child_frame_id).'),
     ParamSpec('publish_odom', True, 'Publish odom from the measured joint states.'),
+    ParamSpec('publish_tf', True, 'Broadcast odom -> base_link on /tf.'),
+    ParamSpec('pose_covariance_diagonal', [1e-3, 1e-3, UNOBSERVED, UNOBSERVED, UNOBSERVED,
+                                           1e-3],
+              'odom pose covariance diagonal (x, y, z, roll, pitch, yaw).', 0.0, 1e9),
+    ParamSpec('twist_covariance_diagonal', [1e-4, 1e-4, UNOBSERVED, UNOBSERVED, UNOBSERVED,
+                                            1e-3],
+              'odom twist covariance diagonal (vx, vy, vz, wx, wy, wz) when the wheels agree; '
+              'the rigid-body fit residual r [m/s] adds r^2 to vx, vy and (r / d_max)^2 to '
+              'wz.', 0.0, 1e9),
     ParamSpec('joint_state_timeout', 0.1,
               'joint_states older than this [s] count as lost: the base is stopped.',
               0.0, 10.0, lo_open=True),
@@ -75,16 +141,28 @@ USAGE = f"""usage: mpc_controller [--help] [--ros-args ...]
 ROS 2 node {NODE_NAME!r}: the ICM-space base controller of cob_mpc_base.
 
 Subscribes  cmd_vel        geometry_msgs/Twist (TwistStamped if use_stamped_cmd_vel)
-            joint_states   sensor_msgs/JointState, measured (extra joints are ignored)
-Publishes   joint_command  sensor_msgs/JointState every `period`: steer joints then drive
-                           joints; position = steer targets (NaN for drive joints),
-                           velocity = steer rates then drive rates, effort empty
+            joint_states   sensor_msgs/JointState, measured (other joints are ignored;
+                           best-effort publishers are accepted)
+            emergency_stop std_msgs/Bool, transient local: true = drive rates 0, steering
+                           held; on release the controller restarts from the wheels
+Publishes   joint_command  sensor_msgs/JointState every `period` (output_mode joint_state
+                           and joint_state_velocity): steer joints then drive joints;
+                           position = steer targets (NaN for drive joints; all NaN in
+                           joint_state_velocity), velocity = steer rates then drive rates
+            steer_controller/commands, drive_controller/commands
+                           std_msgs/Float64MultiArray (output_mode forward_controllers)
             odom           nav_msgs/Odometry from the measured joint states
+            /tf            odom -> base_link (tf2_msgs/TFMessage) if publish_tf
             /diagnostics   diagnostic_msgs/DiagnosticArray every diagnostics_period
+Services    reset_odometry std_srvs/Empty: odom back to the origin
+
+SIGINT/SIGTERM: the base brakes within the limits and a final hold is published
+(hold_on_exit); a second signal holds at once.
 
 Examples:
   mpc_controller --ros-args --params-file config/cob3.yaml -p controller:=pf
   mpc_controller --ros-args -r __ns:=/base -r cmd_vel:=/nav/cmd_vel
+  mpc_controller --ros-args -p output_mode:=forward_controllers -p steer_interface:=velocity
 
 Node parameters:
 """ + '\n'.join(f'  {p.name} (default {p.default!r}): {p.description}' for p in OWN_PARAMS) + """
@@ -93,39 +171,48 @@ Core parameters (geometry read-only; the rest can change at run time, validated 
 """ + '\n'.join(f'  {p.name} (default {p.default!r}): {p.description}' for p in PARAMS)
 
 
-def _age(now: Time, then: Optional[Time]) -> float:
-    """Seconds from ``then`` to ``now``; inf if never."""
-    return math.inf if then is None else (now - then).nanoseconds * 1e-9
+def _icm_key(cfg):
+    """Return what the ICM controller is built from (a change needs a new one)."""
+    return cfg.controller, cfg.mpc, cfg.pf
 
 
 class ControllerNode(Node):
-    """ROS 2 wrapper of ``BaseController``."""
+    """ROS 2 wrapper of ``BaseController`` and the command gate."""
 
     def __init__(self, parameter_overrides=None):
         super().__init__(NODE_NAME, parameter_overrides=parameter_overrides)
         self.cfg = self._config(common.declare(self, PARAMS))
         self.own = common.declare(self, OWN_PARAMS)
+        for key in ('pose_covariance_diagonal', 'twist_covariance_diagonal'):
+            try:
+                self._six(key, self.own[key])
+            except ParamError as e:
+                raise common.StartupError(str(e)) from None
         try:
             self.ctrl = BaseController(self.cfg)
         except Exception as e:
             raise common.StartupError(f'controller {self.cfg.controller!r} cannot be built: '
                                       f'{e}') from None
+        self._warm_up()
         g = self.cfg.geometry
         self.n, self.joints = g.n, g.joint_names
+        self.mode = self.own['output_mode']
+        self.closed_loop = self.mode == 'joint_state_velocity' or (
+            self.mode == 'forward_controllers' and self.own['steer_interface'] == 'velocity')
+        self.gate = gt.CommandGate(self._gate_settings())
         self.odometry = Odometry(g)
-        self.pose_cov = common.planar_covariance(*POSE_VARIANCE)
         # feedback
-        self.fb_time: Optional[Time] = None      # receive time of the last valid joint_states
         self.fb_steer = np.zeros(self.n)
-        self.fb_stamp: Optional[float] = None    # its header stamp [s], for odometry
-        self.fb_lost = False
-        self.need_reset = True                   # restart from the measured angles when at rest
-        # command
-        self.cmd = (0.0, 0.0, 0.0)
-        self.cmd_time: Optional[Time] = None
-        self.cmd_fresh = False
-        self.last_steer: Optional[np.ndarray] = None   # last published steer targets
+        self.fb_stamp: Optional[float] = None    # header stamp [s] of the last joint_states
+        self.fb_stamp_msg = None                 # the same stamp as a message (exact)
+        self.odom_due = False                    # joint_states integrated, odom not yet sent
+        # what was sent
+        self.last_steer: Optional[np.ndarray] = None   # last steer targets (planned)
+        self.last_sr, self.last_dr = np.zeros(self.n), np.zeros(self.n)
+        self.plan_steer: Optional[np.ndarray] = None   # planned angles of the last period
+        self.hold_steer: Optional[np.ndarray] = None   # e-stop: where the steering is held
         self.last_out = None
+        self.finished = False
         self._reset_stats()
 
         if self.own['use_stamped_cmd_vel']:
@@ -133,17 +220,38 @@ class ControllerNode(Node):
                                      lambda m: self._on_command(m.twist), QOS_DEPTH)
         else:
             self.create_subscription(Twist, 'cmd_vel', self._on_command, QOS_DEPTH)
-        self.create_subscription(JointState, 'joint_states', self._on_joint_states, QOS_DEPTH)
-        self.cmd_pub = self.create_publisher(JointState, 'joint_command', QOS_DEPTH)
+        best_effort = QoSProfile(depth=QOS_DEPTH, reliability=ReliabilityPolicy.BEST_EFFORT)
+        self.create_subscription(JointState, 'joint_states', self._on_joint_states,
+                                 best_effort)
+        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        self.create_subscription(Bool, 'emergency_stop', self._on_estop, latched)
+        if self.mode == 'forward_controllers':
+            self.steer_pub = self.create_publisher(
+                Float64MultiArray, self.own['steer_command_topic'], QOS_DEPTH)
+            self.drive_pub = self.create_publisher(
+                Float64MultiArray, self.own['drive_command_topic'], QOS_DEPTH)
+            self.command_pubs = (self.steer_pub, self.drive_pub)
+        else:
+            self.cmd_pub = self.create_publisher(JointState, 'joint_command', QOS_DEPTH)
+            self.command_pubs = (self.cmd_pub,)
         self.odom_pub = self.create_publisher(OdometryMsg, 'odom', QOS_DEPTH)
+        self.tf_pub = None
+        if TFMessage is not None:
+            self.tf_pub = self.create_publisher(TFMessage, '/tf', QOS_DEPTH)
+        elif self.own['publish_tf']:
+            self.get_logger().warning('tf2_msgs cannot be imported: running without TF '
+                                      '(no odom -> base_link on /tf)')
         self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', QOS_DEPTH)
+        self.create_service(Empty, 'reset_odometry', self._on_reset_odometry)
         self.add_on_set_parameters_callback(self._validate)
         self.add_post_set_parameters_callback(self._apply)
         self.create_timer(self.cfg.period, self._tick)
         self.create_timer(self.own['diagnostics_period'], self._diagnostics)
         self.get_logger().info(
-            f'controller {self.cfg.controller!r}, period {self.cfg.period * 1e3:.0f} ms, '
-            f'cmd_vel_timeout {self.cfg.cmd_vel_timeout} s; waiting for joint_states')
+            f'controller {self.cfg.controller!r}, output {self.mode!r}, period '
+            f'{self.cfg.period * 1e3:.0f} ms, cmd_vel_timeout {self.cfg.cmd_vel_timeout} s; '
+            f'waiting for joint_states')
 
     # ------------------------------------------------------------ parameters
     @staticmethod
@@ -153,6 +261,33 @@ class ControllerNode(Node):
         except ParamError as e:
             raise common.StartupError(str(e)) from None
 
+    @staticmethod
+    def _six(key, values):
+        if len(values) != 6:
+            raise ParamError(key, 'needs 6 values (x, y, z, roll, pitch, yaw)', values)
+        return values
+
+    def _warm_up(self) -> None:
+        """
+        Build every other controller once, so that a switch at run time is quick.
+
+        The route planner's table takes a few tenths of a second of CPU, once per process
+        (then it is cached); built here, before the loop starts, a later switch to
+        ``mpc_route`` takes a few ms in the parameter callback instead of stalling the loop
+        (a thread would not help: the build holds the interpreter).
+        """
+        for name in CONTROLLERS:
+            if name != self.cfg.controller:
+                try:
+                    make_icm_controller(self.cfg, name)
+                except Exception as e:      # said when somebody switches to it
+                    self.get_logger().warning(f'controller {name!r} cannot be built: {e}')
+
+    def _gate_settings(self) -> gt.GateSettings:
+        lim = self.cfg.limits
+        return gt.GateSettings(self.cfg.cmd_vel_timeout, self.own['joint_state_timeout'],
+                               self.cfg.period, lim.steer_acc, lim.drive_acc)
+
     def _validate(self, params) -> SetParametersResult:
         """Accept a change only if the whole configuration stays valid; say why not."""
         try:
@@ -160,11 +295,14 @@ class ControllerNode(Node):
             for key in ('odom_frame', 'base_frame'):
                 if key in own:
                     common.non_empty(key, own[key])
+            for key in ('pose_covariance_diagonal', 'twist_covariance_diagonal'):
+                if key in own:
+                    self._six(key, own[key])
             core = common.check_changes(params, PARAM_BY_NAME)
             if core:
                 cfg = config_from_dict({**self.cfg.values, **core})
-                if cfg.controller != self.cfg.controller:
-                    make_icm_controller(cfg)
+                if _icm_key(cfg) != _icm_key(self.cfg):
+                    make_icm_controller(cfg)    # quick: what is slow was built at start
         except ParamError as e:
             return SetParametersResult(successful=False, reason=str(e))
         except Exception as e:      # a controller that cannot be built
@@ -179,26 +317,28 @@ class ControllerNode(Node):
             self.ctrl.set_config(self.cfg)
         if any(n in OWN_BY_NAME for n in names):
             self.own = common.values(self, OWN_PARAMS)
+        if any(n in PARAM_BY_NAME or n == 'joint_state_timeout' for n in names):
+            self.gate.settings = self._gate_settings()
         changed = [n for n in names if n in PARAM_BY_NAME or n in OWN_BY_NAME]
         if changed:
             self.get_logger().info('parameters changed: ' + ', '.join(
                 f'{p.name}={p.value!r}' for p in params if p.name in changed))
 
     # ------------------------------------------------------------ inputs
+    def _now(self) -> float:
+        return self.get_clock().now().nanoseconds * 1e-9
+
     def _on_command(self, t: Twist) -> None:
         v = (t.linear.x, t.linear.y, t.angular.z)
-        if not all(math.isfinite(x) for x in v):
+        if not self.gate.command(v, self._now()):
             self.stats['nonfinite_cmd'] += 1
             self.get_logger().warning(
                 f'ignoring non-finite cmd_vel {v}; the last good command times out after '
                 f'{self.cfg.cmd_vel_timeout} s', throttle_duration_sec=WARN_PERIOD)
-            return
-        big = max(abs(x) for x in v)
-        if big > HUGE_TWIST:            # way beyond any limit: same direction, no overflow
-            v = tuple(x * (HUGE_TWIST / big) for x in v)
-        self.cmd, self.cmd_time = v, self.get_clock().now()
 
     def _on_joint_states(self, msg: JointState) -> None:
+        if not set(self.joints).intersection(msg.name):
+            return                      # another part of the robot (arm, torso): not ours
         try:
             pos, vel = common.read_joint_state(msg, self.joints)
             if not (np.all(np.isfinite(pos)) and np.all(np.isfinite(vel))):
@@ -209,59 +349,126 @@ class ControllerNode(Node):
                                       throttle_duration_sec=WARN_PERIOD)
             return
         n = self.n
-        self.fb_time = self.get_clock().now()
+        now = self._now()
+        self.gate.feedback(now)
         self.fb_steer = pos[:n]
-        stamp = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
+        stamp_msg = msg.header.stamp
+        stamp = stamp_msg.sec + 1e-9 * stamp_msg.nanosec
         if stamp <= 0.0:                  # unstamped: the receive time
-            stamp = self.fb_time.nanoseconds * 1e-9
+            stamp, stamp_msg = now, self.get_clock().now().to_msg()
         dt = 0.0 if self.fb_stamp is None else stamp - self.fb_stamp
         if not 0.0 < dt <= ODOM_MAX_GAP:  # first, repeated, reordered or after a long gap
             dt = 0.0
-        self.fb_stamp = stamp
+        if self.fb_stamp is None or stamp > self.fb_stamp:
+            self.odom_due, self.fb_stamp_msg = True, stamp_msg
+        self.fb_stamp = stamp if self.fb_stamp is None else max(stamp, self.fb_stamp)
         self.odometry.update(pos[:n], vel[:n], vel[n:], dt)
+
+    def _on_estop(self, msg: Bool) -> None:
+        for level, text in self.gate.set_estop(msg.data, self._now()):
+            self._log(level, text)
+
+    def _on_reset_odometry(self, request, response):
+        self.odometry.reset()
+        self.odom_due = self.fb_stamp is not None
+        self.get_logger().info('odometry reset to the origin')
+        return response
+
+    def _log(self, level: str, text: str) -> None:
+        log = self.get_logger()
+        (log.warning if level == 'warning' else log.info)(text)
+
+    # ------------------------------------------------------------ exit
+    def request_exit(self, immediate: bool = False) -> bool:
+        """Start the exit sequence; return False if there is none (``hold_on_exit`` off)."""
+        if not self.own['hold_on_exit']:
+            return False
+        self.get_logger().info('exiting: braking, then a final hold')
+        self.gate.request_exit(self._now(), immediate)
+        return True
+
+    def finish_now(self) -> None:
+        """Publish the final hold at once and end (a second signal, or a timeout)."""
+        if not self.finished:
+            self._final_hold()
+
+    def _final_hold(self) -> None:
+        self.finished = True
+        if self.gate.fb_time is None:
+            return                      # no angle known: nothing to hold
+        self._send(self.fb_steer.copy(), np.zeros(self.n), np.zeros(self.n))
+        self.get_logger().info('final hold published: drive rates 0, steering at the '
+                               'measured angles')
+        for pub in self.command_pubs:
+            try:
+                pub.wait_for_all_acked(Duration(seconds=0.5))
+            except Exception:           # best effort: the hold was published
+                pass
 
     # ------------------------------------------------------------ control period
     def _tick(self) -> None:
-        now = self.get_clock().now()
-        log = self.get_logger()
-        if self.fb_time is None:
-            log.warning('waiting for the first valid joint_states: no joint_command until then',
-                        throttle_duration_sec=WARN_PERIOD)
+        if self.finished:
             return
-        fb_age = _age(now, self.fb_time)
-        fb_ok = -self.cfg.period <= fb_age <= self.own['joint_state_timeout']
-        if not fb_ok:
-            if not self.fb_lost:
-                log.warning(f'joint_states lost (last valid one {fb_age:.3f} s ago): stopping '
-                            f'the base, steering held')
-            self.fb_lost, self.need_reset = True, True
-            log.warning(f'no valid joint_states for {fb_age:.3f} s',
-                        throttle_duration_sec=WARN_PERIOD)
-        elif self.fb_lost:
-            self.fb_lost = False
-            log.info('joint_states are back')
-        if fb_ok and self.need_reset:
-            self.need_reset = False
-            if self.ctrl.at_rest:
+        now = self._now()
+        d = self.gate.step(now, self.ctrl.at_rest, self.last_sr, self.last_dr)
+        for level, text in d.events:
+            self._log(level, text)
+        if d.action == gt.WAIT:
+            self.get_logger().warning('waiting for the first valid joint_states: no '
+                                      'joint_command until then',
+                                      throttle_duration_sec=WARN_PERIOD)
+            return
+        if d.action == gt.FINAL:
+            self._final_hold()
+            return
+        if not d.feedback_ok:
+            self.get_logger().warning(f'no valid joint_states for '
+                                      f'{self.gate.feedback_age(now):.3f} s',
+                                      throttle_duration_sec=WARN_PERIOD)
+        if d.action == gt.HOLD:
+            if self.hold_steer is None:
+                self.hold_steer = self.fb_steer.copy()
+                self.plan_steer = None
+            self._track(self.hold_steer)
+            self._send(self.hold_steer, np.zeros(self.n), np.zeros(self.n))
+        elif d.action == gt.BRAKE:
+            steer = self.fb_steer if self.last_steer is None else self.last_steer
+            steer = steer + self.cfg.period * d.steer_rate
+            self._send(steer, d.steer_rate, d.drive_rate)
+        else:
+            self.hold_steer = None
+            if d.reset:
                 self.ctrl.reset(self.fb_steer)
-        fresh = -self.cfg.period <= _age(now, self.cmd_time) <= self.cfg.cmd_vel_timeout
-        if self.cmd_fresh and not fresh:
-            log.info(f'cmd_vel timed out ({self.cfg.cmd_vel_timeout} s): stopping')
-        self.cmd_fresh = fresh
-        out = self.ctrl.update(self.cmd if fresh else None, fb_ok)
-        if out.limited:
-            self.stats['limited'] += 1
-            log.warning(f'cmd_vel {tuple(round(x, 3) for x in self.cmd)} is beyond the limits: '
-                        f'scaled down, direction kept', throttle_duration_sec=WARN_PERIOD)
-        self._publish_command(now, out.command)
-        self.last_out = out
-        self.stats['solve_ms'].append(out.solve_ms)
-        self.stats['min_clearance'] = min(self.stats['min_clearance'], out.clearance)
-        self.stats['min_scale'] = min(self.stats['min_scale'], out.scale)
-        if fb_ok and self.own['publish_odom']:
-            self._publish_odom(now)
+                self.plan_steer = None
+            out = self.ctrl.update(d.twist, d.feedback_ok)
+            if out.limited:
+                self.stats['limited'] += 1
+                self.get_logger().warning(
+                    f'cmd_vel {tuple(round(x, 3) for x in self.gate.cmd)} is beyond the '
+                    f'limits: scaled down, direction kept', throttle_duration_sec=WARN_PERIOD)
+            self._publish_command(out.command)
+            self.last_out = out
+            self.stats['solve_ms'].append(out.solve_ms)
+            self.stats['min_clearance'] = min(self.stats['min_clearance'], out.clearance)
+            self.stats['min_scale'] = min(self.stats['min_scale'], out.scale)
+        if d.feedback_ok and self.odom_due:
+            self._publish_odom()
 
-    def _publish_command(self, now: Time, cmd) -> None:
+    def _track(self, planned: np.ndarray) -> None:
+        """Note the steer tracking error: the measured angles against the planned ones."""
+        if self.gate.fb_time is None:
+            return
+        err = float(np.abs(angle_error(planned, self.fb_steer,
+                                       not self.cfg.geometry.has_steer_limits)).max())
+        self.stats['steer_error'] = err
+        self.stats['steer_error_max'] = max(self.stats['steer_error_max'], err)
+        if err > self.own['steer_error_warning']:
+            self.get_logger().warning(
+                f'steer tracking error {err:.3f} rad (measured vs planned angle) above '
+                f'steer_error_warning ({self.own["steer_error_warning"]} rad)',
+                throttle_duration_sec=WARN_PERIOD)
+
+    def _publish_command(self, cmd) -> None:
         steer, sr, dr = (np.asarray(a, dtype=float) for a in (cmd.steer, cmd.steer_rate,
                                                               cmd.drive_rate))
         if not (np.all(np.isfinite(steer)) and np.all(np.isfinite(sr))
@@ -270,33 +477,83 @@ class ControllerNode(Node):
             steer = self.fb_steer.copy() if self.last_steer is None else self.last_steer
             sr, dr = np.zeros(self.n), np.zeros(self.n)
             self.ctrl.reset(self.fb_steer)
-        self.last_steer = steer
-        position = np.r_[steer, np.full(self.n, np.nan)]
-        self.cmd_pub.publish(common.joint_state_msg(now.to_msg(), self.joints, position,
+        # the angles the wheels should be at now: those planned one period ago
+        self._track(steer if self.plan_steer is None else self.plan_steer)
+        self.plan_steer = steer
+        if self.closed_loop:
+            lim, g = self.cfg.limits, self.cfg.geometry
+            loop = close_steer_loop(
+                steer, sr, dr, self.fb_steer, self.own['steer_position_gain'], g.f,
+                SteerLoopLimits(RATE_MARGIN * lim.steer_rate, RATE_MARGIN * lim.drive_rate,
+                                ACC_MARGIN * lim.steer_acc, ACC_MARGIN * lim.drive_acc,
+                                self.cfg.period),
+                self.last_sr, self.last_dr, wrap_angles=not g.has_steer_limits)
+            sr, dr = loop.steer_rate, loop.drive_rate
+        self._send(steer, sr, dr)
+
+    def _send(self, steer: np.ndarray, sr: np.ndarray, dr: np.ndarray) -> None:
+        """Publish setpoints in the output mode (velocity modes send no positions)."""
+        stamp = self.get_clock().now().to_msg()
+        self.last_steer, self.last_sr, self.last_dr = steer, sr, dr
+        n = self.n
+        if self.mode == 'forward_controllers':
+            values = sr if self.own['steer_interface'] == 'velocity' else steer
+            self.steer_pub.publish(Float64MultiArray(data=[float(x) for x in values]))
+            self.drive_pub.publish(Float64MultiArray(data=[float(x) for x in dr]))
+            return
+        if self.mode == 'joint_state_velocity':
+            position = np.full(2 * n, np.nan)
+        else:
+            position = np.r_[steer, np.full(n, np.nan)]
+        self.cmd_pub.publish(common.joint_state_msg(stamp, self.joints, position,
                                                     np.r_[sr, dr]))
 
-    def _publish_odom(self, now: Time) -> None:
+    def _publish_odom(self) -> None:
+        """Publish odom (and the odom -> base_link transform), stamped with the joint states."""
+        self.odom_due = False
         od = self.odometry
-        s = TWIST_STD + od.residual
-        tw_cov = common.planar_covariance(s * s, s * s, (s / self.cfg.geometry.d_max) ** 2)
-        self.odom_pub.publish(common.odometry_msg(
-            now.to_msg(), self.own['odom_frame'], self.own['base_frame'], od.pose, od.twist,
-            self.pose_cov, tw_cov))
+        stamp = self.fb_stamp_msg
+        frame, child = self.own['odom_frame'], self.own['base_frame']
+        if self.own['publish_odom']:
+            p = self.own['pose_covariance_diagonal']
+            t = list(self.own['twist_covariance_diagonal'])
+            r2 = od.residual * od.residual
+            t[0] += r2
+            t[1] += r2
+            t[5] += r2 / self.cfg.geometry.d_max ** 2
+            self.odom_pub.publish(common.odometry_msg(
+                stamp, frame, child, od.pose, od.twist, common.diagonal_covariance(p),
+                common.diagonal_covariance(t)))
+        if self.tf_pub is not None and self.own['publish_tf']:
+            tf = TransformStamped()
+            tf.header.stamp = stamp
+            tf.header.frame_id = frame
+            tf.child_frame_id = child
+            tf.transform.translation.x = float(od.pose[0])
+            tf.transform.translation.y = float(od.pose[1])
+            q = tf.transform.rotation
+            q.x, q.y, q.z, q.w = common.quaternion_from_yaw(float(od.pose[2]))
+            self.tf_pub.publish(TFMessage(transforms=[tf]))
 
     # ------------------------------------------------------------ diagnostics
     def _reset_stats(self) -> None:
         self.stats = {'solve_ms': [], 'limited': 0, 'nonfinite_cmd': 0, 'malformed_js': 0,
-                      'min_clearance': math.inf, 'min_scale': 1.0}
+                      'min_clearance': math.inf, 'min_scale': 1.0,
+                      'steer_error': getattr(self, 'stats', {}).get('steer_error', math.nan),
+                      'steer_error_max': 0.0}
 
     def _diagnostics(self) -> None:
-        now = self.get_clock().now()
+        now_t = self.get_clock().now()
+        now = now_t.nanoseconds * 1e-9
         st, out = self.stats, self.last_out
-        fb_age, cmd_age = _age(now, self.fb_time), _age(now, self.cmd_time)
+        fb_age, cmd_age = self.gate.feedback_age(now), self.gate.cmd_age(now)
         problems = []                 # (level, text)
-        if self.fb_time is None:
+        if self.gate.fb_time is None:
             problems.append((DiagnosticStatus.ERROR, 'no valid joint_states received'))
         elif fb_age > self.own['joint_state_timeout']:
             problems.append((DiagnosticStatus.ERROR, f'joint_states stale ({fb_age:.2f} s)'))
+        if self.gate.estop:
+            problems.append((DiagnosticStatus.WARN, 'emergency stop'))
         if st['malformed_js']:
             problems.append((DiagnosticStatus.WARN,
                              f'{st["malformed_js"]} malformed joint_states dropped'))
@@ -304,10 +561,13 @@ class ControllerNode(Node):
             problems.append((DiagnosticStatus.WARN,
                              f'{st["nonfinite_cmd"]} non-finite cmd_vel ignored'))
         if cmd_age > self.cfg.cmd_vel_timeout:
-            problems.append((DiagnosticStatus.WARN, 'no cmd_vel' if self.cmd_time is None
+            problems.append((DiagnosticStatus.WARN, 'no cmd_vel' if self.gate.cmd_time is None
                              else f'cmd_vel stale ({cmd_age:.2f} s): holding at rest'))
         if st['limited']:
             problems.append((DiagnosticStatus.WARN, 'cmd_vel beyond the limits: scaled down'))
+        if st['steer_error_max'] > self.own['steer_error_warning']:
+            problems.append((DiagnosticStatus.WARN, f'steer tracking error '
+                                                    f'{st["steer_error_max"]:.3f} rad'))
         aligning = bool(out is not None and out.aligning)
         level = max((lv for lv, _ in problems), default=DiagnosticStatus.OK)
         message = '; '.join(t for _, t in problems) or ('aligning wheels' if aligning
@@ -315,9 +575,12 @@ class ControllerNode(Node):
         solve = np.asarray(st['solve_ms'])
 
         def num(x, fmt='.4g'):
+            if math.isnan(x):
+                return 'n/a'
             return 'inf' if not math.isfinite(x) else format(x, fmt)
         kv = {
-            'controller': self.cfg.controller,
+            'controller': self.ctrl.cfg.controller,
+            'output_mode': self.mode,
             'cycles': str(len(solve)),
             'solve_time_median_ms': num(float(np.median(solve))) if len(solve) else 'n/a',
             'solve_time_max_ms': num(float(solve.max())) if len(solve) else 'n/a',
@@ -330,6 +593,9 @@ class ControllerNode(Node):
             'cmd_age_s': num(cmd_age),
             'feedback_age_s': num(fb_age),
             'aligning': str(aligning),
+            'emergency_stop': str(self.gate.estop),
+            'steer_tracking_error_rad': num(st['steer_error']),
+            'steer_tracking_error_max_rad': num(st['steer_error_max']),
             'malformed_joint_states': str(st['malformed_js']),
             'nonfinite_cmd_vel': str(st['nonfinite_cmd']),
             'odom_residual_mps': num(self.odometry.residual),
@@ -339,7 +605,7 @@ class ControllerNode(Node):
                                   message=message, hardware_id='cob_mpc_base',
                                   values=[KeyValue(key=k, value=v) for k, v in kv.items()])
         arr = DiagnosticArray()
-        arr.header.stamp = now.to_msg()
+        arr.header.stamp = now_t.to_msg()
         arr.status = [status]
         self.diag_pub.publish(arr)
         self._reset_stats()

@@ -5,10 +5,11 @@ Started as one of the node executables, a SIGINT or SIGTERM that arrives while t
 still being imported (rclpy, numpy and the message packages take a moment) ends the process
 at once with exit code 0: nothing exists yet that would need cleaning up (the package
 ``ros`` imports this module first, so this holds from its first line). ``common.run``
-then replaces those handlers (``hand_signals_to_rclpy``) right before ``rclpy.init`` installs
-its own, which shut the context down and end the spin cleanly from then on. rclpy chains to
-the Python handler it found; that one only notes the signal (``signal_received``). Python's
-default SIGINT handler would raise KeyboardInterrupt wherever the main thread happens to be,
+then replaces those handlers (``hand_signals_to_rclpy``) right before ``rclpy.init``, which
+is told to install none of its own: the handlers only note the signal (``signal_received``,
+``signal_count``) and the spin loop of ``common.run`` ends the node, after the node's own
+exit sequence (the controller's braking and final hold) where it has one. Python's default
+SIGINT handler would raise KeyboardInterrupt wherever the main thread happens to be,
 even inside a finaliser, whose "Exception ignored ... KeyboardInterrupt" traceback then
 litters the log of a clean shutdown.
 """
@@ -40,6 +41,11 @@ def hand_signals_to_rclpy() -> None:
 def signal_received() -> bool:
     """Return whether a SIGINT or SIGTERM arrived since ``hand_signals_to_rclpy``."""
     return bool(_received)
+
+
+def signal_count() -> int:
+    """Return how many SIGINTs and SIGTERMs arrived since ``hand_signals_to_rclpy``."""
+    return len(_received)
 
 
 if sys.argv and os.path.basename(sys.argv[0]) in EXECUTABLES:
