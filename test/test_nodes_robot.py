@@ -230,6 +230,32 @@ def test_second_signal_holds_at_once(ros):
     assert len(rates) < int(8.0 / DRIVE_ACC / 0.02)
 
 
+@pytest.mark.timeout(60)
+def test_without_hold_on_exit_the_last_command_stands(ros):
+    jc = ros.record('joint_command', JointState)
+    pub, js = start_pair(ros, {'hold_on_exit': False})
+    ctrl = [p for p in ros.procs if p.name == 'mpc_controller'][0]
+    ros.stream(pub, twist(0.3, 0.0, 0.0), 2.0)
+    ros.stop(ctrl, signal.SIGINT)
+    _, _, rates = joint_arrays(jc.msgs()[-1:])
+    assert np.abs(rates[0, 4:]).min() > 3.0               # still driving: no brake, no hold
+    assert 'final hold' not in ctrl.output()
+
+
+@pytest.mark.timeout(60)
+def test_a_latched_estop_holds_a_controller_that_starts_later(ros):
+    jc = ros.record('joint_command', JointState)
+    estop = ros.node.create_publisher(Bool, 'emergency_stop', QoSProfile(
+        depth=1, reliability=ReliabilityPolicy.RELIABLE,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL))
+    estop.publish(Bool(data=True))                        # before the controller exists
+    pub, js = start_pair(ros)
+    (t1,) = drive(ros, pub, [((0.3, 0.0, 0.0), 1.5)])
+    _, _, rates = joint_arrays(jc.msgs())
+    assert len(rates) > 30 and np.abs(rates).max() == 0.0
+    assert t1 > 0
+
+
 # ====================================================================== base limits
 @pytest.mark.timeout(60)
 def test_base_limits_keep_the_direction(ros):
