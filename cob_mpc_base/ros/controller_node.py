@@ -375,8 +375,11 @@ class ControllerNode(Node):
         return response
 
     def _log(self, level: str, text: str) -> None:
-        log = self.get_logger()
-        (log.warning if level == 'warning' else log.info)(text)
+        # one call site per severity: rclpy refuses a call site whose severity changes
+        if level == 'warning':
+            self.get_logger().warning(text)
+        else:
+            self.get_logger().info(text)
 
     # ------------------------------------------------------------ exit
     def request_exit(self, immediate: bool = False) -> bool:
