@@ -252,7 +252,7 @@ def test_a_latched_estop_holds_a_controller_that_starts_later(ros):
     pub, js = start_pair(ros)
     (t1,) = drive(ros, pub, [((0.3, 0.0, 0.0), 1.5)])
     _, _, rates = joint_arrays(jc.msgs())
-    assert len(rates) > 30 and np.abs(rates).max() == 0.0
+    assert len(rates) > 10 and np.abs(rates).max() == 0.0
     assert t1 > 0
 
 

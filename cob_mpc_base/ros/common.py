@@ -9,6 +9,7 @@ the reason, so a node can drop that one message and say why.
 """
 
 import math
+import os
 import sys
 import time
 import traceback
@@ -304,6 +305,22 @@ def run(make_node: Callable[..., object], name: str, usage: str,
                 pass
         rclpy.try_shutdown()
     return code
+
+
+def end_process(code: int) -> None:
+    """
+    End the process with ``code`` once ``run`` is done: output flushed, no interpreter teardown.
+
+    Everything the node owns is shut down by then; what is left (the middleware's threads
+    and static objects, the interpreter's finalisers) took up to a second to unwind after
+    the final hold was out, which a launch system waits for after its SIGINT.
+    """
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except Exception:       # a closed pipe: nothing more to say
+            pass
+    os._exit(code)
 
 
 def _spin(node, name: str) -> int:

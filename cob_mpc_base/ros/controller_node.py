@@ -616,7 +616,7 @@ class ControllerNode(Node):
 
 def main(argv=None) -> None:
     """Console script ``mpc_controller``."""
-    raise SystemExit(common.run(ControllerNode, NODE_NAME, USAGE, argv))
+    common.end_process(common.run(ControllerNode, NODE_NAME, USAGE, argv))
 
 
 if __name__ == '__main__':
