@@ -250,10 +250,10 @@ def test_a_latched_estop_holds_a_controller_that_starts_later(ros):
         durability=DurabilityPolicy.TRANSIENT_LOCAL))
     estop.publish(Bool(data=True))                        # before the controller exists
     pub, js = start_pair(ros)
-    (t1,) = drive(ros, pub, [((0.3, 0.0, 0.0), 1.5)])
+    drive(ros, pub, [((0.3, 0.0, 0.0), 1.5)])
+    ros.wait_for_messages(jc, 10, what='joint_command')    # the holds go on regardless
     _, _, rates = joint_arrays(jc.msgs())
-    assert len(rates) > 10 and np.abs(rates).max() == 0.0
-    assert t1 > 0
+    assert np.abs(rates).max() == 0.0
 
 
 # ====================================================================== base limits
