@@ -10,6 +10,7 @@ joints and best-effort publishers, and a run-time switch of the controller.
 import math
 import os
 import signal
+import time
 
 from cob_mpc_base.config import default_config
 from cob_mpc_base.model import kinematics as kin
@@ -21,8 +22,8 @@ import numpy as np
 import pytest
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from ros_helpers import (check_joint_commands, DRIVE_ACC, DRIVE_RATE, joint_arrays, JOINTS,
-                         odom_arrays, RosTest, stamp_s, STEER_RATE, TEST_CONTROLLER, twist,
-                         wait_until)
+                         odom_arrays, Recording, RosTest, stamp_s, STEER_RATE, TEST_CONTROLLER,
+                         twist, wait_until)
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool, Float64MultiArray
 from std_srvs.srv import Empty
@@ -187,7 +188,9 @@ def test_sigint_brakes_within_the_limits_and_ends_with_a_hold(ros):
     jc = ros.record('joint_command', JointState)
     js = ros.record('joint_states', JointState)
     ros.plant()
-    ctrl = ros.controller(controller=TEST_CONTROLLER)
+    # a long cmd_vel timeout: a stall between the last command and the signal (load) must
+    # not stop the base before the signal does
+    ctrl = ros.controller(controller=TEST_CONTROLLER, cmd_vel_timeout=5.0)
     pub = ros.publisher('cmd_vel', Twist)
     ros.wait_for_subscriber(pub)
     ros.wait_flowing(js)
@@ -215,7 +218,7 @@ def test_sigint_brakes_within_the_limits_and_ends_with_a_hold(ros):
 @pytest.mark.timeout(60)
 def test_second_signal_holds_at_once(ros):
     jc = ros.record('joint_command', JointState)
-    pub, js = start_pair(ros)
+    pub, js = start_pair(ros, {'cmd_vel_timeout': 5.0})
     ctrl = [p for p in ros.procs if p.name == 'mpc_controller'][0]
     ros.stream(pub, twist(0.6, 0.0, 0.0), 2.5)
     n = len(jc)
@@ -233,7 +236,7 @@ def test_second_signal_holds_at_once(ros):
 @pytest.mark.timeout(60)
 def test_without_hold_on_exit_the_last_command_stands(ros):
     jc = ros.record('joint_command', JointState)
-    pub, js = start_pair(ros, {'hold_on_exit': False})
+    pub, js = start_pair(ros, {'hold_on_exit': False, 'cmd_vel_timeout': 5.0})
     ctrl = [p for p in ros.procs if p.name == 'mpc_controller'][0]
     ros.stream(pub, twist(0.3, 0.0, 0.0), 2.0)
     ros.stop(ctrl, signal.SIGINT)
@@ -281,10 +284,13 @@ def test_odometry_stamps_covariances_reset_and_tf(ros):
     tf = ros.record('/tf', TFMessage) if TFMessage is not None else None
     pose_cov = [0.01, 0.02, 1e3, 1e3, 1e3, 0.03]
     twist_cov = [0.001, 0.002, 1e3, 1e3, 1e3, 0.003]
-    pub, js = start_pair(ros, {'pose_covariance_diagonal': pose_cov,
-                               'twist_covariance_diagonal': twist_cov})
+    pub, _ = start_pair(ros, {'pose_covariance_diagonal': pose_cov,
+                              'twist_covariance_diagonal': twist_cov})
+    js = Recording()                    # a deep queue: none missed while the client lags
+    ros.node.create_subscription(JointState, 'joint_states',
+                                 lambda m: js.append((time.monotonic(), m)), 1000)
     ctrl = [p for p in ros.procs if p.name == 'mpc_controller'][0]
-    ros.wait_flowing(od)
+    ros.wait_flowing(od, js)
     (t1,) = drive(ros, pub, [((0.3, 0.0, 0.0), 2.5)])
     ros.stream(pub, twist(), 1.0)
     # every odom is stamped with the joint_states it comes from
