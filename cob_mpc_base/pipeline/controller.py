@@ -24,11 +24,13 @@ from .alignment import align_step, start_pose
 from .desaturation import Desaturation
 from .limits import limit_twist, speed_floor, speed_limit, speed_limit_at, TwistLimiter
 from .targets import path_costs, TargetChoice
+from .base_limits import BaseLimits, limit_base_twist
 from ..config import Config
 from ..icm.base import IcmController, StepContext
 from ..icm.registry import make_icm_controller
 from ..model import kinematics as kin
 from ..model.rho_filter import RhoDynamics
+from ..model.twist_space import from_sph
 
 ICM_BRAKE = 20.0          # rad/s^2: the ICM of a stopped base comes to rest at this rate
 
@@ -75,6 +77,7 @@ class BaseController:
         self._stopping = False
         self.last = kin.WheelCommand(steer.copy(), np.zeros(g.n), np.zeros(g.n))
         self.icm.reset()
+        self._base_prev = (0.0, 0.0, 0.0)       # base limits: the last limited command
 
     def place(self, phi: float, theta: float, rho: float) -> None:
         """
@@ -101,6 +104,7 @@ class BaseController:
         self.desaturation = Desaturation(self.cfg)
         self._clr_key = None
         self._speed_floor = speed_floor(self.cfg)
+        self._base_limits = BaseLimits.from_values(self.cfg.values, self.cfg.period)
 
     @property
     def at_rest(self) -> bool:
@@ -134,7 +138,12 @@ class BaseController:
             not all(map(math.isfinite, twist))
         if self._stopping:
             twist = (0.0, 0.0, 0.0)
+            if self._base_limits.limits_acceleration:    # base limits: ramp from the stop
+                self._base_prev = tuple(float(v) for v in from_sph(self.rho, self.x[0],
+                                                                   self.x[1], g.d_max))
         else:
+            twist = limit_base_twist(self._base_limits, twist, self._base_prev)
+            self._base_prev = twist
             twist, limited = self._limiter(twist)
         if self.align_goal is not None:
             return self._align(limited)
