@@ -21,10 +21,10 @@ from typing import Dict, Optional, Sequence
 import numpy as np
 
 from .alignment import align_step, start_pose
+from .base_limits import BaseLimits, limit_base_twist
 from .desaturation import Desaturation
 from .limits import limit_twist, speed_floor, speed_limit, speed_limit_at, TwistLimiter
 from .targets import path_costs, TargetChoice
-from .base_limits import BaseLimits, limit_base_twist
 from ..config import Config
 from ..icm.base import IcmController, StepContext
 from ..icm.registry import make_icm_controller
