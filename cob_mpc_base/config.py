@@ -14,7 +14,8 @@ from typing import Any, Dict, List, Mapping, Optional, Tuple
 
 import numpy as np
 
-CONTROLLERS = ('mpc', 'mpc_route', 'mpc_paper', 'pf')
+CONTROLLERS = ('mpc', 'mpc_route', 'mpc_paper', 'pf', 'per_wheel')
+STEER_RATE_BUDGET = 3.6    # rad/s: the default steering budget of every controller but mpc_paper
 
 
 class ParamError(ValueError):
@@ -97,6 +98,11 @@ PARAMS: Tuple[ParamSpec, ...] = (
     # ---------------------------------------------------------------- controller
     ParamSpec('controller', 'mpc_route', 'ICM controller: ' + ', '.join(CONTROLLERS) + '.',
               choices=CONTROLLERS),
+    ParamSpec('steer_rate_budget', STEER_RATE_BUDGET,
+              'Steering rate pf, mpc and mpc_route plan with [rad/s]: where a wheel would '
+              'steer faster, the whole motion is slowed in time (with lookahead), all wheels '
+              'on one ICM; 0 = the hardware limit only (mpc_paper and per_wheel never use it).',
+              0.0, 1000.0),
     ParamSpec('cmd_vel_timeout', 0.2, 'Command age after which the base stops [s].',
               0.0, 10.0, lo_open=True),
     ParamSpec('rho_filter.stiffness', 16.0, 'rho second-order filter stiffness.', 0.0, 1e4,
@@ -134,10 +140,9 @@ PARAMS: Tuple[ParamSpec, ...] = (
               'Target fade margin: each singular point gets the radius min(r0, r_t / (1 + fade)), '
               'r_t its normalised distance from the target, so the target is outside all.',
               0.0, 100.0),
-    ParamSpec('mpc.steer_rate_budget', 3.6,
-              'Steering rate the MPC plans with [rad/s]: where a wheel would steer faster, '
-              'the ICM is slowed in time (with lookahead); 0 = the hardware limit only.',
-              0.0, 1000.0),
+    ParamSpec('mpc.steer_rate_budget', STEER_RATE_BUDGET,
+              'Old name of steer_rate_budget, still read when steer_rate_budget keeps its '
+              'default [rad/s].', 0.0, 1000.0),
     ParamSpec('mpc.solver', 'gauss_newton', 'MPC solver: gauss_newton or pmp (paper).',
               choices=('gauss_newton', 'pmp')),
     ParamSpec('mpc.max_iterations', 3, 'Solver iterations per cycle (at most; pmp: always).',
@@ -288,7 +293,7 @@ class MpcSettings:
     a: float = 0.5
     b: float = 0.25
     fade: float = 0.1
-    steer_rate_budget: float = 3.6
+    steer_rate_budget: float = STEER_RATE_BUDGET
     solver: str = 'gauss_newton'
     max_iterations: int = 3
     pmp_step: float = 0.065
@@ -334,6 +339,7 @@ class Config:
     rho_epsilon: float = 1e-3
     stop_deceleration: float = 1.5
     values: Mapping[str, Any] = field(default_factory=dict)
+    steer_rate_budget: float = STEER_RATE_BUDGET   # the one in force (``budget_in_force``)
 
     def replace(self, **overrides: Any) -> 'Config':
         """Return a new validated Config with some flat (dotted) values changed."""
@@ -391,12 +397,28 @@ def config_from_dict(values: Optional[Mapping[str, Any]] = None, strict: bool = 
                         v['coupling'], d_max, lower, upper)
     limits = Limits(v['max_steer_rate'], v['max_drive_rate'], v['max_steer_acc'],
                     v['max_drive_acc'])
-    mpc = MpcSettings(**{k: v['mpc.' + k] for k in _sub(v, 'mpc.')})
+    budget = budget_in_force(v)
+    mpc = MpcSettings(**{k: v['mpc.' + k] for k in _sub(v, 'mpc.')
+                         if k != 'steer_rate_budget'}, steer_rate_budget=budget)
     pf = PfSettings(**{k: v['pf.' + k] for k in _sub(v, 'pf.')})
     rho = RhoFilter(**{k: v['rho_filter.' + k] for k in _sub(v, 'rho_filter.')})
     return Config(geometry, limits, mpc, pf, rho, v['controller'], v['period'],
                   v['cmd_vel_timeout'], v['target_hysteresis'], v['rho_epsilon'],
-                  v['stop_deceleration'], v)
+                  v['stop_deceleration'], v, budget)
+
+
+def budget_in_force(values: Mapping[str, Any]) -> float:
+    """
+    Return the steering budget of flat parameter values [rad/s], 0 = off.
+
+    ``steer_rate_budget`` is the parameter; its old name ``mpc.steer_rate_budget`` is read
+    when ``steer_rate_budget`` is missing or keeps its default, so a parameter file written
+    for the old name still works.
+    """
+    new = values.get('steer_rate_budget', STEER_RATE_BUDGET)
+    if new != STEER_RATE_BUDGET:
+        return float(new)
+    return float(values.get('mpc.steer_rate_budget', new))
 
 
 def flatten(tree: Mapping[str, Any], prefix: str = '') -> Dict[str, Any]:

@@ -3,8 +3,13 @@ The figures of spec §5, computed from a closed-loop run (``sim.RunLog``).
 
 Keys (a contract: compare.json, metrics.json and the README use them):
 time_to_targets, max_steer_rate, p99_steer_rate, reversals, min_clearance, fighting_max,
-fighting_rms, limit_violations, nonfinite, tracking_rms; and beside them max_drive_rate,
-max_steer_acc, max_drive_acc, solve_ms_median, solve_ms_p99, duration_s.
+fighting_rms, limit_violations, nonfinite, tracking_rms, guarded, steer_jerk_rms; and beside
+them max_drive_rate, max_steer_acc, max_drive_acc, solve_ms_median, solve_ms_p99, duration_s.
+
+The fighting figures come from the plant's measured wheel velocities (what the floor
+feels), ``guarded`` counts the periods in which the pipeline had to replace what the
+controller asked for (a non-finite or over-limit output), ``steer_jerk_rms`` is the RMS of
+the plant's steer accelerations (rad/s^2): how jerky the steering looks.
 """
 
 from typing import Dict, List, Optional, Sequence
@@ -12,6 +17,7 @@ from typing import Dict, List, Optional, Sequence
 import numpy as np
 
 from ..icm.potentials import clearance
+from ..model.kinematics import rigid_fit
 from ..model.twist_space import singular_copies, to_sph
 from ..sim.closed_loop import RunLog
 
@@ -125,6 +131,41 @@ def min_clearance(log: RunLog) -> float:
     return float(clearance(phi[m], theta[m], pts[:, :2], CLEARANCE_A, CLEARANCE_B).min())
 
 
+def fighting(log: RunLog) -> np.ndarray:
+    """
+    Return the slip per plant sample [m/s] from the plant's measured wheel velocities.
+
+    The residual of the least-squares rigid-body fit of the four contact velocities the
+    measured joints give (``kinematics.rigid_fit``): zero when the wheels agree on one ICM.
+    """
+    g = log.cfg.geometry
+    if len(log.plant_t) == 0:
+        return np.zeros(0)
+    steer = np.asarray(log.plant_steer, float)
+    v_c = g.radius * (np.asarray(log.plant_drive_rate, float)
+                      - g.f * np.asarray(log.plant_steer_rate, float))
+    _, res = rigid_fit(g, steer, v_c)
+    return np.where(np.isfinite(res), res, 0.0)
+
+
+def guarded(log: RunLog) -> int:
+    """Count the periods whose controller output the pipeline had to replace."""
+    g = getattr(log, 'guarded', None)
+    return 0 if g is None else int(np.asarray(g, bool).sum())
+
+
+def steer_jerk_rms(log: RunLog) -> float:
+    """Return the RMS of the plant's steer accelerations [rad/s^2], all wheels."""
+    t = np.asarray(log.plant_t, float)
+    if len(t) < 2:
+        return 0.0
+    dt = np.diff(t)
+    ok = dt > 1e-9
+    acc = np.diff(np.asarray(log.plant_steer_rate, float), axis=0)[ok] / dt[ok, None]
+    acc = acc[np.isfinite(acc)]
+    return float(np.sqrt(np.mean(acc * acc))) if acc.size else 0.0
+
+
 def figures(log: RunLog, switches: Optional[Sequence[float]] = None,
             targets: Optional[Sequence[Sequence[float]]] = None) -> Dict[str, object]:
     """All figures of one run; time_to_targets only when switches and targets are given."""
@@ -132,17 +173,20 @@ def figures(log: RunLog, switches: Optional[Sequence[float]] = None,
     dr = np.abs(log.drive_rate[np.isfinite(log.drive_rate)])
     acc = np.abs(np.diff(log.rates, axis=0)) / elapsed_periods(log)[1:, None]
     n = log.cfg.geometry.n
+    fight = fighting(log)
     fig: Dict[str, object] = {
         'time_to_targets': reach_times(log, switches, targets) if targets else [],
         'max_steer_rate': round(float(sr.max()) if sr.size else 0.0, 4),
         'p99_steer_rate': round(float(np.percentile(sr, 99)) if sr.size else 0.0, 4),
         'reversals': reversals(log.icm[:, 2]) + reversals(log.icm[:, 3]),
         'min_clearance': round(min_clearance(log), 4),
-        'fighting_max': round(float(log.residual.max()), 6),
-        'fighting_rms': round(float(np.sqrt(np.mean(log.residual ** 2))), 6),
+        'fighting_max': round(float(fight.max()) if fight.size else 0.0, 6),
+        'fighting_rms': round(float(np.sqrt(np.mean(fight ** 2))) if fight.size else 0.0, 6),
         'limit_violations': limit_violations(log),
         'nonfinite': nonfinite(log),
         'tracking_rms': round(tracking_rms(log), 5),
+        'guarded': guarded(log),
+        'steer_jerk_rms': round(steer_jerk_rms(log), 3),
         'max_drive_rate': round(float(dr.max()) if dr.size else 0.0, 4),
         'max_steer_acc': round(float(acc[:, :n].max()) if len(acc) else 0.0, 3),
         'max_drive_acc': round(float(acc[:, n:].max()) if len(acc) else 0.0, 3),

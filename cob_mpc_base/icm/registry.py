@@ -18,14 +18,26 @@ def make_icm_controller(cfg: Config, name: Optional[str] = None) -> IcmControlle
     """Return the ICM controller named by ``name`` (default cfg.controller)."""
     name = name or cfg.controller
     if name == 'pf':
-        return PotentialField(cfg)
+        return with_budget(cfg, name, PotentialField(cfg))
     if name in ('mpc', 'mpc_paper'):
         ctrl = Mpc(cfg, paper=(name == 'mpc_paper'))
     elif name == 'mpc_route':
         ctrl = RouteMpc(cfg)
+    elif name == 'per_wheel':
+        raise ValueError('per_wheel is not an ICM controller: build it with '
+                         'pipeline.factory.make_pipeline')
     else:
         raise ValueError(f'unknown controller {name!r}')
-    if name != 'mpc_paper' and cfg.mpc.steer_rate_budget > 0:
-        # the paper's method stays as published; ours knows how fast the wheels may steer
-        ctrl.steer_rate_budget = cfg.mpc.steer_rate_budget
+    return with_budget(cfg, name, ctrl)
+
+
+def with_budget(cfg: Config, name: str, ctrl: IcmController) -> IcmController:
+    """
+    Give ``ctrl`` the configured steering budget (``steer_rate_budget``, 0 = none).
+
+    The same budget for pf, mpc and mpc_route, so that they are compared at the same
+    steering rate; the paper's method stays as published, without it.
+    """
+    if name != 'mpc_paper' and cfg.steer_rate_budget > 0:
+        ctrl.steer_rate_budget = cfg.steer_rate_budget
     return ctrl
