@@ -52,6 +52,7 @@ class Output:
     aligning: bool = False
     limited: bool = False              # the command was scaled down to what the base can do
     info: Dict[str, float] = field(default_factory=dict)
+    guarded: bool = False              # a non-finite or over-limit output had to be replaced
 
 
 def speed_limit(cfg: Config, phi, theta):
@@ -255,6 +256,7 @@ class BaseController:
         self.icm.rho_context = (float(self.rho), float(self.rho_dot), float(self.target[2]))
         res = self.icm.step(self.x, self.target[:2])
         x1 = np.array(res.x_next, dtype=float)          # a copy: desaturation may blend it
+        self._guarded = not math.isfinite(x1.sum()) and not settled
         if not math.isfinite(x1.sum()) or settled:
             # a controller must never break the loop; and once the base has stopped and is
             # told to stay, moving the ICM only turns wheels: it is braked to a hold, so
@@ -276,13 +278,14 @@ class BaseController:
         if not self._finite(cmd):                # cannot happen with finite state; be safe
             cmd = kin.WheelCommand(self.last.steer.copy(), np.zeros(g.n), np.zeros(g.n))
             self.x[2:], self.rho_dot = 0.0, 0.0
+            self._guarded = True
         self.last = cmd
         solve_ms = 1e3 * (time.perf_counter() - t0)
         # (phi, theta are self.x[:2]: _settle and the fallback change the rates only)
         clr = self._clearance(phi, theta) if abs(self.rho) > cfg.rho_epsilon else math.inf
         return Output(cmd, phi, theta, float(self.rho),
                       self.target.copy(), float(s), clr, solve_ms, res.iterations,
-                      float(res.cost), False, limited)
+                      float(res.cost), False, limited, guarded=self._guarded)
 
     # ------------------------------------------------------------ pieces
     def _clearance(self, phi: float, theta: float) -> float:
@@ -390,6 +393,7 @@ class BaseController:
             # turned too sharply, e.g. a PF pushed by a potential): blend the step towards
             # coasting on with the current ICM velocity, which continues the last setpoints
             # (x1 is changed in place: the caller applies the scale to the blended step)
+            self._guarded = True             # the controller's step is not kept as it is
             coast = np.concatenate([self.x[:2] + dt * self.x[2:], self.x[2:]])
             step = x1.copy()
             for lam in np.linspace(0.1, 1.0, 10):
@@ -399,6 +403,8 @@ class BaseController:
                 ok = np.flatnonzero(over <= 1.0)
                 if len(ok):
                     break
+        if not len(ok):
+            self._guarded = True
         i = int(ok[0]) if len(ok) else int(np.argmin(over))
         cmd = kin.WheelCommand(beta[i], srs[i], drs[i])
         if self._steer_limits:

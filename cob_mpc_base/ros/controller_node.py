@@ -43,9 +43,8 @@ from sensor_msgs.msg import JointState
 
 from . import common
 from ..config import config_from_dict, PARAM_BY_NAME, ParamError, PARAMS, ParamSpec
-from ..icm.registry import make_icm_controller
 from ..model.odometry import Odometry
-from ..pipeline.controller import BaseController
+from ..pipeline.factory import check_controller, make_pipeline, reconfigure, same_kind
 
 NODE_NAME = 'mpc_controller'
 QOS_DEPTH = 10
@@ -106,7 +105,7 @@ class ControllerNode(Node):
         self.cfg = self._config(common.declare(self, PARAMS))
         self.own = common.declare(self, OWN_PARAMS)
         try:
-            self.ctrl = BaseController(self.cfg)
+            self.ctrl = make_pipeline(self.cfg)
         except Exception as e:
             raise common.StartupError(f'controller {self.cfg.controller!r} cannot be built: '
                                       f'{e}') from None
@@ -164,7 +163,11 @@ class ControllerNode(Node):
             if core:
                 cfg = config_from_dict({**self.cfg.values, **core})
                 if cfg.controller != self.cfg.controller:
-                    make_icm_controller(cfg)
+                    if not same_kind(self.ctrl, cfg) and not self.ctrl.at_rest:
+                        return SetParametersResult(
+                            successful=False, reason=f'controller {cfg.controller!r}: '
+                            'switching to or from per_wheel only while the base is at rest')
+                    check_controller(cfg)
         except ParamError as e:
             return SetParametersResult(successful=False, reason=str(e))
         except Exception as e:      # a controller that cannot be built
@@ -176,7 +179,7 @@ class ControllerNode(Node):
         names = [p.name for p in params]
         if any(n in PARAM_BY_NAME for n in names):
             self.cfg = config_from_dict(common.values(self, PARAMS))
-            self.ctrl.set_config(self.cfg)
+            self.ctrl = reconfigure(self.ctrl, self.cfg)
         if any(n in OWN_BY_NAME for n in names):
             self.own = common.values(self, OWN_PARAMS)
         changed = [n for n in names if n in PARAM_BY_NAME or n in OWN_BY_NAME]

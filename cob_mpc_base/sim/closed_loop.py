@@ -14,7 +14,7 @@ import numpy as np
 
 from ..config import Config
 from ..model.plant import Plant
-from ..pipeline.controller import BaseController
+from ..pipeline.factory import make_pipeline
 
 Command = Tuple[float, Sequence[float]]
 
@@ -46,6 +46,7 @@ class RunLog:
     twist: np.ndarray             # (P, 3) true body twist
     residual: np.ndarray          # (P,) slip of the least-squares fit [m/s]
     events: List[Command] = field(default_factory=list)
+    guarded: Optional[np.ndarray] = None   # (K,) bool: an output had to be replaced
 
     @property
     def rates(self) -> np.ndarray:
@@ -112,7 +113,7 @@ def simulate(cfg: Config, events: Sequence[Command], duration: Optional[float] =
         duration = (events[-1][0] if events else 0.0) + 1.0
     g, dt = cfg.geometry, cfg.period
     plant = Plant(g, cfg.limits, dt=dt / 2, steer=plant_steer, **(plant_kwargs or {}))
-    bc = BaseController(cfg, plant.state().steer)
+    bc = make_pipeline(cfg, plant.state().steer)
     k_total = int(round(duration / dt))
     times = np.arange(k_total) * dt
     cmds = command_at(events, times, cfg.cmd_vel_timeout)
@@ -123,7 +124,7 @@ def simulate(cfg: Config, events: Sequence[Command], duration: Optional[float] =
     # rows' lists made it run every few dozen cycles, which cost more than the logging)
     shapes = {'steer': (n,), 'steer_rate': (n,), 'drive_rate': (n,), 'icm': (5,),
               'target': (3,), 'scale': (), 'clearance': (), 'solve_ms': (),
-              'iterations': (), 'aligning': (), 'limited': ()}
+              'iterations': (), 'aligning': (), 'limited': (), 'guarded': ()}
     plant_shapes = {'plant_t': (), 'plant_steer': (n,), 'plant_steer_rate': (n,),
                     'plant_drive_pos': (n,), 'plant_drive_rate': (n,), 'pose': (3,),
                     'twist': (3,), 'residual': ()}
@@ -142,7 +143,7 @@ def simulate(cfg: Config, events: Sequence[Command], duration: Optional[float] =
             plant.command_lists(steer, steer_rate, drive_rate)
         rows.fromlist([*steer, *steer_rate, *drive_rate, *bc.x.tolist(), bc.rho,
                        *out.target.tolist(), out.scale, out.clearance, out.solve_ms,
-                       out.iterations, out.aligning, out.limited])
+                       out.iterations, out.aligning, out.limited, out.guarded])
         plant.advance()
         t, st, sr, dpos, dr, pose, twist, res = plant.sample()
         samples.fromlist([t, *st, *sr, *dpos, *dr, *pose, *twist, res])
@@ -156,6 +157,7 @@ def simulate(cfg: Config, events: Sequence[Command], duration: Optional[float] =
     ps = _columns(samples, 2 * k_total, plant_shapes)
     rec['aligning'] = rec['aligning'].astype(bool)
     rec['limited'] = rec['limited'].astype(bool)
+    rec['guarded'] = rec['guarded'].astype(bool)
     return RunLog(cfg=cfg, t=times, cmd=cmds, events=list(events), **rec, **ps)
 
 

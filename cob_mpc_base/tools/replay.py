@@ -141,8 +141,8 @@ def replay(bag_path, out: Optional[str] = None, topic: Optional[str] = None,
         # start-up (e.g. the route planner's table, built once per process) is timed apart:
         # the realtime factor is that of the control loop
         t_s = time.perf_counter()
-        from ..icm.registry import make_icm_controller
-        make_icm_controller(cfg, controller)
+        from ..pipeline.factory import check_controller
+        check_controller(cfg, controller)
         wall['startup'] = time.perf_counter() - t_s
         t1, c1 = time.perf_counter(), time.process_time()
         log = simulate(cfg, vb.events, duration=duration, controller=controller,
