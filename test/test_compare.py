@@ -196,26 +196,41 @@ def test_scenario_file_round_trip(tmp_path):
 def runs():
     cache = {}
 
-    def get(seed, name):
-        if (seed, name) not in cache:
+    def get(seed, name, budget=None):
+        if (seed, name, budget) not in cache:
             s = sc.builtin(CFG) if seed is None else sc.random_scenario(seed, CFG)
             events, switches, targets = sc.sim_inputs(s)
-            log = simulate(CFG, events, duration=s.duration, controller=name)
-            cache[seed, name] = figures(log, switches, targets)
-        return cache[seed, name]
+            cfg = CFG if budget is None else CFG.replace(steer_rate_budget=budget)
+            log = simulate(cfg, events, duration=s.duration, controller=name)
+            cache[seed, name, budget] = figures(log, switches, targets)
+        return cache[seed, name, budget]
     return get
 
 
 @pytest.mark.parametrize('seed', [None, 1, 2])
-def test_issue2_bounds_mpc_against_pf(runs, seed):
+def test_issue2_bounds_mpc_against_pf_at_the_same_budget(runs, seed):
     pf, mpc = runs(seed, 'pf'), runs(seed, 'mpc')
+    budget = CFG.steer_rate_budget
     # the scenario is fair: PF reaches every target
     assert None not in pf['time_to_targets'], pf['time_to_targets']
-    assert mpc['limit_violations'] == 0
+    assert mpc['limit_violations'] == 0 and pf['limit_violations'] == 0
     assert mpc['nonfinite'] == 0
     assert mpc['fighting_max'] <= 0.005
     for t_mpc, t_pf in zip(mpc['time_to_targets'], pf['time_to_targets']):
         assert t_mpc is not None and t_mpc <= 1.2 * t_pf, (mpc['time_to_targets'],
                                                            pf['time_to_targets'])
-    assert mpc['max_steer_rate'] <= 0.85 * pf['max_steer_rate']
+    # one budget for both: neither steers faster than it (plus 10 %)
+    assert max(mpc['max_steer_rate'], pf['max_steer_rate']) <= 1.1 * budget
     assert mpc['reversals'] <= 0.5 * pf['reversals']
+
+
+def test_route_against_pf_at_an_equal_budget_of_2(runs):
+    slow, rms = [], []
+    for seed in (None, 1, 2):
+        pf, route = runs(seed, 'pf', 2.0), runs(seed, 'mpc_route', 2.0)
+        assert None not in pf['time_to_targets'] and None not in route['time_to_targets']
+        slow.append(max(route['time_to_targets']) / max(pf['time_to_targets']))
+        rms.append(route['tracking_rms'] / pf['tracking_rms'])
+        assert max(pf['max_steer_rate'], route['max_steer_rate']) <= 1.1 * 2.0
+    assert float(np.median(slow)) <= 0.8, slow
+    assert float(np.median(rms)) <= 1.0, rms

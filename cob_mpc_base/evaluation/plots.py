@@ -17,11 +17,13 @@ from ..icm.potentials import potential_value
 from ..model.twist_space import singular_copies, to_sph
 from ..sim.closed_loop import RunLog
 
-COLOURS = {'pf': '#d62728', 'mpc': '#1f77b4', 'mpc_paper': '#9467bd', 'mpc_route': '#2ca02c'}
-STYLES = {'pf': ':', 'mpc': '-', 'mpc_paper': '-.', 'mpc_route': '--'}
+COLOURS = {'pf': '#d62728', 'mpc': '#1f77b4', 'mpc_paper': '#9467bd', 'mpc_route': '#2ca02c',
+           'per_wheel': '#7f7f7f'}
+STYLES = {'pf': ':', 'mpc': '-', 'mpc_paper': '-.', 'mpc_route': '--', 'per_wheel': '-'}
 LABELS = {'pf': 'PF (potential field, spec §4)', 'mpc': 'MPC (Gauss-Newton, local)',
           'mpc_paper': 'MPC, paper solver (PMP, K = 0.065)',
-          'mpc_route': 'MPC + least-steering route (default)'}
+          'mpc_route': 'MPC + least-steering route (default)',
+          'per_wheel': 'per-wheel inverse kinematics, clamped per wheel'}
 WHEEL_COLOURS = ('#ff7f0e', '#17becf', '#8c564b', '#e377c2', '#7f7f7f', '#bcbd22')
 EXTRA_COLOURS = ('#ff7f0e', '#8c564b', '#17becf', '#e377c2')
 TWIST_NAMES = (('vx', 'm/s'), ('vy', 'm/s'), ('w', 'rad/s'))

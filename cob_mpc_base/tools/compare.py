@@ -1,13 +1,19 @@
 """
-cob_mpc_compare: the paper's comparison, MPC against the potential field, on one scenario.
+cob_mpc_compare: the controllers side by side on the same commands, in the simulated plant.
 
-Runs each ICM controller (``pf``, ``mpc``, ``mpc_paper`` and ``mpc_route`` when it is
-there) through the deterministic closed loop (``sim.simulate``: controller at 50 Hz, plant
-at 100 Hz with limits, 10 ms delay and coupling) on the same scenario, prints the figures of
-spec §5 side by side with the ratios against PF, checks the bounds of issue 2 and writes
-``DIR/compare.json``, ``DIR/compare.png`` and ``DIR/compare.md`` (the table for a README).
+Runs each controller (``pf``, ``mpc``, ``mpc_paper``, ``mpc_route`` and the per-wheel
+baseline ``per_wheel``) through the deterministic closed loop (``sim.simulate``:
+controller at 50 Hz, plant at 100 Hz with limits, 10 ms delay and coupling) on the same
+commands, at the same steering budget, prints the figures side by side with the ratios
+against PF, checks the bounds and writes ``DIR/compare.json``, ``DIR/compare.png`` and
+``DIR/compare.md`` (the table for a README). The commands: held targets (the built-in
+scenario, a random variant, a scenario file), moving ones (``--kind sweep|noisy|teleop``,
+an events file) or a bag's. ``--budgets`` sweeps the steering budget instead and writes
+``DIR/tradeoff.json``, ``DIR/tradeoff.md`` and ``DIR/tradeoff.png``.
 
-    cob_mpc_compare --out DIR [--scenario FILE | --seed N] [--controllers pf,mpc,...]
+    cob_mpc_compare --out DIR [--scenario FILE | --bag DIR [--topic T] |
+                               --kind steps|sweep|noisy|teleop] [--seed N]
+                    [--controllers pf,mpc,...] [--budget B|none | --budgets B1,B2,...]
 
 Exit status: 0 when it ran (whatever the figures; ``--check`` makes failed bounds exit 1),
 2 for bad arguments, a bad scenario file or an unavailable controller that was asked for.
@@ -23,13 +29,14 @@ import time
 from typing import Dict, List, Optional, Sequence
 
 from ..config import CONTROLLERS, load_config, ParamError
+from ..evaluation import commands as cm
 from ..evaluation import scenarios as sc
 from ..evaluation.metrics import figures
 
-DEFAULT_CONTROLLERS = ('pf', 'mpc', 'mpc_paper', 'mpc_route')
+DEFAULT_CONTROLLERS = ('pf', 'mpc', 'mpc_paper', 'mpc_route', 'per_wheel')
 FIGURE_KEYS = ('time_to_targets', 'max_steer_rate', 'p99_steer_rate', 'reversals',
                'min_clearance', 'fighting_max', 'fighting_rms', 'limit_violations',
-               'nonfinite', 'tracking_rms')
+               'nonfinite', 'tracking_rms', 'guarded', 'steer_jerk_rms')
 RATIO_KEYS = ('max_steer_rate', 'p99_steer_rate', 'reversals', 'fighting_max', 'fighting_rms',
               'tracking_rms')
 # issue 2: what the default MPC must reach against PF on the same scenario
@@ -39,9 +46,9 @@ BOUNDS = {'time_ratio': 1.2, 'steer_ratio': 0.85, 'reversal_ratio': 0.5,
 
 def available(cfg, name: str) -> Optional[str]:
     """Return None when controller ``name`` can be built, else why not."""
-    from ..icm.registry import make_icm_controller
+    from ..pipeline.factory import check_controller
     try:
-        make_icm_controller(cfg.replace(controller=name), name)
+        check_controller(cfg.replace(controller=name), name)
     except (ImportError, AttributeError, NotImplementedError) as e:
         return f'{type(e).__name__}: {e}'
     return None
@@ -50,15 +57,22 @@ def available(cfg, name: str) -> Optional[str]:
 def settings_of(cfg, name: str) -> Dict[str, object]:
     """Return the settings that make controller ``name`` what it is (for compare.json)."""
     m, p = cfg.mpc, cfg.pf
+    budget = cfg.steer_rate_budget if cfg.steer_rate_budget > 0 else None
+    if name == 'per_wheel':
+        lim = cfg.limits
+        return {'steer_rate_budget': None, 'max_steer_rate': lim.steer_rate,
+                'max_steer_acc': lim.steer_acc, 'max_drive_rate': lim.drive_rate,
+                'max_drive_acc': lim.drive_acc}
     if name == 'pf':
         return {'kp': p.kp, 'kv': p.kv, 'mass': p.mass, 'v_max': p.v_max, 'eta': p.eta,
-                'd0': p.d0, 'a': p.a, 'b': p.b}
+                'd0': p.d0, 'a': p.a, 'b': p.b, 'steer_rate_budget': budget}
     out = {'horizon': m.horizon, 'q_phi': m.q_phi, 'q_theta': m.q_theta, 'q_dphi': m.q_dphi,
            'q_dtheta': m.q_dtheta, 'r_input': m.r_input, 'rdot_max': m.rdot_max,
            'k_rep': m.k_rep, 'r0': m.r0, 'a': m.a, 'b': m.b, 'fade': m.fade,
-           'solver': m.solver, 'max_iterations': m.max_iterations}
+           'solver': m.solver, 'max_iterations': m.max_iterations,
+           'steer_rate_budget': budget}
     if name == 'mpc_paper':
-        out.update(solver='pmp', pmp_step=m.pmp_step)
+        out.update(solver='pmp', pmp_step=m.pmp_step, steer_rate_budget=None)
     return out
 
 
@@ -127,11 +141,16 @@ def machine() -> Dict[str, object]:
 
 
 def run_one(cfg, scenario, name: str):
-    """Simulate one controller on the scenario; return (RunLog, figures, wall seconds)."""
+    """
+    Simulate one controller on a scenario or command run; return (RunLog, figures, wall s).
+
+    ``scenario``: a held-targets ``Scenario`` or a ``commands.CommandRun``.
+    """
     from ..sim.closed_loop import simulate
-    events, switches, targets = sc.sim_inputs(scenario)
+    run = cm.from_scenario(scenario) if isinstance(scenario, sc.Scenario) else scenario
+    events, switches, targets = run.sim_inputs()
     t0 = time.perf_counter()
-    log = simulate(cfg, events, duration=scenario.duration, controller=name)
+    log = simulate(cfg, events, duration=run.duration, controller=name)
     wall = time.perf_counter() - t0
     return log, figures(log, switches, targets), wall
 
@@ -215,51 +234,140 @@ def markdown_table(figs: Dict[str, Dict], base_name: str = 'pf') -> str:
     return '\n'.join(lines) + '\n'
 
 
+# what mpc_route must reach against PF on moving commands, at the same budget
+MOVING_BOUNDS = {'steer_ratio': 0.6, 'budget_excess': 1.1, 'reversal_ratio': 1.0,
+                 'clearance_ratio': 0.9, 'fighting_max': 0.005, 'tracking_ratio': 1.05}
+
+
+def check_moving(fig: Dict, base: Optional[Dict], budget: Optional[float],
+                 passes_only: bool = False) -> Dict[str, object]:
+    """
+    Return the moving-command bounds for one controller: each as {'ok', 'value', 'bound'}.
+
+    Absolute: no limit violation, no non-finite setpoint, fighting_max <= 5 mm/s, max
+    steer rate <= budget + 10 % (with a budget). Against PF in the same run: max steer
+    rate <= 0.6 x, reversals <= 1.0 x, tracking RMS <= 1.05 x and, where the command only
+    passes the singular points (``passes_only``: the sweeps), closest approach >= 0.9 x.
+    """
+    out: Dict[str, object] = {
+        'limit_violations': {'ok': fig['limit_violations'] == 0,
+                             'value': fig['limit_violations'], 'bound': 0},
+        'nonfinite': {'ok': fig['nonfinite'] == 0, 'value': fig['nonfinite'], 'bound': 0},
+        'fighting_max': {'ok': fig['fighting_max'] <= MOVING_BOUNDS['fighting_max'],
+                         'value': fig['fighting_max'], 'bound': MOVING_BOUNDS['fighting_max']},
+    }
+    if budget:
+        cap = round(MOVING_BOUNDS['budget_excess'] * budget, 4)
+        out['within_budget'] = {'ok': fig['max_steer_rate'] <= cap,
+                                'value': fig['max_steer_rate'], 'bound': cap}
+    if base is None:
+        return out
+    for key, fkey, bound, up in (('max_steer_rate', 'max_steer_rate', 'steer_ratio', True),
+                                 ('reversals', 'reversals', 'reversal_ratio', True),
+                                 ('tracking_rms', 'tracking_rms', 'tracking_ratio', True),
+                                 ('min_clearance', 'min_clearance', 'clearance_ratio', False)):
+        if key == 'min_clearance' and not passes_only:
+            continue
+        r = ratio(fig[fkey], base[fkey])
+        if r is None and not base[fkey]:
+            r = 0.0 if not fig[fkey] else None
+        ok = r is not None and (r <= MOVING_BOUNDS[bound] if up else r >= MOVING_BOUNDS[bound])
+        out[key] = {'ok': ok, 'value': r, 'bound': MOVING_BOUNDS[bound]}
+    return out
+
+
 def parse_args(argv: Optional[Sequence[str]]):
     """Parse the command line."""
     p = argparse.ArgumentParser(
         prog='cob_mpc_compare',
-        description='Run the ICM controllers (pf, mpc, mpc_paper, mpc_route) through the '
-                    'simulated plant on one scenario; print the figures side by side with '
-                    'ratios against PF; write DIR/compare.json and DIR/compare.png.',
+        description='Run the controllers (pf, mpc, mpc_paper, mpc_route, per_wheel) through '
+                    'the simulated plant on the same commands; print the figures side by side '
+                    'with ratios against PF; write DIR/compare.json and DIR/compare.png (with '
+                    '--budgets: DIR/tradeoff.json and DIR/tradeoff.png).',
         epilog='Scenario file: {"targets": [{"twist": [vx, vy, w], "hold_s": 3.0}, ...]} '
-               '(m/s, rad/s, base_link; starts at rest; optional "stop_s", default 1.0). '
-               'Without --scenario and --seed: the built-in scenario of issue 2.')
+               '(m/s, rad/s, base_link; starts at rest; optional "stop_s", default 1.0), or '
+               '{"events": [[t, vx, vy, w], ...], "duration": T} (each twist held until the '
+               'next, from rest; optional "name"). Without a source: the built-in scenario '
+               '(held targets passing close to singular points).')
     p.add_argument('--out', required=True, metavar='DIR', help='output directory')
     src = p.add_mutually_exclusive_group()
-    src.add_argument('--scenario', metavar='FILE', help='scenario JSON file')
-    src.add_argument('--seed', type=int, metavar='N',
-                     help='a random variant of the built-in scenario (same N, same scenario)')
+    src.add_argument('--scenario', metavar='FILE', help='scenario or events JSON file')
+    src.add_argument('--bag', metavar='DIR', help="a bag's velocity commands (rosbag2 or ROS 1)")
+    src.add_argument('--kind', choices=cm.KINDS,
+                     help='built-in commands: steps (held targets), sweep (phi swept once '
+                          'round through a row of singular points), noisy (held targets with '
+                          'joystick noise), teleop (synthetic teleoperation); with --seed')
+    p.add_argument('--seed', type=int, metavar='N',
+                   help='variant N of the kind (same N, same commands; default: the built-in '
+                        'scenario for steps, 0 otherwise)')
+    p.add_argument('--topic', metavar='T', help='velocity topic of --bag (when it has several)')
     p.add_argument('--controllers', metavar='LIST',
-                   help='comma-separated controllers (default: pf,mpc,mpc_paper and '
-                        'mpc_route when available); known: ' + ', '.join(CONTROLLERS))
+                   help='comma-separated controllers (default: ' + ','.join(DEFAULT_CONTROLLERS)
+                        + ', those available); known: ' + ', '.join(CONTROLLERS))
+    budget = p.add_mutually_exclusive_group()
+    budget.add_argument('--budget', metavar='B|none',
+                        help='steering budget [rad/s] of pf, mpc and mpc_route alike (none: '
+                             'off; default: the configured steer_rate_budget)')
+    budget.add_argument('--budgets', metavar='B1,B2,...',
+                        help='sweep the budget: write tradeoff.json and tradeoff.png (max '
+                             'steer rate against slowest time to target and tracking RMS)')
     p.add_argument('--config', metavar='YAML',
                    help='parameter file (default: the package config/cob3.yaml)')
     p.add_argument('--check', action='store_true',
-                   help='exit 1 when the default MPC misses a bound of issue 2')
-    p.add_argument('--no-plot', action='store_true', help='skip compare.png')
+                   help='exit 1 when a bound is missed (held targets: the default MPC against '
+                        'PF; moving commands: mpc_route against PF)')
+    p.add_argument('--no-plot', action='store_true', help='skip the PNG')
     p.add_argument('--quiet', action='store_true', help='print the table only')
-    return p.parse_args(argv)
+    args = p.parse_args(argv)
+    if args.seed is not None and (args.scenario or args.bag):
+        p.error('--seed goes with --kind (or alone: a random variant of the built-in scenario)')
+    if args.topic and not args.bag:
+        p.error('--topic goes with --bag')
+    return args
+
+
+def commands_of(args, cfg) -> cm.CommandRun:
+    """Return the command run the arguments ask for (ScenarioError, BagError if bad)."""
+    if args.scenario:
+        return cm.load_commands(args.scenario)
+    if args.bag:
+        return cm.from_bag(args.bag, args.topic)
+    return cm.make_kind(args.kind or 'steps', args.seed, cfg)
+
+
+def _unreachable(cfg, run: cm.CommandRun) -> List[int]:
+    """Return the indices of held targets inside the PF's repulsive regions."""
+    if not run.targets:
+        return []
+    return sc.pf_unreachable(cfg, sc.Scenario(run.name, tuple(sc.Target(t)
+                                                              for t in run.targets)))
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
     """Run the comparison; see the module docstring."""
+    from ..evaluation import tradeoff as to
+    from ..interface.bags import BagError
     args = parse_args(argv)
     say = (lambda *a: None) if args.quiet else (lambda *a: print(*a, file=sys.stderr,
                                                                  flush=True))
     try:
         cfg = load_config(args.config)
+        budgets = None
+        if args.budget is not None:
+            cfg = cfg.replace(steer_rate_budget=to.parse_budget(args.budget))
+        if args.budgets is not None:
+            budgets = [to.parse_budget(b) for b in args.budgets.split(',') if b.strip()]
+            if not budgets:
+                raise ValueError('--budgets needs at least one budget')
     except (ParamError, OSError) as e:
         print(f'cob_mpc_compare: bad parameter file: {e}', file=sys.stderr)
         return 2
+    except ValueError as e:
+        print(f'cob_mpc_compare: {e}', file=sys.stderr)
+        return 2
     try:
-        if args.scenario:
-            scenario = sc.load_scenario(args.scenario)
-        elif args.seed is not None:
-            scenario = sc.random_scenario(args.seed, cfg)
-        else:
-            scenario = sc.builtin(cfg)
-    except sc.ScenarioError as e:
+        run = commands_of(args, cfg)
+    except (sc.ScenarioError, BagError) as e:
         print(f'cob_mpc_compare: {e}', file=sys.stderr)
         return 2
     if args.controllers:
@@ -285,23 +393,34 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
             unavailable[c] = why
             say(f'note: {c} is not available ({why}); left out')
     os.makedirs(args.out, exist_ok=True)
-    say(f'scenario {scenario.name!r}: {len(scenario.targets)} targets, '
-        f'{scenario.duration:.1f} s; controllers: {", ".join(names)}')
-    unreachable = sc.pf_unreachable(cfg, scenario)
+    what = f'{len(run.targets)} targets' if run.targets else f'{len(run.events)} commands'
+    say(f'{run.kind} {run.name!r}: {what}, {run.duration:.1f} s; controllers: '
+        f'{", ".join(names)}')
+    if budgets is not None:
+        return _tradeoff(args, cfg, run, names, budgets, say)
+    unreachable = _unreachable(cfg, run)
     if unreachable:
         say('note: target(s) ' + ', '.join(str(i + 1) for i in unreachable)
             + ' lie inside the PF repulsive regions: PF cannot reach them (time None)')
     runs, figs, walls = {}, {}, {}
     for c in names:
-        log, fig, wall = run_one(cfg, scenario, c)
+        log, fig, wall = run_one(cfg, run, c)
         runs[c], figs[c], walls[c] = log, fig, round(wall, 2)
         say(f'  {c}: simulated in {wall:.1f} s')
     base = figs.get('pf')
-    doc: Dict[str, object] = {'scenario': scenario.to_json()}
+    budget = cfg.steer_rate_budget or None
+    held = run.kind == 'steps'
+    doc: Dict[str, object] = {'scenario': run.to_json(), 'kind': run.kind,
+                              'steer_rate_budget': budget}
     for c in names:
         doc[c] = figs[c]
     doc['ratios_vs_pf'] = {c: ratios(figs[c], base) for c in names if c != 'pf' and base}
-    doc['checks'] = {c: check_bounds(figs[c], base) for c in names if c != 'pf'}
+    if held:
+        doc['checks'] = {c: check_bounds(figs[c], base) for c in names if c != 'pf'}
+    else:
+        doc['checks'] = {c: check_moving(figs[c], base, budget if c in to.BUDGETED else None,
+                                         run.kind == 'sweep')
+                         for c in names if c != 'pf'}
     doc['settings'] = {c: settings_of(cfg, c) for c in names}
     doc['pf_unreachable_targets'] = [i + 1 for i in unreachable]
     doc['unavailable'] = unavailable
@@ -315,22 +434,50 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     with open(os.path.join(args.out, 'compare.md'), 'w', encoding='utf-8') as fh:
         fh.write(markdown_table(figs))
     print(table(figs))
+    label = 'held-target bounds' if held else 'moving-command bounds'
     for c, chk in doc['checks'].items():
         failed = [k for k, v in chk.items() if not v['ok']]
         verdict = 'all met' if not failed else 'MISSED: ' + ', '.join(failed)
-        print(f'{c}: issue 2 bounds {verdict}')
+        print(f'{c}: {label} {verdict}')
     if not args.no_plot:
         from ..evaluation.plots import plot_compare
         path_png = os.path.join(args.out, 'compare.png')
-        plot_compare(runs, scenario.twists, path_png, scenario.switches,
-                     f'cob_mpc_compare: scenario {scenario.name!r} '
-                     f'({len(scenario.targets)} targets from rest)', figs)
+        sub = f'{len(run.targets)} targets from rest' if held else run.description
+        plot_compare(runs, list(run.targets), path_png, list(run.switches) or None,
+                     f'cob_mpc_compare: {run.kind} {run.name!r} ({sub}); steering budget '
+                     f'{budget or "none"}', figs)
         say(f'wrote {path_json} and {path_png}')
     else:
         say(f'wrote {path_json}')
-    if args.check and 'mpc' in doc['checks']:
-        if not all(v['ok'] for v in doc['checks']['mpc'].values()):
+    checked = 'mpc' if held else 'mpc_route'
+    if args.check and checked in doc['checks']:
+        if not all(v['ok'] for v in doc['checks'][checked].values()):
             return 1
+    return 0
+
+
+def _tradeoff(args, cfg, run: cm.CommandRun, names: Sequence[str], budgets: Sequence[float],
+              say) -> int:
+    """Sweep the budget: write tradeoff.json, tradeoff.md and tradeoff.png."""
+    from ..evaluation import tradeoff as to
+    doc = to.sweep_budgets(cfg, run, names, budgets, say)
+    doc['machine'] = machine()
+    doc['config'] = args.config or 'config/cob3.yaml (package default)'
+    path_json = os.path.join(args.out, 'tradeoff.json')
+    with open(path_json, 'w', encoding='utf-8') as fh:
+        json.dump(doc, fh, indent=2)
+        fh.write('\n')
+    md = to.table(doc)
+    with open(os.path.join(args.out, 'tradeoff.md'), 'w', encoding='utf-8') as fh:
+        fh.write(md)
+    print(md, end='')
+    if not args.no_plot:
+        path_png = os.path.join(args.out, 'tradeoff.png')
+        to.plot_tradeoff(doc, path_png, f'cob_mpc_compare: steering budget trade-off on '
+                                        f'{run.kind} {run.name!r}')
+        say(f'wrote {path_json} and {path_png}')
+    else:
+        say(f'wrote {path_json}')
     return 0
 
 
