@@ -126,7 +126,8 @@ class PerWheelController:
         step = a * dt
         clamped |= np.abs(want - last) > step
         sr = last + np.clip(want - last, -step, step)
-        return prev + sr * dt, sr, bool(clamped.any())
+        # the angle a joint following these rates reaches (trapezoid rule, as it integrates)
+        return prev + 0.5 * (last + sr) * dt, sr, bool(clamped.any())
 
     def _drive_step(self, vc: np.ndarray, sr: np.ndarray):
         """Return (drive rate, clamped): contact speed and coupling, clamped."""

@@ -1,0 +1,58 @@
+"""
+The per-wheel baseline in the node: selected by the ``controller`` parameter, over DDS.
+
+Oracles: the commanded twist (the plant's true motion reaches it), the joint limits on
+every joint_command, and the rule that the node switches between ``per_wheel`` and an ICM
+controller only while the base is at rest.
+"""
+
+import time
+
+from geometry_msgs.msg import Twist
+from nav_msgs.msg import Odometry
+import numpy as np
+import pytest
+from ros_helpers import check_joint_commands, odom_arrays, RosTest, twist, wait_until
+from sensor_msgs.msg import JointState
+
+
+@pytest.fixture
+def ros(tmp_path):
+    with RosTest(tmp_path) as r:
+        yield r
+
+
+def reached(rec, cmd, t_end, tol=0.02):
+    """Assert the true twist over the last 0.5 s before t_end is the command."""
+    _, _, tw = odom_arrays(rec.msgs(t_end - 0.5, t_end))
+    assert len(tw) > 10, f'only {len(tw)} ground truth messages'
+    assert np.abs(tw.mean(axis=0) - np.asarray(cmd)).max() < tol, (tw.mean(axis=0), cmd)
+
+
+@pytest.mark.timeout(60)
+def test_per_wheel_drives_the_plant_and_switches_only_at_rest(ros):
+    node = 'mpc_controller'
+    jc = ros.record('joint_command', JointState)
+    gt = ros.record('ground_truth/odom', Odometry)
+    ros.plant()
+    ros.controller(controller='per_wheel')
+    pub = ros.publisher('cmd_vel', Twist)
+    ros.wait_for_subscriber(pub)
+    ros.wait_flowing(jc, gt)
+    assert ros.get_parameters(node, 'controller') == ['per_wheel']
+    t0 = time.monotonic()
+    cmd = (0.2, 0.1, 0.0)
+    reached(gt, cmd, ros.stream(pub, twist(*cmd), 2.0))
+    # moving: a switch to an ICM controller is refused, with the reason
+    (res,) = ros.set_parameters(node, controller='pf')
+    assert not res.successful and 'at rest' in res.reason, res
+    # the command times out, the base stops: then the switch is taken
+
+    def switched():
+        (r,) = ros.set_parameters(node, controller='pf')
+        return r.successful
+    wait_until(switched, 10.0, 'the switch to pf once at rest')
+    assert ros.get_parameters(node, 'controller') == ['pf']
+    cmd = (0.0, 0.0, 0.4)
+    reached(gt, cmd, ros.stream(pub, twist(*cmd), 3.0))
+    check_joint_commands(jc.msgs(t0))
