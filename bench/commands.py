@@ -92,6 +92,34 @@ def steps_at(cfg, budget, seeds, say):
     return rows
 
 
+def markdown(doc) -> str:
+    """Return the moving-command table: per kind and controller, medians over the files."""
+    lines = ['| kind | controller | max steer rate [rad/s] (x PF) | worst file [rad/s] | '
+             'reversals (x PF) | closest approach [r] (x PF, worst file) | fighting max, '
+             'worst file [mm/s] | tracking rms [m/s] (x PF) | violations / non-finite / '
+             'guarded |', '|---' * 9 + '|']
+    for kind, k in doc['kinds'].items():
+        files = k['files']
+        for c, row in k['summary'].items():
+            def rel(f):
+                r = row.get(f + '_ratio')
+                return f' ({r:.2f}x)' if r is not None else ''
+            clr = [files[s][c]['min_clearance'] / files[s]['pf']['min_clearance']
+                   for s in files if files[s]['pf']['min_clearance']]
+            approach = f"{row['min_clearance']:.2f}"
+            if c != 'pf' and clr:
+                approach += f" ({row['min_clearance_ratio']:.2f}x, {min(clr):.2f}x)"
+            viol = sum(files[s][c]['limit_violations'] for s in files)
+            nonf = sum(files[s][c]['nonfinite'] for s in files)
+            guard = sum(files[s][c]['guarded'] for s in files)
+            lines.append(
+                f"| {kind} | `{c}` | {row['max_steer_rate']:.2f}{rel('max_steer_rate')} | "
+                f"{row['max']['max_steer_rate']:.2f} | {row['reversals']:g}{rel('reversals')} | "
+                f"{approach} | {1e3 * row['max']['fighting_max']:.1f} | "
+                f"{row['tracking_rms']:.4f}{rel('tracking_rms')} | {viol} / {nonf} / {guard} |")
+    return '\n'.join(lines) + '\n'
+
+
 def main(argv=None) -> int:
     """Run the benchmark; see the module docstring."""
     ap = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
@@ -102,7 +130,13 @@ def main(argv=None) -> int:
     ap.add_argument('--steps-budget', type=float, default=2.0)
     ap.add_argument('--controllers', default=','.join(CONTROLLERS))
     ap.add_argument('--json', help='write the results here')
+    ap.add_argument('--from-json', metavar='FILE',
+                    help='print the tables of an earlier --json run, run nothing')
     a = ap.parse_args(argv)
+    if a.from_json:
+        with open(a.from_json, encoding='utf-8') as fh:
+            print(markdown(json.load(fh)), end='')
+        return 0
     cfg = default_config()
     if a.budget is not None:
         cfg = cfg.replace(steer_rate_budget=parse_budget(a.budget))
@@ -147,6 +181,8 @@ def main(argv=None) -> int:
                 f'{c}: slowest {r[c]["slowest"]} rms {r[c]["tracking_rms"]} max '
                 f'{r[c]["max_steer_rate"]} fight {r[c]["fighting_max"]}'
                 for c in ('pf', 'mpc', 'mpc_route', 'per_wheel')))
+    print()
+    print(markdown(doc), end='')
     if a.json:
         with open(a.json, 'w', encoding='utf-8') as fh:
             json.dump(doc, fh, indent=1)

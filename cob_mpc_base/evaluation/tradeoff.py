@@ -97,8 +97,9 @@ def plot_tradeoff(doc: Dict[str, object], path: str, title: str = '') -> str:
     for i, (name, rows) in enumerate(doc['controllers'].items()):
         colour, style, label = _style(name, i)
         for ax, (key, _) in zip(axes, panels):
-            pts = [(r['max_steer_rate'], r[key], r['budget']) for r in rows
-                   if r[key] is not None]
+            pts = sorted(((r['max_steer_rate'], r[key], r['budget']) for r in rows
+                          if r[key] is not None),
+                         key=lambda q: math.inf if q[2] is None else q[2])
             if not pts:
                 continue
             x, y = [p[0] for p in pts], [p[1] for p in pts]
@@ -114,7 +115,8 @@ def plot_tradeoff(doc: Dict[str, object], path: str, title: str = '') -> str:
         ax.set_xlabel('max steer rate reached [rad/s]')
         ax.set_ylabel(lab)
         ax.grid(alpha=0.3)
-    axes[0].set_title('(a) speed bought with steering (labels: budget [rad/s])', fontsize=10)
+    axes[0].set_title('(a) speed bought with steering (labels: budget [rad/s]; a target not '
+                      'reached leaves its point out)', fontsize=10)
     axes[1].set_title('(b) tracking bought with steering', fontsize=10)
     axes[1].legend(loc='best', fontsize=8)
     fig.suptitle(title or 'steering budget trade-off', fontsize=12, fontweight='bold')

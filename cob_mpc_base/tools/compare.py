@@ -214,6 +214,8 @@ def markdown_table(figs: Dict[str, Dict], base_name: str = 'pf') -> str:
             ('closest approach to a singular point [r]', 'min_clearance'),
             ('fighting max / rms [mm/s]', 'fighting'),
             ('limit violations', 'limit_violations'), ('non-finite setpoints', 'nonfinite'),
+            ('periods with a replaced output (guarded)', 'guarded'),
+            ('steer acceleration rms [rad/s^2]', 'steer_jerk_rms'),
             ('tracking rms [m/s]', 'tracking_rms')]
 
     def cell(n, key):
