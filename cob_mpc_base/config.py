@@ -96,7 +96,8 @@ PARAMS: Tuple[ParamSpec, ...] = (
               lo_open=True),
     ParamSpec('period', 0.02, 'Control period [s].', 0.001, 1.0, read_only=True),
     # ---------------------------------------------------------------- controller
-    ParamSpec('controller', 'mpc_route', 'ICM controller: ' + ', '.join(CONTROLLERS) + '.',
+    ParamSpec('controller', 'mpc_route', 'Controller: ' + ', '.join(CONTROLLERS)
+              + ' (per_wheel: the per-wheel baseline, no ICM).',
               choices=CONTROLLERS),
     ParamSpec('steer_rate_budget', STEER_RATE_BUDGET,
               'Steering rate pf, mpc and mpc_route plan with [rad/s]: where a wheel would '

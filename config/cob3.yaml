@@ -23,7 +23,7 @@
 
 mpc_controller:
   ros__parameters:
-    controller: mpc_route                        # mpc_route (default), mpc, mpc_paper or pf
+    controller: mpc_route                        # mpc_route (default), mpc, mpc_paper, pf, per_wheel
     cmd_vel_timeout: 0.2                         # [s]
 
 mock_plant:
