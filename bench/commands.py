@@ -120,6 +120,32 @@ def markdown(doc) -> str:
     return '\n'.join(lines) + '\n'
 
 
+def steps_markdown(steps) -> str:
+    """Return the held targets at an equal budget: one row per scenario."""
+    names = ('pf', 'mpc', 'mpc_route', 'per_wheel')
+    lines = [f"| scenario (budget {steps['budget']:g} rad/s) | slowest target [s] "
+             '(pf / mpc / mpc_route / per_wheel) | mpc_route x PF | tracking rms [m/s] '
+             '(same order) | mpc_route x PF | max steer rate [rad/s] (same order) | '
+             'fighting max [mm/s] (same order) |', '|---' * 7 + '|']
+    for r in steps['rows']:
+        seed = r['seed']
+        name = 'built-in' if seed is None else f'seed {seed}' + \
+            (' (held out)' if seed >= HELD_OUT_SEED else '')
+
+        def col(key, fmt, scale=1.0):
+            return ' / '.join('-' if r[c][key] is None else format(scale * r[c][key], fmt)
+                              for c in names)
+        slow = _ratio(r['mpc_route']['slowest'] or 0.0, r['pf']['slowest'])
+        rms = _ratio(r['mpc_route']['tracking_rms'], r['pf']['tracking_rms'])
+        lines.append(f"| {name} | {col('slowest', 'g')} | "
+                     f"{'-' if slow is None else format(slow, '.2f')} | "
+                     f"{col('tracking_rms', '.3f')} | {rms:.2f} | "
+                     f"{col('max_steer_rate', '.2f')} | {col('fighting_max', '.1f', 1e3)} |")
+    lines.append(f"| median | | {steps['slowest_ratio_median']:.2f} | | "
+                 f"{steps['tracking_ratio_median']:.2f} | | |")
+    return '\n'.join(lines) + '\n'
+
+
 def main(argv=None) -> int:
     """Run the benchmark; see the module docstring."""
     ap = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
@@ -135,7 +161,10 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
     if a.from_json:
         with open(a.from_json, encoding='utf-8') as fh:
-            print(markdown(json.load(fh)), end='')
+            doc = json.load(fh)
+        print(markdown(doc), end='')
+        if 'steps' in doc:
+            print('\n' + steps_markdown(doc['steps']), end='')
         return 0
     cfg = default_config()
     if a.budget is not None:
@@ -183,6 +212,8 @@ def main(argv=None) -> int:
                 for c in ('pf', 'mpc', 'mpc_route', 'per_wheel')))
     print()
     print(markdown(doc), end='')
+    if 'steps' in doc:
+        print('\n' + steps_markdown(doc['steps']), end='')
     if a.json:
         with open(a.json, 'w', encoding='utf-8') as fh:
             json.dump(doc, fh, indent=1)
