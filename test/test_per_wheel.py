@@ -15,6 +15,7 @@ from cob_mpc_base.pipeline.controller import ACC_MARGIN, BaseController, RATE_MA
 from cob_mpc_base.pipeline.factory import make_pipeline, reconfigure
 from cob_mpc_base.pipeline.per_wheel import PerWheelController
 from cob_mpc_base.sim.closed_loop import hold_schedule, simulate
+from hypothesis import given, HealthCheck, settings, strategies as st
 import numpy as np
 import pytest
 
@@ -121,3 +122,28 @@ def test_the_factory_builds_per_wheel_wherever_a_controller_is_named():
     fig = figures(log)
     assert fig['limit_violations'] == 0 and fig['nonfinite'] == 0
     assert log.guarded.any()                # the first periods clamp the acceleration
+
+
+plain = st.floats(-1.2, 1.2)
+twist = st.one_of(st.tuples(plain, plain, st.floats(-4.0, 4.0)),
+                  st.tuples(*[st.floats(-1e6, 1e6)] * 3), st.just((0.0, 0.0, 0.0)),
+                  st.just((math.nan, 0.1, 0.0)), st.none())
+
+
+@settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.lists(st.tuples(twist, st.integers(1, 40)), min_size=1, max_size=5),
+       st.lists(st.floats(-math.pi, math.pi), min_size=4, max_size=4))
+def test_random_commands_keep_every_joint_limit(seq, steer0):
+    ctrl = PerWheelController(CFG, steer0)
+    prev = ctrl.last.rates()
+    for tw, n in seq:
+        for _ in range(n):
+            cmd = ctrl.update(tw).command
+            rates = cmd.rates()
+            assert np.isfinite(cmd.steer).all() and np.isfinite(rates).all()
+            assert np.all(np.abs(rates) <= LIM.rate_vector(G.n) * (1 + 1e-9))
+            assert np.all(np.abs(rates - prev) <= LIM.acc_vector(G.n) * DT * (1 + 1e-9))
+            prev = rates
+    # a NaN start is refused: the wheels start at 0 instead
+    assert np.isfinite(PerWheelController(CFG, [math.nan] * 4).update((0.1, 0, 0))
+                       .command.rates()).all()

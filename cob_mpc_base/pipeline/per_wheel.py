@@ -55,9 +55,9 @@ class PerWheelController:
         """Start at rest from measured steer angles (default: all zero)."""
         g = self.cfg.geometry
         steer = np.zeros(g.n) if steer is None else np.asarray(steer, float).copy()
+        steer = np.where(np.isfinite(steer), steer, 0.0)       # never start from NaN
         self.last = kin.WheelCommand(steer, np.zeros(g.n), np.zeros(g.n))
-        phi, theta, _ = kin.icm_from_steer(g, steer) if np.isfinite(steer).all() \
-            else (0.0, 0.0, 0.0)
+        phi, theta, _ = kin.icm_from_steer(g, steer)
         self.x = np.array([phi, theta, 0.0, 0.0])
         self.rho, self.rho_dot = 0.0, 0.0
         self.target = np.array([phi, theta, 0.0])
