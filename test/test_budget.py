@@ -93,3 +93,14 @@ def test_steer_jerk_rms_and_guarded_on_known_signals():
     assert guarded(dataclasses.replace(log, guarded=flags)) == 3
     assert guarded(dataclasses.replace(log, guarded=None)) == 0
     assert figures(log)['guarded'] == 0
+
+
+def test_the_route_plans_at_the_budget_where_that_is_lower():
+    from cob_mpc_base.icm.route.follower import ROUTE_STEER_RATE
+    assert make_icm_controller(CFG, 'mpc_route').steer_rate == ROUTE_STEER_RATE
+    low = CFG.replace(steer_rate_budget=0.5 * ROUTE_STEER_RATE)
+    route = make_icm_controller(low, 'mpc_route')
+    assert route.steer_rate == 0.5 * ROUTE_STEER_RATE
+    assert route.planner.kappa == pytest.approx(0.5 * ROUTE_STEER_RATE / route.speed)
+    off = CFG.replace(steer_rate_budget=0.0)
+    assert make_icm_controller(off, 'mpc_route').steer_rate == ROUTE_STEER_RATE

@@ -10,7 +10,7 @@ from typing import Optional
 from .base import IcmController
 from .mpc.controller import Mpc
 from .pf import PotentialField
-from .route.follower import RouteMpc
+from .route.follower import ROUTE_STEER_RATE, RouteMpc
 from ..config import Config
 
 
@@ -22,13 +22,25 @@ def make_icm_controller(cfg: Config, name: Optional[str] = None) -> IcmControlle
     if name in ('mpc', 'mpc_paper'):
         ctrl = Mpc(cfg, paper=(name == 'mpc_paper'))
     elif name == 'mpc_route':
-        ctrl = RouteMpc(cfg)
+        ctrl = RouteMpc(cfg, steer_rate=route_steer_rate(cfg))
     elif name == 'per_wheel':
         raise ValueError('per_wheel is not an ICM controller: build it with '
                          'pipeline.factory.make_pipeline')
     else:
         raise ValueError(f'unknown controller {name!r}')
     return with_budget(cfg, name, ctrl)
+
+
+def route_steer_rate(cfg: Config) -> float:
+    """
+    Return the steering rate the route is planned at [rad/s].
+
+    Its own rate (``ROUTE_STEER_RATE``), or the steering budget where that is lower: the
+    route never plans a steering the budget would then have to slow down.
+    """
+    if cfg.steer_rate_budget > 0:
+        return min(ROUTE_STEER_RATE, cfg.steer_rate_budget)
+    return ROUTE_STEER_RATE
 
 
 def with_budget(cfg: Config, name: str, ctrl: IcmController) -> IcmController:
