@@ -11,9 +11,9 @@ import math
 
 from cob_mpc_base.config import CONTROLLERS, default_config
 from cob_mpc_base.evaluation.metrics import figures
-from cob_mpc_base.pipeline.controller import ACC_MARGIN, BaseController, RATE_MARGIN
+from cob_mpc_base.pipeline.controller import BaseController
 from cob_mpc_base.pipeline.factory import make_pipeline, reconfigure
-from cob_mpc_base.pipeline.per_wheel import PerWheelController
+from cob_mpc_base.pipeline.per_wheel import ACC_MARGIN, PerWheelController, RATE_MARGIN
 from cob_mpc_base.sim.closed_loop import hold_schedule, simulate
 from hypothesis import given, HealthCheck, settings, strategies as st
 import numpy as np

@@ -29,12 +29,14 @@ from typing import Optional, Sequence
 
 import numpy as np
 
-from .controller import ACC_MARGIN, limit_twist, Output, RATE_MARGIN
+from .controller import limit_twist, Output
 from ..config import Config
 from ..icm.potentials import clearance
 from ..model import kinematics as kin
 from ..model.twist_space import singular_copies, to_sph
 
+RATE_MARGIN = 0.995       # fraction of each rate limit the setpoints may use (as the pipeline)
+ACC_MARGIN = 0.98         # fraction of each acceleration limit per period (as the pipeline)
 AXIS_EPS = 1e-6           # m/s: a steering axis slower than this keeps its wheel's angle
 BRAKE_GAIN = 0.5          # the steer rate aims at this fraction of the error per period
 
@@ -173,9 +175,10 @@ class PerWheelController:
         self.target = np.array([phi_d, theta_d, rho_d])
         self._observe(cmd)
         clr = self._clearance() if abs(self.rho) > self.cfg.rho_epsilon else math.inf
-        return Output(cmd, float(self.x[0]), float(self.x[1]), float(self.rho),
-                      self.target.copy(), 1.0, clr, 1e3 * (time.perf_counter() - t0), 0, 0.0,
-                      False, limited, guarded=guarded)
+        return Output(command=cmd, phi=float(self.x[0]), theta=float(self.x[1]),
+                      rho=float(self.rho), target=self.target.copy(), scale=1.0, clearance=clr,
+                      solve_ms=1e3 * (time.perf_counter() - t0), limited=limited,
+                      guarded=guarded)
 
     def _observe(self, cmd: kin.WheelCommand) -> None:
         """Set x and rho to the ICM state of the setpoints (least-squares twist)."""
