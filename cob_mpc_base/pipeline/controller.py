@@ -49,6 +49,7 @@ class Output:
     aligning: bool = False
     limited: bool = False              # the command was scaled down to what the base can do
     info: Dict[str, float] = field(default_factory=dict)
+    guarded: bool = False              # a non-finite or over-limit output had to be replaced
 
 
 class BaseController:
@@ -151,6 +152,7 @@ class BaseController:
         self.icm.rho_context = (float(self.rho), float(self.rho_dot), float(self.target[2]))
         res = self.icm.step(self.x, self.target[:2])
         x1 = np.array(res.x_next, dtype=float)          # a copy: desaturation may blend it
+        self._guarded = not math.isfinite(x1.sum()) and not settled
         if not math.isfinite(x1.sum()) or settled:
             # a controller must never break the loop; and once the base has stopped and is
             # told to stay, moving the ICM only turns wheels: it is braked to a hold, so
@@ -164,6 +166,7 @@ class BaseController:
         r1, rd1 = self._rho_step(rho_goal)
         s, cmd = self.desaturation.desaturate(self.x, self.rho, self.last, x1, r1, res.horizon,
                                               self.icm.steer_rate_budget)
+        self._guarded = self._guarded or self.desaturation.guarded
         x1 = x1.tolist()                                # (after: desaturation may blend it)
         phi, theta = x[0] + s * (x1[0] - x[0]), x[1] + s * (x1[1] - x[1])
         self.x = np.array([phi, theta, s * x1[2], s * x1[3]])
@@ -173,6 +176,7 @@ class BaseController:
         if not self._finite(cmd):                # cannot happen with finite state; be safe
             cmd = kin.WheelCommand(self.last.steer.copy(), np.zeros(g.n), np.zeros(g.n))
             self.x[2:], self.rho_dot = 0.0, 0.0
+            self._guarded = True
         self.last = cmd
         solve_ms = 1e3 * (time.perf_counter() - t0)
         # (phi, theta are self.x[:2]: _settle and the fallback change the rates only)
@@ -180,7 +184,7 @@ class BaseController:
         return Output(command=cmd, phi=phi, theta=theta, rho=float(self.rho),
                       target=self.target.copy(), scale=float(s), clearance=clr,
                       solve_ms=solve_ms, iterations=res.iterations, cost=float(res.cost),
-                      aligning=False, limited=limited)
+                      aligning=False, limited=limited, guarded=self._guarded)
 
     # ------------------------------------------------------------ pieces
     def _clearance(self, phi: float, theta: float) -> float:

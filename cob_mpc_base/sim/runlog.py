@@ -7,7 +7,7 @@ or a bag), so the same metrics and pictures apply to both.
 
 from array import array
 from dataclasses import dataclass, field
-from typing import Dict, List, Sequence, Tuple
+from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
@@ -43,6 +43,7 @@ class RunLog:
     twist: np.ndarray             # (P, 3) true body twist
     residual: np.ndarray          # (P,) slip of the least-squares fit [m/s]
     events: List[Command] = field(default_factory=list)
+    guarded: Optional[np.ndarray] = None   # (K,) bool: an output had to be replaced
 
     @property
     def rates(self) -> np.ndarray:
