@@ -53,16 +53,20 @@ def test_compare_cli_writes_json_and_png(tmp_path, capsys):
     if 'mpc_paper' in ran:
         assert doc['settings']['mpc_paper']['pmp_step'] == 0.065
         assert doc['settings']['mpc_paper']['solver'] == 'pmp'
-    # the settings are the controller's section of the parameter table (defaults here)
+    # the settings are the controller's section of the parameter table (defaults here),
+    # plus the steering budget in force (none for the paper's MPC, which never uses it)
     table_of = {p.name: p.default for p in PARAMS}
-    assert doc['settings']['pf'] == {k[3:]: v for k, v in table_of.items()
-                                     if k.startswith('pf.')}
+    budget = table_of['steer_rate_budget']
+    assert doc['settings']['pf'] == dict({k[3:]: v for k, v in table_of.items()
+                                          if k.startswith('pf.')}, steer_rate_budget=budget)
     for c in ran:
         if c != 'pf':
             want = {k[4:]: v for k, v in table_of.items() if k.startswith('mpc.')
                     and k[4:] not in ('steer_rate_budget', 'pmp_step', 'tolerance')}
+            want['steer_rate_budget'] = budget
             if c == 'mpc_paper':
-                want.update(solver='pmp', pmp_step=table_of['mpc.pmp_step'])
+                want.update(solver='pmp', pmp_step=table_of['mpc.pmp_step'],
+                            steer_rate_budget=None)
             assert doc['settings'][c] == want
     png = (out / 'compare.png').read_bytes()
     assert png[:8] == b'\x89PNG\r\n\x1a\n' and len(png) > 50_000
@@ -79,7 +83,8 @@ def test_every_controller_has_a_style_and_is_compared_by_default():
     assert len({s.colour for s in CONTROLLER_STYLES.values()}) == len(CONTROLLERS)
     assert compare.DEFAULT_CONTROLLERS[0] == compare.BASELINE == 'pf'
     assert sorted(compare.DEFAULT_CONTROLLERS) == sorted(CONTROLLERS)
-    assert set(compare.settings_of(CFG, 'pf')) == set(PfSettings.__dataclass_fields__)
+    assert set(compare.settings_of(CFG, 'pf')) == \
+        set(PfSettings.__dataclass_fields__) | {'steer_rate_budget'}
     assert set(compare.settings_of(CFG, 'mpc')) < set(MpcSettings.__dataclass_fields__)
 
 
