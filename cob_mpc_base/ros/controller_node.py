@@ -69,10 +69,9 @@ from std_srvs.srv import Empty
 from . import common
 from ..config import (config_from_dict, CONTROLLERS, PARAM_BY_NAME, ParamError, PARAMS,
                       ParamSpec)
-from ..icm.registry import make_icm_controller
 from ..model.odometry import Odometry
 from ..pipeline import gate as gt
-from ..pipeline.controller import BaseController
+from ..pipeline.factory import check_controller, make_pipeline, reconfigure, same_kind
 from ..pipeline.steer_loop import angle_error, close_steer_loop, SteerLoopLimits
 
 try:
@@ -189,7 +188,7 @@ class ControllerNode(Node):
             except ParamError as e:
                 raise common.StartupError(str(e)) from None
         try:
-            self.ctrl = BaseController(self.cfg)
+            self.ctrl = make_pipeline(self.cfg)
         except Exception as e:
             raise common.StartupError(f'controller {self.cfg.controller!r} cannot be built: '
                                       f'{e}') from None
@@ -279,7 +278,7 @@ class ControllerNode(Node):
         for name in CONTROLLERS:
             if name != self.cfg.controller:
                 try:
-                    make_icm_controller(self.cfg, name)
+                    check_controller(self.cfg, name)
                 except Exception as e:      # said when somebody switches to it
                     self.get_logger().warning(f'controller {name!r} cannot be built: {e}')
 
@@ -302,7 +301,11 @@ class ControllerNode(Node):
             if core:
                 cfg = config_from_dict({**self.cfg.values, **core})
                 if _icm_key(cfg) != _icm_key(self.cfg):
-                    make_icm_controller(cfg)    # quick: what is slow was built at start
+                    if not same_kind(self.ctrl, cfg) and not self.ctrl.at_rest:
+                        return SetParametersResult(
+                            successful=False, reason=f'controller {cfg.controller!r}: '
+                            'switching to or from per_wheel only while the base is at rest')
+                    check_controller(cfg)    # quick: what is slow was built at start
         except ParamError as e:
             return SetParametersResult(successful=False, reason=str(e))
         except Exception as e:      # a controller that cannot be built
@@ -314,7 +317,7 @@ class ControllerNode(Node):
         names = [p.name for p in params]
         if any(n in PARAM_BY_NAME for n in names):
             self.cfg = config_from_dict(common.values(self, PARAMS))
-            self.ctrl.set_config(self.cfg)
+            self.ctrl = reconfigure(self.ctrl, self.cfg)
         if any(n in OWN_BY_NAME for n in names):
             self.own = common.values(self, OWN_PARAMS)
         if any(n in PARAM_BY_NAME or n == 'joint_state_timeout' for n in names):

@@ -14,7 +14,7 @@ import numpy as np
 from .runlog import Command, command_at, RunLog, split_columns
 from ..config import Config
 from ..model.plant import Plant
-from ..pipeline.controller import BaseController
+from ..pipeline.factory import make_pipeline
 
 
 def hold_schedule(targets: Sequence[Tuple[Sequence[float], float]], rate: float = 50.0
@@ -47,7 +47,7 @@ def simulate(cfg: Config, events: Sequence[Command], duration: Optional[float] =
         duration = (events[-1][0] if events else 0.0) + 1.0
     g, dt = cfg.geometry, cfg.period
     plant = Plant(g, cfg.limits, dt=dt / 2, steer=plant_steer, **(plant_kwargs or {}))
-    bc = BaseController(cfg, plant.state().steer)
+    bc = make_pipeline(cfg, plant.state().steer)
     k_total = int(round(duration / dt))
     times = np.arange(k_total) * dt
     cmds = command_at(events, times, cfg.cmd_vel_timeout)
@@ -58,7 +58,7 @@ def simulate(cfg: Config, events: Sequence[Command], duration: Optional[float] =
     # rows' lists made it run every few dozen cycles, which cost more than the logging)
     shapes = {'steer': (n,), 'steer_rate': (n,), 'drive_rate': (n,), 'icm': (5,),
               'target': (3,), 'scale': (), 'clearance': (), 'solve_ms': (),
-              'iterations': (), 'aligning': (), 'limited': ()}
+              'iterations': (), 'aligning': (), 'limited': (), 'guarded': ()}
     plant_shapes = {'plant_t': (), 'plant_steer': (n,), 'plant_steer_rate': (n,),
                     'plant_drive_pos': (n,), 'plant_drive_rate': (n,), 'pose': (3,),
                     'twist': (3,), 'residual': ()}
@@ -77,7 +77,7 @@ def simulate(cfg: Config, events: Sequence[Command], duration: Optional[float] =
             plant.command_lists(steer, steer_rate, drive_rate)
         rows.fromlist([*steer, *steer_rate, *drive_rate, *bc.x.tolist(), bc.rho,
                        *out.target.tolist(), out.scale, out.clearance, out.solve_ms,
-                       out.iterations, out.aligning, out.limited])
+                       out.iterations, out.aligning, out.limited, out.guarded])
         plant.advance()
         t, st, sr, dpos, dr, pose, twist, res = plant.sample()
         samples.fromlist([t, *st, *sr, *dpos, *dr, *pose, *twist, res])
@@ -91,4 +91,5 @@ def simulate(cfg: Config, events: Sequence[Command], duration: Optional[float] =
     ps = split_columns(samples, 2 * k_total, plant_shapes)
     rec['aligning'] = rec['aligning'].astype(bool)
     rec['limited'] = rec['limited'].astype(bool)
+    rec['guarded'] = rec['guarded'].astype(bool)
     return RunLog(cfg=cfg, t=times, cmd=cmds, events=list(events), **rec, **ps)
