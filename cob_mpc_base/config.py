@@ -14,7 +14,8 @@ from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple
 
 import numpy as np
 
-CONTROLLERS = ('mpc', 'mpc_route', 'mpc_paper', 'pf')
+CONTROLLERS = ('mpc', 'mpc_route', 'mpc_paper', 'pf', 'per_wheel')
+STEER_RATE_BUDGET = 3.6    # rad/s: the default steering budget of every controller but mpc_paper
 
 
 class ParamError(ValueError):
@@ -95,8 +96,14 @@ PARAMS: Tuple[ParamSpec, ...] = (
               lo_open=True),
     ParamSpec('period', 0.02, 'Control period [s].', 0.001, 1.0, read_only=True),
     # ---------------------------------------------------------------- controller
-    ParamSpec('controller', 'mpc_route', 'ICM controller: ' + ', '.join(CONTROLLERS) + '.',
+    ParamSpec('controller', 'mpc_route', 'Controller: ' + ', '.join(CONTROLLERS)
+              + ' (per_wheel: the per-wheel baseline, no ICM).',
               choices=CONTROLLERS),
+    ParamSpec('steer_rate_budget', STEER_RATE_BUDGET,
+              'Steering rate pf, mpc and mpc_route plan with [rad/s]: where a wheel would '
+              'steer faster, the whole motion is slowed in time (with lookahead), all wheels '
+              'on one ICM; 0 = the hardware limit only (mpc_paper and per_wheel never use it).',
+              0.0, 1000.0),
     ParamSpec('cmd_vel_timeout', 0.2, 'Command age after which the base stops [s].',
               0.0, 10.0, lo_open=True),
     ParamSpec('rho_filter.stiffness', 16.0, 'rho second-order filter stiffness.', 0.0, 1e4,
@@ -111,6 +118,18 @@ PARAMS: Tuple[ParamSpec, ...] = (
               'Deceleration [m/s^2] of the stop after a command timeout, a NaN command or '
               'lost feedback (a zero command stops through the rho filter instead).',
               0.0, 100.0, lo_open=True),
+    ParamSpec('max_linear_velocity', 0.0,
+              'Base speed limit |(vx, vy)| [m/s], the twist scaled keeping its direction; '
+              '0 = only the joint limits.', 0.0, 100.0),
+    ParamSpec('max_angular_velocity', 0.0,
+              'Base turn rate limit |w| [rad/s], the twist scaled keeping its direction; '
+              '0 = only the joint limits.', 0.0, 100.0),
+    ParamSpec('max_linear_acceleration', 0.0,
+              'Limit of the change of the commanded (vx, vy) [m/s^2], all components scaled '
+              'together; 0 = only the joint limits.', 0.0, 1000.0),
+    ParamSpec('max_angular_acceleration', 0.0,
+              'Limit of the change of the commanded w [rad/s^2], all components scaled '
+              'together; 0 = only the joint limits.', 0.0, 1000.0),
     # ---------------------------------------------------------------- MPC
     ParamSpec('mpc.horizon', 16, 'Prediction horizon N [steps].', 2, 200),
     ParamSpec('mpc.q_phi', 50.0, 'q11: position weight of phi in the velocity reference.',
@@ -134,10 +153,9 @@ PARAMS: Tuple[ParamSpec, ...] = (
               'Target fade margin: each singular point gets the radius min(r0, r_t / (1 + fade)), '
               'r_t its normalised distance from the target, so the target is outside all.',
               0.0, 100.0),
-    ParamSpec('mpc.steer_rate_budget', 3.6,
-              'Steering rate the MPC plans with [rad/s]: where a wheel would steer faster, '
-              'the ICM is slowed in time (with lookahead); 0 = the hardware limit only.',
-              0.0, 1000.0),
+    ParamSpec('mpc.steer_rate_budget', STEER_RATE_BUDGET,
+              'Old name of steer_rate_budget, still read when steer_rate_budget keeps its '
+              'default [rad/s].', 0.0, 1000.0),
     ParamSpec('mpc.solver', 'gauss_newton', 'MPC solver: gauss_newton or pmp (paper).',
               choices=('gauss_newton', 'pmp')),
     ParamSpec('mpc.max_iterations', 3, 'Solver iterations per cycle (at most; pmp: always).',
@@ -275,7 +293,7 @@ class Limits:
 _KIND_TYPES = {'bool': bool, 'int': int, 'float': float, 'str': str}
 # the top-level parameters that are fields of Config itself (the rest build Geometry, Limits)
 CONFIG_SCALARS = ('controller', 'period', 'cmd_vel_timeout', 'target_hysteresis',
-                  'rho_epsilon', 'stop_deceleration')
+                  'rho_epsilon', 'stop_deceleration', 'steer_rate_budget')
 
 
 def from_table(prefix: str = '', names: Optional[Sequence[str]] = None):
@@ -389,11 +407,28 @@ def config_from_dict(values: Optional[Mapping[str, Any]] = None, strict: bool = 
                         v['coupling'], d_max, lower, upper)
     limits = Limits(v['max_steer_rate'], v['max_drive_rate'], v['max_steer_acc'],
                     v['max_drive_acc'])
-    mpc = MpcSettings(**{k: v['mpc.' + k] for k in _sub(v, 'mpc.')})
+    budget = budget_in_force(v)
+    mpc = MpcSettings(**{k: v['mpc.' + k] for k in _sub(v, 'mpc.')
+                         if k != 'steer_rate_budget'}, steer_rate_budget=budget)
     pf = PfSettings(**{k: v['pf.' + k] for k in _sub(v, 'pf.')})
     rho = RhoFilter(**{k: v['rho_filter.' + k] for k in _sub(v, 'rho_filter.')})
     return Config(geometry=geometry, limits=limits, mpc=mpc, pf=pf, rho_filter=rho,
-                  values=v, **{k: v[k] for k in CONFIG_SCALARS})
+                  values=v, **{k: v[k] for k in CONFIG_SCALARS
+                               if k != 'steer_rate_budget'}, steer_rate_budget=budget)
+
+
+def budget_in_force(values: Mapping[str, Any]) -> float:
+    """
+    Return the steering budget of flat parameter values [rad/s], 0 = off.
+
+    ``steer_rate_budget`` is the parameter; its old name ``mpc.steer_rate_budget`` is read
+    when ``steer_rate_budget`` is missing or keeps its default, so a parameter file written
+    for the old name still works.
+    """
+    new = values.get('steer_rate_budget', STEER_RATE_BUDGET)
+    if new != STEER_RATE_BUDGET:
+        return float(new)
+    return float(values.get('mpc.steer_rate_budget', new))
 
 
 def flatten(tree: Mapping[str, Any], prefix: str = '') -> Dict[str, Any]:

@@ -53,16 +53,20 @@ def test_compare_cli_writes_json_and_png(tmp_path, capsys):
     if 'mpc_paper' in ran:
         assert doc['settings']['mpc_paper']['pmp_step'] == 0.065
         assert doc['settings']['mpc_paper']['solver'] == 'pmp'
-    # the settings are the controller's section of the parameter table (defaults here)
+    # the settings are the controller's section of the parameter table (defaults here),
+    # plus the steering budget in force (none for the paper's MPC, which never uses it)
     table_of = {p.name: p.default for p in PARAMS}
-    assert doc['settings']['pf'] == {k[3:]: v for k, v in table_of.items()
-                                     if k.startswith('pf.')}
+    budget = table_of['steer_rate_budget']
+    assert doc['settings']['pf'] == dict({k[3:]: v for k, v in table_of.items()
+                                          if k.startswith('pf.')}, steer_rate_budget=budget)
     for c in ran:
         if c != 'pf':
             want = {k[4:]: v for k, v in table_of.items() if k.startswith('mpc.')
                     and k[4:] not in ('steer_rate_budget', 'pmp_step', 'tolerance')}
+            want['steer_rate_budget'] = budget
             if c == 'mpc_paper':
-                want.update(solver='pmp', pmp_step=table_of['mpc.pmp_step'])
+                want.update(solver='pmp', pmp_step=table_of['mpc.pmp_step'],
+                            steer_rate_budget=None)
             assert doc['settings'][c] == want
     png = (out / 'compare.png').read_bytes()
     assert png[:8] == b'\x89PNG\r\n\x1a\n' and len(png) > 50_000
@@ -79,7 +83,8 @@ def test_every_controller_has_a_style_and_is_compared_by_default():
     assert len({s.colour for s in CONTROLLER_STYLES.values()}) == len(CONTROLLERS)
     assert compare.DEFAULT_CONTROLLERS[0] == compare.BASELINE == 'pf'
     assert sorted(compare.DEFAULT_CONTROLLERS) == sorted(CONTROLLERS)
-    assert set(compare.settings_of(CFG, 'pf')) == set(PfSettings.__dataclass_fields__)
+    assert set(compare.settings_of(CFG, 'pf')) == \
+        set(PfSettings.__dataclass_fields__) | {'steer_rate_budget'}
     assert set(compare.settings_of(CFG, 'mpc')) < set(MpcSettings.__dataclass_fields__)
 
 
@@ -217,26 +222,41 @@ def test_scenario_file_round_trip(tmp_path):
 def runs():
     cache = {}
 
-    def get(seed, name):
-        if (seed, name) not in cache:
+    def get(seed, name, budget=None):
+        if (seed, name, budget) not in cache:
             s = sc.builtin(CFG) if seed is None else sc.random_scenario(seed, CFG)
             events, switches, targets = sc.sim_inputs(s)
-            log = simulate(CFG, events, duration=s.duration, controller=name)
-            cache[seed, name] = figures(log, switches, targets)
-        return cache[seed, name]
+            cfg = CFG if budget is None else CFG.replace(steer_rate_budget=budget)
+            log = simulate(cfg, events, duration=s.duration, controller=name)
+            cache[seed, name, budget] = figures(log, switches, targets)
+        return cache[seed, name, budget]
     return get
 
 
 @pytest.mark.parametrize('seed', [None, 1, 2])
-def test_issue2_bounds_mpc_against_pf(runs, seed):
+def test_issue2_bounds_mpc_against_pf_at_the_same_budget(runs, seed):
     pf, mpc = runs(seed, 'pf'), runs(seed, 'mpc')
+    budget = CFG.steer_rate_budget
     # the scenario is fair: PF reaches every target
     assert None not in pf['time_to_targets'], pf['time_to_targets']
-    assert mpc['limit_violations'] == 0
+    assert mpc['limit_violations'] == 0 and pf['limit_violations'] == 0
     assert mpc['nonfinite'] == 0
     assert mpc['fighting_max'] <= 0.005
     for t_mpc, t_pf in zip(mpc['time_to_targets'], pf['time_to_targets']):
         assert t_mpc is not None and t_mpc <= 1.2 * t_pf, (mpc['time_to_targets'],
                                                            pf['time_to_targets'])
-    assert mpc['max_steer_rate'] <= 0.85 * pf['max_steer_rate']
+    # one budget for both: neither steers faster than it (plus 10 %)
+    assert max(mpc['max_steer_rate'], pf['max_steer_rate']) <= 1.1 * budget
     assert mpc['reversals'] <= 0.5 * pf['reversals']
+
+
+def test_route_against_pf_at_an_equal_budget_of_2(runs):
+    slow, rms = [], []
+    for seed in (None, 1, 2):
+        pf, route = runs(seed, 'pf', 2.0), runs(seed, 'mpc_route', 2.0)
+        assert None not in pf['time_to_targets'] and None not in route['time_to_targets']
+        slow.append(max(route['time_to_targets']) / max(pf['time_to_targets']))
+        rms.append(route['tracking_rms'] / pf['tracking_rms'])
+        assert max(pf['max_steer_rate'], route['max_steer_rate']) <= 1.1 * 2.0
+    assert float(np.median(slow)) <= 0.8, slow
+    assert float(np.median(rms)) <= 1.0, rms

@@ -10,7 +10,7 @@ from typing import Optional
 from .base import IcmController
 from .mpc.controller import Mpc
 from .pf import PotentialField
-from .route.follower import RouteMpc
+from .route.follower import ROUTE_STEER_RATE, RouteMpc
 from ..config import Config
 
 
@@ -18,14 +18,38 @@ def make_icm_controller(cfg: Config, name: Optional[str] = None) -> IcmControlle
     """Return the ICM controller named by ``name`` (default cfg.controller)."""
     name = name or cfg.controller
     if name == 'pf':
-        return PotentialField(cfg)
+        return with_budget(cfg, name, PotentialField(cfg))
     if name in ('mpc', 'mpc_paper'):
         ctrl = Mpc(cfg, paper=(name == 'mpc_paper'))
     elif name == 'mpc_route':
-        ctrl = RouteMpc(cfg)
+        ctrl = RouteMpc(cfg, steer_rate=route_steer_rate(cfg))
+    elif name == 'per_wheel':
+        raise ValueError('per_wheel is not an ICM controller: build it with '
+                         'pipeline.factory.make_pipeline')
     else:
         raise ValueError(f'unknown controller {name!r}')
-    if name != 'mpc_paper' and cfg.mpc.steer_rate_budget > 0:
-        # the paper's method stays as published; ours knows how fast the wheels may steer
-        ctrl.steer_rate_budget = cfg.mpc.steer_rate_budget
+    return with_budget(cfg, name, ctrl)
+
+
+def route_steer_rate(cfg: Config) -> float:
+    """
+    Return the steering rate the route is planned at [rad/s].
+
+    Its own rate (``ROUTE_STEER_RATE``), or the steering budget where that is lower: the
+    route never plans a steering the budget would then have to slow down.
+    """
+    if cfg.steer_rate_budget > 0:
+        return min(ROUTE_STEER_RATE, cfg.steer_rate_budget)
+    return ROUTE_STEER_RATE
+
+
+def with_budget(cfg: Config, name: str, ctrl: IcmController) -> IcmController:
+    """
+    Give ``ctrl`` the configured steering budget (``steer_rate_budget``, 0 = none).
+
+    The same budget for pf, mpc and mpc_route, so that they are compared at the same
+    steering rate; the paper's method stays as published, without it.
+    """
+    if name != 'mpc_paper' and cfg.steer_rate_budget > 0:
+        ctrl.steer_rate_budget = cfg.steer_rate_budget
     return ctrl

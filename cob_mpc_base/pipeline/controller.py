@@ -21,6 +21,7 @@ from typing import Dict, Optional, Sequence
 import numpy as np
 
 from .alignment import align_step, start_pose
+from .base_limits import BaseLimits, limit_base_twist
 from .desaturation import Desaturation
 from .limits import limit_twist, speed_floor, speed_limit, speed_limit_at, TwistLimiter
 from .targets import path_costs, TargetChoice
@@ -29,6 +30,7 @@ from ..icm.base import IcmController, StepContext
 from ..icm.registry import make_icm_controller
 from ..model import kinematics as kin
 from ..model.rho_filter import RhoDynamics
+from ..model.twist_space import from_sph
 
 ICM_BRAKE = 20.0          # rad/s^2: the ICM of a stopped base comes to rest at this rate
 
@@ -50,6 +52,7 @@ class Output:
     aligning: bool = False
     limited: bool = False              # the command was scaled down to what the base can do
     info: Dict[str, float] = field(default_factory=dict)
+    guarded: bool = False              # a non-finite or over-limit output had to be replaced
 
 
 class BaseController:
@@ -75,6 +78,7 @@ class BaseController:
         self._stopping = False
         self.last = kin.WheelCommand(steer.copy(), np.zeros(g.n), np.zeros(g.n))
         self.icm.reset()
+        self._base_prev = (0.0, 0.0, 0.0)       # base limits: the last limited command
 
     def place(self, phi: float, theta: float, rho: float) -> None:
         """
@@ -101,6 +105,7 @@ class BaseController:
         self.desaturation = Desaturation(self.cfg)
         self._clr_key = None
         self._speed_floor = speed_floor(self.cfg)
+        self._base_limits = BaseLimits.from_values(self.cfg.values, self.cfg.period)
 
     @property
     def at_rest(self) -> bool:
@@ -134,7 +139,12 @@ class BaseController:
             not all(map(math.isfinite, twist))
         if self._stopping:
             twist = (0.0, 0.0, 0.0)
+            if self._base_limits.limits_acceleration:    # base limits: ramp from the stop
+                self._base_prev = tuple(float(v) for v in from_sph(self.rho, self.x[0],
+                                                                   self.x[1], g.d_max))
         else:
+            twist = limit_base_twist(self._base_limits, twist, self._base_prev)
+            self._base_prev = twist
             twist, limited = self._limiter(twist)
         if self.align_goal is not None:
             return self._align(limited)
@@ -153,6 +163,7 @@ class BaseController:
                           rho_goal=float(self.target[2]), rho_filter=RhoDynamics.of(cfg))
         res = self.icm.step(self.x, self.target[:2], context=ctx)
         x1 = np.array(res.x_next, dtype=float)          # a copy: desaturation may blend it
+        self._guarded = not math.isfinite(x1.sum()) and not settled
         if not math.isfinite(x1.sum()) or settled:
             # a controller must never break the loop; and once the base has stopped and is
             # told to stay, moving the ICM only turns wheels: it is braked to a hold, so
@@ -166,6 +177,7 @@ class BaseController:
         r1, rd1 = self._rho_step(rho_goal)
         s, cmd = self.desaturation.desaturate(self.x, self.rho, self.last, x1, r1, res.horizon,
                                               self.icm.steer_rate_budget)
+        self._guarded = self._guarded or self.desaturation.guarded
         x1 = x1.tolist()                                # (after: desaturation may blend it)
         phi, theta = x[0] + s * (x1[0] - x[0]), x[1] + s * (x1[1] - x[1])
         self.x = np.array([phi, theta, s * x1[2], s * x1[3]])
@@ -175,6 +187,7 @@ class BaseController:
         if not self._finite(cmd):                # cannot happen with finite state; be safe
             cmd = kin.WheelCommand(self.last.steer.copy(), np.zeros(g.n), np.zeros(g.n))
             self.x[2:], self.rho_dot = 0.0, 0.0
+            self._guarded = True
         self.last = cmd
         solve_ms = 1e3 * (time.perf_counter() - t0)
         # (phi, theta are self.x[:2]: _settle and the fallback change the rates only)
@@ -182,7 +195,7 @@ class BaseController:
         return Output(command=cmd, phi=phi, theta=theta, rho=float(self.rho),
                       target=self.target.copy(), scale=float(s), clearance=clr,
                       solve_ms=solve_ms, iterations=res.iterations, cost=float(res.cost),
-                      aligning=False, limited=limited)
+                      aligning=False, limited=limited, guarded=self._guarded)
 
     # ------------------------------------------------------------ pieces
     def _clearance(self, phi: float, theta: float) -> float:

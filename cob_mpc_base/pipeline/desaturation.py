@@ -82,6 +82,7 @@ class Desaturation:
                                            ACC_MARGIN * lim.drive_acc * cfg.period)
         self._steer_limits = g.has_steer_limits
         self._axes = [tuple(p) for p in g.axes.tolist()]
+        self.guarded = False       # the last step had to be replaced (blended, or overloaded)
 
     def desaturate(self, x0: np.ndarray, rho0: float, last: kin.WheelCommand, x1: np.ndarray,
                    r1: float, horizon: Optional[np.ndarray], budget) -> Scaled:
@@ -100,6 +101,7 @@ class Desaturation:
         last resort). x1 may be changed in place (the blend).
         """
         dt = self.cfg.period
+        self.guarded = False
         s_cap = self.lookahead_cap(horizon, r1, budget)
         fast = self.evaluate_scale(s_cap, x0, rho0, last, x1, r1)
         if fast is not None:
@@ -118,6 +120,7 @@ class Desaturation:
             # turned too sharply, e.g. a PF pushed by a potential): blend the step towards
             # coasting on with the current ICM velocity, which continues the last setpoints
             # (x1 is changed in place: the caller applies the scale to the blended step)
+            self.guarded = True              # the controller's step is not kept as it is
             coast = np.concatenate([x0[:2] + dt * x0[2:], x0[2:]])
             step = x1.copy()
             for lam in np.linspace(0.1, 1.0, 10):
@@ -127,6 +130,8 @@ class Desaturation:
                 ok = np.flatnonzero(over <= 1.0)
                 if len(ok):
                     break
+        if not len(ok):
+            self.guarded = True
         i = int(ok[0]) if len(ok) else int(np.argmin(over))
         cmd = kin.WheelCommand(beta[i], srs[i], drs[i])
         if self._steer_limits:
