@@ -74,6 +74,12 @@ class RouteMpc(Mpc):
     choice among the equivalent targets. The speed profile also keeps the wheels' contact
     velocities from turning too fast, with rho as the pipeline's filter will move it (from
     the step context; without one that cap is left out).
+
+    Replans: a route planned while the ICM moves starts along its motion (a lead of its
+    stopping distance), so the reference starts at the ICM's velocity; when the target
+    moves, a new route round the other side of a singular point replaces the old one only
+    when it is cheaper than the old route's rest, recomputed from the state, by
+    REPLAN_MARGIN + REPLAN_SHARE of that rest (and the ICM still moves along the old one).
     """
 
     name = 'mpc_route'
@@ -115,6 +121,7 @@ class RouteMpc(Mpc):
         self.replans = 0
         self.kept = 0
         self._stalled = 0
+        self._held = False
 
     def route_cost(self, x_from, x_to) -> float:
         """Cost of the least-steering route between two ICMs (for the equivalent targets)."""
@@ -143,6 +150,7 @@ class RouteMpc(Mpc):
         t0 = time.perf_counter()
         if full or self.route is None:
             route = self._fresh_route(x, target)
+            self._held = False
             if hold and self.route is not None:
                 rest = self._rest(x, target)
                 if self._follows(x, rest.points) and \
@@ -150,6 +158,7 @@ class RouteMpc(Mpc):
                         self._keeps_old(route.cost, rest.cost):
                     route = rest
                     self.kept += 1
+                    self._held = True
             self.replans += 1
             self.route = route
             self._since_plan = 0
@@ -333,9 +342,13 @@ class RouteMpc(Mpc):
         """
         Tell whether the ICM has stalled on its route (then it is planned again, unheld).
 
-        Stalled: slower than STALL_SPEED for STALL_CYCLES cycles while its goal is still
-        further than SMALL_MOVE (e.g. held at a potential's region the route runs through).
+        Stalled: on a route kept by the hysteresis, slower than STALL_SPEED for
+        STALL_CYCLES cycles while its goal is still further than SMALL_MOVE (e.g. held at a
+        potential's region the kept route runs through).
         """
+        if not self._held:
+            self._stalled = 0
+            return False
         g = self.route.points[-1]
         far = math.hypot(float(g[0] - x[0]), float(g[1] - x[1])) > SMALL_MOVE
         if far and math.hypot(float(x[2]), float(x[3])) < STALL_SPEED:
