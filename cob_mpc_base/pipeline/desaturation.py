@@ -65,6 +65,46 @@ def fold_steer(cfg: Config, steer: np.ndarray) -> np.ndarray:
     return np.clip(steer, g.steer_lower, g.steer_upper)
 
 
+class _Fallback:
+    """
+    The candidate setpoints of one desaturation, searched in order of preference.
+
+    ``consider`` returns the first candidate that keeps the hardware limits and the steer
+    rate budget; meanwhile it remembers, among those that keep the hardware limits only,
+    the one with the smallest steer rate, else the least overloaded (``result``).
+    """
+
+    def __init__(self) -> None:
+        self.key = (math.inf, math.inf)      # (hardware feasible ? 0 : overload, steer rate)
+        self.pick = None
+        self.lam = 0.0
+
+    def consider(self, S: np.ndarray, sc: 'Scales', steer_cap: float, lam: float
+                 ) -> Optional[Scaled]:
+        """Return the first scale of S within limits and budget, else None (remembered)."""
+        over, beta, srs, drs = sc
+        peak = np.abs(srs).max(axis=1)
+        feasible = over <= 1.0
+        ok = np.flatnonzero(feasible & (peak <= steer_cap))
+        if len(ok):
+            i = int(ok[0])
+            return Scaled(float(S[i]), kin.WheelCommand(beta[i], srs[i], drs[i]))
+        if feasible.any():
+            i = int(np.flatnonzero(feasible)[np.argmin(peak[feasible])])
+            key = (0.0, float(peak[i]))
+        else:
+            i = int(np.argmin(over))
+            key = (float(over[i]), float(peak[i]))
+        if key < self.key:
+            self.key, self.lam = key, lam
+            self.pick = Scaled(float(S[i]), kin.WheelCommand(beta[i], srs[i], drs[i]))
+        return None
+
+    def result(self) -> Scaled:
+        """Return the remembered candidate."""
+        return self.pick
+
+
 class Desaturation:
     """The time scaling of one configuration (what depends on the limits only, cached)."""
 
@@ -93,45 +133,57 @@ class Desaturation:
         scale now is capped by s_k plus what the acceleration limits let it recover in k
         steps, so the base brakes early instead of too late; likewise for the
         accelerations the horizon shows (``acc_scale``); ``budget`` is the ICM
-        controller's steering rate budget (None or 0: the hardware limit). The cap is
-        tried first (almost always feasible); otherwise a grid of smaller scales is
+        controller's steering rate budget (None or 0: the hardware limit).
+
+        Every candidate must keep the hardware limits and should keep the budget. The cap
+        is tried first (almost always feasible); otherwise a grid of smaller scales is
         searched and the feasible one closest to the cap taken, then scales above the
-        cap, then the step blended towards coasting on (the least overloaded as the very
-        last resort). x1 may be changed in place (the blend).
+        cap, then the step blended towards coasting on with the current ICM velocity
+        (which continues the last setpoints, so it keeps the budget whenever they did).
+        Only when no candidate keeps the budget is the one that keeps the hardware limits
+        with the smallest steer rate taken (the least overloaded as the very last
+        resort). x1 may be changed in place (the blend).
         """
         dt = self.cfg.period
+        lim = self.cfg.limits
+        steer_cap = min(lim.steer_rate, budget or lim.steer_rate)
         s_cap = self.lookahead_cap(horizon, r1, budget)
-        fast = self.evaluate_scale(s_cap, x0, rho0, last, x1, r1)
+        fast = self.evaluate_scale(s_cap, x0, rho0, last, x1, r1, steer_cap)
         if fast is not None:
             return Scaled(s_cap, fast)
-        S = np.linspace(s_cap, 0.0, SCALE_STEPS)
-        over, beta, srs, drs = self.evaluate_scales(S, x0, rho0, last, x1, r1)
-        ok = np.flatnonzero(over <= 1.0)
-        if not len(ok) and s_cap < 1.0:
+        best = _Fallback()
+        grids = [np.linspace(s_cap, 0.0, SCALE_STEPS)]
+        if s_cap < 1.0:
             # the lookahead cap is advice: if nothing below it keeps the limits now, the
             # smallest feasible scale above it is better than a violation
-            S = np.linspace(s_cap, 1.0, SCALE_STEPS)
-            over, beta, srs, drs = self.evaluate_scales(S, x0, rho0, last, x1, r1)
-            ok = np.flatnonzero(over <= 1.0)
-        if not len(ok):
-            # no time scale of the controller's step keeps the limits (its ICM velocity
-            # turned too sharply, e.g. a PF pushed by a potential): blend the step towards
-            # coasting on with the current ICM velocity, which continues the last setpoints
-            # (x1 is changed in place: the caller applies the scale to the blended step)
-            coast = np.concatenate([x0[:2] + dt * x0[2:], x0[2:]])
-            step = x1.copy()
-            for lam in np.linspace(0.1, 1.0, 10):
-                x1[:] = (1.0 - lam) * step + lam * coast
-                S = np.linspace(1.0, 0.0, SCALE_STEPS)
-                over, beta, srs, drs = self.evaluate_scales(S, x0, rho0, last, x1, r1)
-                ok = np.flatnonzero(over <= 1.0)
-                if len(ok):
-                    break
-        i = int(ok[0]) if len(ok) else int(np.argmin(over))
-        cmd = kin.WheelCommand(beta[i], srs[i], drs[i])
+            grids.append(np.linspace(s_cap, 1.0, SCALE_STEPS))
+        for S in grids:
+            found = best.consider(S, self.evaluate_scales(S, x0, rho0, last, x1, r1),
+                                  steer_cap, 0.0)
+            if found is not None:
+                return self._folded(found)
+        # no time scale of the controller's step keeps the limits and the budget (its ICM
+        # velocity turned too sharply, e.g. a PF pushed by a potential, or an ICM close to
+        # a singular point): blend the step towards coasting on with the current ICM
+        # velocity, which continues the last setpoints (x1 is changed in place: the caller
+        # applies the scale to the blended step)
+        coast = np.concatenate([x0[:2] + dt * x0[2:], x0[2:]])
+        step = x1.copy()
+        S = np.linspace(1.0, 0.0, SCALE_STEPS)
+        for lam in np.linspace(0.1, 1.0, 10):
+            x1[:] = (1.0 - lam) * step + lam * coast
+            found = best.consider(S, self.evaluate_scales(S, x0, rho0, last, x1, r1),
+                                  steer_cap, float(lam))
+            if found is not None:
+                return self._folded(found)
+        x1[:] = (1.0 - best.lam) * step + best.lam * coast
+        return self._folded(best.result())
+
+    def _folded(self, scaled: Scaled) -> Scaled:
+        """Return the setpoints with the steer targets folded into the joint ranges."""
         if self._steer_limits:
-            cmd.steer = fold_steer(self.cfg, cmd.steer)
-        return Scaled(float(S[i]), cmd)
+            scaled.command.steer = fold_steer(self.cfg, scaled.command.steer)
+        return scaled
 
     def lookahead_cap(self, horizon: Optional[np.ndarray], rho: float, budget) -> float:
         """
@@ -216,9 +268,12 @@ class Desaturation:
         return float(S[ok[0], 0, 0]) if len(ok) else 0.0
 
     def evaluate_scale(self, s, x0: np.ndarray, rho0: float, last: kin.WheelCommand,
-                       x1: np.ndarray, r1) -> Optional[kin.WheelCommand]:
+                       x1: np.ndarray, r1, steer_cap: Optional[float] = None
+                       ) -> Optional[kin.WheelCommand]:
         """
         Return the setpoints at time scale s if they keep every limit, else None.
+
+        ``steer_cap``: a steer rate the setpoints must not exceed either (the budget).
 
         Scalar math per wheel (the same formulas as ``evaluate_scales``): the common case
         costs a few microseconds instead of a few dozen numpy calls.
@@ -237,6 +292,8 @@ class Desaturation:
         prev = last.steer.tolist()
         last_s, last_d = last.steer_rate.tolist(), last.drive_rate.tolist()
         rmax_s, rmax_d, amax_s, amax_d = self._scalar_limits
+        if steer_cap is not None and steer_cap < rmax_s:
+            rmax_s = steer_cap
         ccp, csp, scp, ssp = c * cp, c * sp, sn * cp, sn * sp
         da0, db0 = -c * sp * dphi, ccp * dphi
         pi, two_pi, eps = math.pi, 2 * math.pi, kin.SINGULAR_EPS
