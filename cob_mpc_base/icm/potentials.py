@@ -60,11 +60,19 @@ def potential_value(phi, theta, points: np.ndarray, k, r0, a: float, b: float):
     return (e * e).sum(axis=-1)
 
 
-def faded_radii(r0: float, r_target, fade: float):
+def faded_radii(r0: float, r_target, fade: float, r_state=None):
     """
-    Return the radii r0_i = min(r0, r_t,i / (1 + fade)) of regions faded at a target.
+    Return the radii r0_i of the regions around the singular points for a target.
 
-    r_target: the normalised distances of the target from the points; the target then lies
-    outside every region, by the margin ``fade``.
+    A held target (``r_state`` None) may need to get close to a point: r0_i =
+    min(r0, r_t,i / (1 + fade)), r_t,i the normalised distances of the target from the
+    points, so the target lies outside every region, by the margin ``fade``. A moving
+    target (``r_state``: the normalised distances of the current state) only passes
+    through: each point keeps its protection, never below what the state needs, r0_i =
+    min(r0, max(r_t,i / (1 + fade), (1 + fade) r_x,i)): the state stays inside (and is
+    pushed out of) the region of every point it is within r0 of.
     """
-    return np.minimum(r0, r_target / (1.0 + fade))
+    held = np.minimum(r0, np.asarray(r_target, dtype=float) / (1.0 + fade))
+    if r_state is None:
+        return held
+    return np.minimum(r0, np.maximum(held, (1.0 + fade) * np.asarray(r_state, dtype=float)))

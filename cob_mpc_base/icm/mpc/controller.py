@@ -74,6 +74,7 @@ from .gauss_newton import GaussNewton, Solution
 from .paper import solve_pmp
 from .problem import horizon
 from ..base import IcmController, IcmStep
+from ..hold import TargetHold
 from ..potentials import faded_radii
 from ...config import Config
 
@@ -102,6 +103,8 @@ class Mpc(IcmController):
         self.costs = CostModel(m, self.horizon, None if own else self.velocity_reference)
         self.solver = GaussNewton(self.costs, m.max_iterations, m.tolerance)
         self._points_of = (None, None)     # (key, (points, r0)) of ``potential_points``
+        self.hold = TargetHold()
+        self._protected_of = (None, None, None)     # (points, r0 in, r0 out) of ``protect``
         self.solution: Optional[Solution] = None      # the last solve's
         self.last_costs = []          # cost after each iteration of the last solve
         self.reset()
@@ -165,9 +168,33 @@ class Mpc(IcmController):
 
     # ------------------------------------------------------------------ state
     def reset(self) -> None:
-        """Forget the warm start."""
+        """Forget the warm start and the target's history."""
         self._U = None
         self.last_costs = []
+        self.hold.reset()
+
+    def protect(self, x: np.ndarray, target: np.ndarray, pts: np.ndarray, r0: np.ndarray
+                ) -> np.ndarray:
+        """
+        Return the radii the potentials use this cycle: faded only for a held target.
+
+        ``potential_points`` fades every region at the target; while the target moves
+        (``hold``), each point keeps its protection instead, never below what the state
+        needs (``potentials.faded_radii`` with the state's distances). The same array
+        object comes back while the answer is the same.
+        """
+        if self.hold.held or not len(pts):
+            return r0
+        m = self.settings
+        ia, ib = 1.0 / m.a, 1.0 / m.b
+        rt = np.hypot((target[0] - pts[:, 0]) * ia, (target[1] - pts[:, 1]) * ib)
+        rx = np.hypot((x[0] - pts[:, 0]) * ia, (x[1] - pts[:, 1]) * ib)
+        out = faded_radii(m.r0, rt, m.fade, rx)
+        last_pts, last_in, last_out = self._protected_of
+        if last_pts is pts and last_in is r0 and np.array_equal(out, last_out):
+            return last_out
+        self._protected_of = (pts, r0, out)
+        return out
 
     def prepare(self, x: np.ndarray, target: np.ndarray) -> None:
         """Set up the problem of one cycle: free response, points, references."""
@@ -175,6 +202,7 @@ class Mpc(IcmController):
         target = np.asarray(target, dtype=float)
         self._x0 = x
         pts, r0 = self.potential_points(x, target)
+        r0 = self.protect(x, target, pts, r0)
         pref = self.position_reference(x, target)
         vs = None if self._own_vref else self.state_velocity_reference(x, target)
         self.costs.prepare(x, target, pts, r0, vs, pref)
@@ -228,6 +256,7 @@ class Mpc(IcmController):
     def step(self, x: np.ndarray, target: np.ndarray) -> IcmStep:
         """Solve one cycle; x_next is the state after the first input is applied."""
         x = np.asarray(x, dtype=float)
+        self.hold.update(float(target[0]), float(target[1]))
         if self.paper:                      # may diverge: overflows are expected there
             with np.errstate(over='ignore', invalid='ignore'):
                 U, J, it = self.solve(x, target)
