@@ -1,16 +1,17 @@
 """
 From a commanded twist to the wheel setpoints, one control period at a time.
 
-    command -> limiter -> equivalent target -> ICM controller -> rho filter
+    command -> conditioning -> limiter -> equivalent target -> ICM controller -> rho filter
             -> coordinated desaturation (time scaling with lookahead) -> inverse kinematics
 
 ``BaseController`` is what the ROS node, the bag replay and the comparison all call. It
 keeps the ICM state (phi, theta, phi_dot, theta_dot), rho and its rate, the last setpoints
 and the start-up alignment, and guarantees that every setpoint it returns is finite and
 within the rate and acceleration limits, with all wheels on one ICM. The stages live
-beside it: ``limits`` (the speed limit and the command limiter), ``targets`` (the choice
-among equivalent targets), ``desaturation`` (the time scaling and its lookahead) and
-``alignment`` (start-up alignment at rest).
+beside it: ``conditioning`` (the command's direction held against jitter), ``limits`` (the
+speed limit and the command limiter), ``targets`` (the choice among equivalent targets),
+``desaturation`` (the time scaling and its lookahead) and ``alignment`` (start-up
+alignment at rest).
 """
 
 from dataclasses import dataclass, field
@@ -21,6 +22,7 @@ from typing import Dict, Optional, Sequence
 import numpy as np
 
 from .alignment import align_step, start_pose
+from .conditioning import CommandConditioner
 from .desaturation import Desaturation
 from .limits import limit_twist, speed_floor, speed_limit, speed_limit_at, TwistLimiter
 from .targets import path_costs, TargetChoice
@@ -58,6 +60,7 @@ class BaseController:
         self.cfg = cfg
         self.icm: IcmController = make_icm_controller(cfg)
         self._choice = TargetChoice()
+        self._conditioner = CommandConditioner(cfg.geometry.d_max, cfg.rho_epsilon)
         self._limits_changed()
         self.reset(steer)
 
@@ -71,6 +74,7 @@ class BaseController:
         self.rho, self.rho_dot = 0.0, 0.0
         self.target = np.array([phi, theta, 0.0])
         self._choice.forget()
+        self._conditioner.reset()
         self._stopping = False
         self.last = kin.WheelCommand(steer.copy(), np.zeros(g.n), np.zeros(g.n))
         self.icm.reset()
@@ -133,8 +137,9 @@ class BaseController:
             not all(map(math.isfinite, twist))
         if self._stopping:
             twist = (0.0, 0.0, 0.0)
+            self._conditioner.reset()
         else:
-            twist, limited = self._limiter(twist)
+            twist, limited = self._limiter(self._conditioner(twist))
         if self.align_goal is not None:
             return self._align(limited)
         t0 = time.perf_counter()

@@ -1,0 +1,138 @@
+"""
+The command conditioned against noise: the direction of travel held while it only jitters.
+
+A joystick or a planner sends a new twist every period, and its direction on the twist
+sphere (phi, theta) jitters by a few hundredths of a radian. Followed as it is, every bit of
+jitter is a new target, and the stiff reference gains turn it into a reversal of the ICM.
+``CommandConditioner`` keeps the direction of the command that set it while the new
+commands stay within a band of it (the speed always passes, it has its own filter), and
+lets a command outside the band through unchanged, at once: a clean step gets no lag at all.
+The band follows the jitter it sees (``BAND_GAIN`` times the median jitter over the last
+``JITTER_WINDOW`` commands, between ``BAND_MIN`` and ``BAND_MAX``; the jitter is measured
+by the second difference of the directions, so a steady motion does not count). Within
+the band, the least-squares line through the last ``MEAN_WINDOW`` directions tells a
+steady motion (more than a band over the window: it is followed at the line's newest
+point, without the jitter and without lag) from a command that stays (its direction is
+held; a small step inside the band is taken once the mean of the window has moved
+``MEAN_STEP`` bands away from the held direction).
+"""
+
+from collections import deque
+import math
+from typing import Optional, Sequence, Tuple
+
+BAND_MIN = 0.003          # rad: the smallest band (a clean command: steps above this pass)
+BAND_MAX = 0.2            # rad: the largest band
+BAND_GAIN = 3.5           # band = BAND_GAIN x the median jitter per command
+JITTER_WINDOW = 25        # commands over which the jitter is measured (0.5 s at 50 Hz)
+MEAN_WINDOW = 10          # commands whose mean (or trend) may move the held direction
+MEAN_STEP = 0.75          # bands the window's mean must move to replace the held direction
+FIT_MIN = 4               # commands needed before a trend is followed
+
+SQRT3 = math.sqrt(3.0)
+
+Twist = Tuple[float, float, float]
+
+
+def _unit(twist: Sequence[float], d: float) -> Tuple[float, Tuple[float, float, float]]:
+    """Return (rho, the unit direction (vx, vy, w d) / rho) of a twist."""
+    vx, vy, w = (float(v) for v in twist)
+    wd = w * d
+    rho = math.sqrt(vx * vx + vy * vy + wd * wd)
+    if rho == 0.0:
+        return 0.0, (0.0, 0.0, 0.0)
+    return rho, (vx / rho, vy / rho, wd / rho)
+
+
+def _angle(u, v) -> float:
+    """Return the angle between two unit vectors (accurate for small angles)."""
+    dx, dy, dz = u[0] - v[0], u[1] - v[1], u[2] - v[2]
+    return 2.0 * math.asin(min(1.0, 0.5 * math.sqrt(dx * dx + dy * dy + dz * dz)))
+
+
+class CommandConditioner:
+    """The direction of the command held within a band of its jitter; see the module."""
+
+    def __init__(self, d_max: float, rho_epsilon: float):
+        self.d = float(d_max)
+        self.eps = float(rho_epsilon)
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the held direction: the next command passes as it is."""
+        self.held: Optional[Tuple[float, float, float]] = None
+        self.source: Optional[Twist] = None        # the command that set ``held``
+        self.prev: Optional[Tuple[float, float, float]] = None
+        self.prev2: Optional[Tuple[float, float, float]] = None
+        self.jitter: deque = deque(maxlen=JITTER_WINDOW)
+        self.recent: deque = deque(maxlen=MEAN_WINDOW)
+
+    @property
+    def band(self) -> float:
+        """Return the width (rad) within which a direction counts as jitter."""
+        if len(self.jitter) < 5:
+            return BAND_MIN
+        med = sorted(self.jitter)[len(self.jitter) // 2]
+        return min(BAND_MAX, max(BAND_MIN, BAND_GAIN * med))
+
+    def __call__(self, twist: Sequence[float]) -> Twist:
+        """Return the conditioned command of this period."""
+        twist = tuple(float(v) for v in twist)
+        rho, u = _unit(twist, self.d)
+        if rho < self.eps or not math.isfinite(rho):
+            self.reset()                    # a stop: the next command starts afresh
+            return twist
+        if self.prev is not None and self.prev2 is not None:
+            # the second difference: zero for a steady motion, sqrt(3) x the first for
+            # white jitter (so the band measures the jitter, not the motion)
+            p, q = self.prev, self.prev2
+            e = [u[i] - 2.0 * p[i] + q[i] for i in range(3)]
+            self.jitter.append(math.sqrt(e[0] * e[0] + e[1] * e[1] + e[2] * e[2]) / SQRT3)
+        self.prev2, self.prev = self.prev, u
+        band = self.band
+        if self.held is None or _angle(u, self.held) > band:
+            return self._take(twist, u)     # a step (or the first command): at once
+        self.recent.append(u)
+        n = len(self.recent)
+        if n >= FIT_MIN:
+            # the least-squares line through the recent directions, per component, at the
+            # newest one: a command that moves steadily (a sweep, a ramp of the stick) is
+            # followed without lag and without its jitter; one that stays is held
+            kc = 0.5 * (n - 1)
+            skk = sum((k - kc) ** 2 for k in range(n))
+            fit, motion = [], 0.0
+            for c in zip(*self.recent):
+                mean = sum(c) / n
+                slope = sum((k - kc) * v for k, v in enumerate(c)) / skk
+                fit.append(mean + slope * kc)
+                motion += (slope * (n - 1)) ** 2
+            if math.sqrt(motion) > band:
+                self._set(fit)
+            elif n == MEAN_WINDOW:
+                mean = [sum(c) / n for c in zip(*self.recent)]
+                if self._set(mean, MEAN_STEP * band):
+                    self.recent.clear()
+        if self.source == twist:
+            return twist
+        h = self.held
+        return (rho * h[0], rho * h[1], rho * h[2] / self.d)
+
+    def _set(self, v, beyond: float = -1.0) -> bool:
+        """Hold the direction of v if it is more than ``beyond`` rad from the held one."""
+        nv = math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+        if nv == 0.0:
+            return False
+        u = (v[0] / nv, v[1] / nv, v[2] / nv)
+        if _angle(u, self.held) <= beyond:
+            return False
+        self.held, self.source = u, None
+        return True
+
+    def _take(self, twist: Twist, u) -> Twist:
+        self.held, self.source = u, twist
+        self.recent.clear()
+        self.recent.append(u)
+        return twist
+
+
+__all__ = ['CommandConditioner']
