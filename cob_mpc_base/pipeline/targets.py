@@ -8,6 +8,7 @@ itself; otherwise the straight path in the (phi, theta) plane is priced by the s
 takes.
 """
 
+import math
 from typing import Optional, Sequence
 
 import numpy as np
@@ -56,7 +57,9 @@ class TargetChoice:
         """
         Return (phi_d, theta_d, rho_d): the cheapest equivalent form of the command.
 
-        Zero twist keeps the current (phi, theta) of the state x. Among
+        Zero twist keeps the current (phi, theta) of the state x, and a command with no
+        translation (a pure rotation; |v| below ``rho_epsilon``) the current phi: its phi
+        would otherwise be atan2(0, 0), arbitrary (and pi for vx = -0.0). Among
         (phi + pi, -theta, -rho) and the 2 pi copies, the one whose path steers the
         wheels least (plus a small term for rho having to change) is taken; a new choice
         must save ``target_hysteresis`` rad of steering before it replaces the old one.
@@ -70,6 +73,10 @@ class TargetChoice:
         if rho_d < cfg.rho_epsilon:
             self.branch = None
             return np.array([x[0], x[1], 0.0])
+        if math.hypot(key[0], key[1]) < cfg.rho_epsilon:
+            # no translation: every phi is the same twist; the one that steers least is
+            # the current one (over a pole, the route's extended theta keeps it too)
+            phi = float(x[0])
         cands = np.array(equivalents(rho_d, phi, theta, x[0]))
         costs = path_costs(cfg, icm, x[:2], cands[:, 1:]) + np.abs(cands[:, 0] - rho)
         best = int(np.argmin(costs))
