@@ -54,3 +54,107 @@ def test_sweep_keeps_the_steering_budget(name):
     assert np.isfinite(log.steer_rate).all()
     assert np.abs(log.steer_rate).max() <= 1.1 * budget
     assert metrics.limit_violations(log) == 0
+
+
+def test_sweep_keeps_the_protection_of_the_points_it_passes():
+    """The command only passes through the row: the route keeps 0.9 x PF's clearance."""
+    pf = metrics.min_clearance(sweep_run('pf'))
+    assert metrics.min_clearance(sweep_run('mpc_route')) >= 0.9 * pf
+    assert metrics.min_clearance(sweep_run('mpc')) >= 0.5 * pf
+
+
+def held_events(phi, theta, secs, noise, rho=0.3, seed=5):
+    """Return one target held for secs with +-noise rad of uniform jitter on phi and theta."""
+    rng = random.Random(seed)
+    n = int(round(secs * RATE))
+    return [(k / RATE, tuple(float(v) for v in from_sph(
+        rho, phi + rng.uniform(-noise, noise), theta + rng.uniform(-noise, noise),
+        CFG.geometry.d_max))) for k in range(n)]
+
+
+@pytest.mark.parametrize('name', ['pf', 'mpc', 'mpc_route'])
+def test_noisy_held_target_reverses_no_more_than_the_clean_one(name):
+    """Jitter of +-0.01 rad on a held target adds no reversal of the ICM rates."""
+    counts = []
+    for noise in (0.0, NOISE):
+        log = simulate(CFG, held_events(0.3, 0.4, 3.0, noise), 3.5, controller=name)
+        counts.append(metrics.reversals(log.icm[:, 2]) + metrics.reversals(log.icm[:, 3]))
+    assert counts[1] <= counts[0], counts
+
+
+def test_a_clean_step_reaches_the_target_within_one_period():
+    """The target of every period is the command's direction from the period it arrives."""
+    d = CFG.geometry.d_max
+    steps = [(0.3, 0.2), (1.4, 0.6), (-2.0, -0.3), (2.9, 1.2), (2.95, 1.18)]
+    events, t = [], 0.0
+    for phi, theta in steps:
+        tw = tuple(float(v) for v in from_sph(0.3, phi, theta, d))
+        events += [(t + k / RATE, tw) for k in range(int(1.5 * RATE))]
+        t += 1.5
+    log = simulate(CFG, events, t, controller='mpc')
+    for i, (phi, theta) in enumerate(steps):
+        k0 = int(round(i * 1.5 * RATE))
+        u = np.array(from_sph(1.0, phi, theta, d)) * [1.0, 1.0, d]
+        lag = None
+        for k in range(k0, k0 + 10):
+            got = np.array(from_sph(log.target[k, 2], log.target[k, 0], log.target[k, 1], d))
+            if np.abs(got * [1.0, 1.0, d] / 0.3 - u).max() < 1e-9:
+                lag = k - k0
+                break
+        assert lag is not None and lag <= 1, (i, lag)
+
+
+def rotation_after_translation(vx_zero):
+    """Return (log, k) of a translation at phi = 0.5, then a pure rotation from period k."""
+    tw = tuple(float(v) for v in from_sph(0.3, 0.5, 0.0, CFG.geometry.d_max))
+    k = int(2.0 * RATE)
+    events = [(i / RATE, tw) for i in range(k)]
+    events += [(i / RATE, (vx_zero, 0.0, 0.6)) for i in range(k, k + int(1.5 * RATE))]
+    return simulate(CFG, events, 3.5, controller='mpc'), k
+
+
+@pytest.mark.parametrize('vx_zero', [0.0, -0.0])
+def test_pure_rotation_keeps_the_current_phi(vx_zero):
+    """A command with no translation leaves phi where it is (every phi is the same twist)."""
+    log, k = rotation_after_translation(vx_zero)
+    phi_before = log.icm[k - 1, 0]
+    assert abs(phi_before - 0.5) < 1e-3
+    # the target: the current phi (or the same point of the pole in the flipped form)
+    assert abs(math.remainder(log.target[k, 0] - phi_before, math.pi)) < 1e-12
+    # the ICM may swerve round the singular points on its way up, and comes back
+    end = k + int(1.5 * RATE) - 1
+    assert abs(math.remainder(log.icm[end, 0] - phi_before, math.pi)) < 0.01
+
+
+def test_conditioner_closed_forms():
+    """Steps pass at once, a steady ramp without lag, jitter within the band is held."""
+    from cob_mpc_base.pipeline.conditioning import CommandConditioner
+    d = CFG.geometry.d_max
+    cond = CommandConditioner(d, CFG.rho_epsilon)
+
+    def tw(phi, theta, rho=0.3):
+        return tuple(float(v) for v in from_sph(rho, phi, theta, d))
+
+    for k in range(20):                                   # a clean hold, then a clean step
+        assert cond(tw(0.3, 0.2)) == tw(0.3, 0.2)
+    assert cond(tw(0.31, 0.2)) == tw(0.31, 0.2)          # 0.01 rad: above the clean band
+    rng = random.Random(2)
+    first = tw(1.0 + rng.uniform(-NOISE, NOISE), 0.5 + rng.uniform(-NOISE, NOISE))
+    cond(first)
+    outs = []
+    for k in range(200):                                  # jitter: the direction is held
+        c = tw(1.0 + rng.uniform(-NOISE, NOISE), 0.5 + rng.uniform(-NOISE, NOISE),
+               0.3 + 0.001 * k)
+        out = np.array(cond(c))
+        assert abs(np.linalg.norm(out * [1, 1, d]) - np.linalg.norm(np.array(c) * [1, 1, d])
+                   ) < 1e-12                              # the speed passes
+        outs.append(out / np.linalg.norm(out * [1, 1, d]))
+    outs = np.array(outs[30:])
+    assert np.abs(outs - outs[0]).max() < 1e-12
+    ramp = [tw(2.0 + 0.02 * k, 0.1) for k in range(40)]   # a steady ramp: no lag
+    for k, c in enumerate(ramp):
+        out = cond(c)
+        if k >= 15:
+            assert np.abs(np.array(out) - c).max() < 1e-9, k
+    assert cond((0.0, 0.0, 0.0)) == (0.0, 0.0, 0.0)
+    assert cond(tw(-1.0, 0.0)) == tw(-1.0, 0.0)          # after a stop: at once
