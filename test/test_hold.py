@@ -158,3 +158,30 @@ def test_conditioner_closed_forms():
             assert np.abs(np.array(out) - c).max() < 1e-9, k
     assert cond((0.0, 0.0, 0.0)) == (0.0, 0.0, 0.0)
     assert cond(tw(-1.0, 0.0)) == tw(-1.0, 0.0)          # after a stop: at once
+
+
+def test_faded_radii_of_a_moving_target_keep_the_state_inside():
+    """Held: min(r0, r_t / (1 + f)); moving: min(r0, max(r_t / (1 + f), (1 + f) r_x))."""
+    from cob_mpc_base.icm.potentials import faded_radii
+    r_t = np.array([0.0, 0.3, 0.3, 2.0, 0.05])
+    r_x = np.array([0.5, 0.1, 2.0, 0.2, 0.0])
+    np.testing.assert_allclose(faded_radii(1.0, r_t, 0.25), [0.0, 0.24, 0.24, 1.0, 0.04],
+                               rtol=0, atol=1e-15)
+    moving = faded_radii(1.0, r_t, 0.25, r_x)
+    np.testing.assert_allclose(moving, [0.625, 0.24, 1.0, 1.0, 0.04], rtol=0, atol=1e-15)
+    inside = r_x < 1.0 / 1.25
+    assert np.all(moving[inside] >= np.minimum(1.0, 1.25 * r_x[inside]))
+
+
+def test_target_hold_closed_form():
+    """Held before any update, moving after a jump, held again after HOLD_PERIODS still."""
+    from cob_mpc_base.icm.hold import HOLD_MOVE, HOLD_PERIODS, TargetHold
+    h = TargetHold()
+    assert h.held
+    assert not h.update(0.0, 0.0)
+    for k in range(HOLD_PERIODS - 1):
+        assert not h.update(0.3 * HOLD_MOVE, -0.3 * HOLD_MOVE)
+    assert h.update(0.0, 0.5 * HOLD_MOVE)
+    assert not h.update(1.1 * HOLD_MOVE, 0.0)            # moved: a new place
+    for k in range(3 * HOLD_PERIODS):                     # a sweep is never held
+        assert not h.update(0.02 * k * HOLD_MOVE * 30, 0.0)
