@@ -60,7 +60,6 @@ class BaseController:
         self.cfg = cfg
         self.icm: IcmController = make_icm_controller(cfg)
         self._choice = TargetChoice()
-        self._conditioner = CommandConditioner(cfg.geometry.d_max, cfg.rho_epsilon)
         self._limits_changed()
         self.reset(steer)
 
@@ -101,6 +100,7 @@ class BaseController:
 
     def _limits_changed(self) -> None:
         self._limiter = TwistLimiter(self.cfg)
+        self._conditioner = CommandConditioner(self.cfg.geometry.d_max, self.cfg.rho_epsilon)
         self.desaturation = Desaturation(self.cfg)
         self._clr_key = None
         self._speed_floor = speed_floor(self.cfg)
