@@ -140,8 +140,10 @@ PARAMS: Tuple[ParamSpec, ...] = (
               0.0, 1000.0),
     ParamSpec('mpc.solver', 'gauss_newton', 'MPC solver: gauss_newton or pmp (paper).',
               choices=('gauss_newton', 'pmp')),
-    ParamSpec('mpc.max_iterations', 3, 'Solver iterations per cycle (at most; pmp: always).',
+    ParamSpec('mpc.max_iterations', 3, 'Gauss-Newton iterations per cycle (at most).',
               1, 1000),
+    ParamSpec('mpc.paper_iterations', 3,
+              'Paper solver (pmp) gradient steps per cycle (always this many).', 1, 100000),
     ParamSpec('mpc.pmp_step', 0.065, 'Paper solver gradient step K.', 0.0, 100.0, lo_open=True),
     ParamSpec('mpc.tolerance', 1e-3, 'Relative cost decrease that ends the iterations.',
               0.0, 1.0),
@@ -291,6 +293,7 @@ class MpcSettings:
     steer_rate_budget: float = 3.6
     solver: str = 'gauss_newton'
     max_iterations: int = 3
+    paper_iterations: int = 3
     pmp_step: float = 0.065
     tolerance: float = 1e-3
 

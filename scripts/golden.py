@@ -20,7 +20,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 CONTROLLERS = ('mpc', 'mpc_route', 'mpc_paper', 'pf')
 SEEDS = (1, 7)
 BAG = os.path.join(ROOT, 'test', 'data', 'bags', 'neato_person_follower')
-SKIP = {'solve_ms', 'cfg', 'events'}
+SKIP = {'solve_ms', 'cfg', 'events', 'solves'}
 
 
 def _imports():

@@ -397,7 +397,7 @@ def quadratic_case():
 
 def pmp_run(x, target, step, iterations):
     """Paper mode from U = 0 with step K; return the costs of its iterations."""
-    cfg = CFG.replace(**{'mpc.pmp_step': step, 'mpc.max_iterations': iterations})
+    cfg = CFG.replace(**{'mpc.pmp_step': step, 'mpc.paper_iterations': iterations})
     pmp = Mpc(cfg, paper=True)
     with np.errstate(over='ignore', invalid='ignore'):
         pmp.solve(x, target, np.zeros(2 * CFG.mpc.horizon))

@@ -4,13 +4,14 @@ The figures of spec §5, computed from a closed-loop run (``sim.RunLog``).
 Keys (a contract: compare.json, metrics.json and the README use them):
 time_to_targets, max_steer_rate, p99_steer_rate, reversals, min_clearance, fighting_max,
 fighting_rms, limit_violations, nonfinite, tracking_rms; and beside them max_drive_rate,
-max_steer_acc, max_drive_acc, solve_ms_median, solve_ms_p99, duration_s.
+max_steer_acc, max_drive_acc, solve_ms_median, solve_ms_p99, duration_s, convergence.
 """
 
 from typing import Dict, List, Optional, Sequence
 
 import numpy as np
 
+from ..icm.mpc import convergence as _convergence
 from ..icm.potentials import clearance
 from ..model.twist_space import singular_copies, to_sph
 from ..sim.closed_loop import RunLog
@@ -20,6 +21,7 @@ REVERSAL_THRESHOLD = 0.05              # rad/s: a reversal goes from above +thr 
 REACH_TOLERANCE = 0.1                  # fraction of rho: the achieved twist is "there"
 REACH_DWELL = 0.2                      # s it must stay there
 RHO_MOVING = 0.02                      # m/s: below this the ICM does not matter
+CONVERGENCE_SAMPLES = 100              # solves rated per run (evenly spread)
 
 
 def twist_weights(d_max: float) -> np.ndarray:
@@ -125,6 +127,20 @@ def min_clearance(log: RunLog) -> float:
     return float(clearance(phi[m], theta[m], pts[:, :2], CLEARANCE_A, CLEARANCE_B).min())
 
 
+def convergence(log: RunLog, samples: int = CONVERGENCE_SAMPLES) -> Optional[float]:
+    """
+    Return the median of the MPC's achieved / possible cost decrease, None without an MPC.
+
+    Per rated solve (``samples`` evenly spread over the run): (J(0) - J(U)) / (J(0) - J(U*)),
+    U the inputs the solver returned and U* the minimiser of the same problem (1: solved,
+    0: no better than zero input, below 0: worse; ``icm.mpc.convergence``).
+    """
+    solves = getattr(log, 'solves', None)
+    if solves is None or not solves.records:
+        return None
+    return _convergence.median(_convergence.ratios(solves, samples))
+
+
 def figures(log: RunLog, switches: Optional[Sequence[float]] = None,
             targets: Optional[Sequence[Sequence[float]]] = None) -> Dict[str, object]:
     """All figures of one run; time_to_targets only when switches and targets are given."""
@@ -150,4 +166,6 @@ def figures(log: RunLog, switches: Optional[Sequence[float]] = None,
         'solve_ms_p99': round(float(np.percentile(log.solve_ms, 99)), 4),
         'duration_s': round(float(log.t[-1] + log.cfg.period) if len(log.t) else 0.0, 3),
     }
+    conv = convergence(log)
+    fig['convergence'] = None if conv is None else round(conv, 4)
     return fig

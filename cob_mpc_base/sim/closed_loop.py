@@ -46,6 +46,7 @@ class RunLog:
     twist: np.ndarray             # (P, 3) true body twist
     residual: np.ndarray          # (P,) slip of the least-squares fit [m/s]
     events: List[Command] = field(default_factory=list)
+    solves: Optional[object] = None   # the MPC's recorded solves (``SolveLog``), if any
 
     @property
     def rates(self) -> np.ndarray:
@@ -113,6 +114,9 @@ def simulate(cfg: Config, events: Sequence[Command], duration: Optional[float] =
     g, dt = cfg.geometry, cfg.period
     plant = Plant(g, cfg.limits, dt=dt / 2, steer=plant_steer, **(plant_kwargs or {}))
     bc = BaseController(cfg, plant.state().steer)
+    record = getattr(bc.icm, 'record_solves', None)
+    if record is not None:
+        record()                        # for the convergence figure (metrics.convergence)
     k_total = int(round(duration / dt))
     times = np.arange(k_total) * dt
     cmds = command_at(events, times, cfg.cmd_vel_timeout)
@@ -156,7 +160,9 @@ def simulate(cfg: Config, events: Sequence[Command], duration: Optional[float] =
     ps = _columns(samples, 2 * k_total, plant_shapes)
     rec['aligning'] = rec['aligning'].astype(bool)
     rec['limited'] = rec['limited'].astype(bool)
-    return RunLog(cfg=cfg, t=times, cmd=cmds, events=list(events), **rec, **ps)
+    solve_log = getattr(bc.icm, 'solve_log', None)
+    return RunLog(cfg=cfg, t=times, cmd=cmds, events=list(events), **rec, **ps,
+                  solves=None if solve_log is None else solve_log())
 
 
 def runlog_from_topics(cfg: Config, events: Sequence[Command], jc_t, jc_steer, jc_steer_rate,

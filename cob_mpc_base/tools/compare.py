@@ -58,7 +58,7 @@ def settings_of(cfg, name: str) -> Dict[str, object]:
            'k_rep': m.k_rep, 'r0': m.r0, 'a': m.a, 'b': m.b, 'fade': m.fade,
            'solver': m.solver, 'max_iterations': m.max_iterations}
     if name == 'mpc_paper':
-        out.update(solver='pmp', pmp_step=m.pmp_step)
+        out.update(solver='pmp', pmp_step=m.pmp_step, paper_iterations=m.paper_iterations)
     return out
 
 

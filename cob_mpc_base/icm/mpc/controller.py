@@ -37,8 +37,10 @@ Design choices:
   for Gauss-Newton; it is chosen for the paper's step (``paper.py``).
 
 Solvers (``mpc.solver``; ``paper=True`` forces ``pmp``): ``gauss_newton`` (default,
-``gauss_newton.py``: cannot diverge, no step size to tune) and ``pmp``, the paper's
-gradient descent (``paper.py``, controller ``mpc_paper``).
+``gauss_newton.py``: cannot diverge, no step size to tune; at most ``mpc.max_iterations``)
+and ``pmp``, the paper's gradient descent (``paper.py``, controller ``mpc_paper``; always
+``mpc.paper_iterations`` steps). ``convergence.py`` measures how close a solver's answers
+come to the minimum of each cycle's problem (``record_solves``, ``solve_log``).
 
 Override hooks for subclasses (e.g. the route-following MPC):
 
@@ -68,6 +70,7 @@ from typing import Optional, Tuple
 
 import numpy as np
 
+from . import convergence as _convergence
 from . import costs as _costs
 from .costs import CostModel
 from .gauss_newton import GaussNewton, Solution
@@ -104,6 +107,7 @@ class Mpc(IcmController):
         self._points_of = (None, None)     # (key, (points, r0)) of ``potential_points``
         self.solution: Optional[Solution] = None      # the last solve's
         self.last_costs = []          # cost after each iteration of the last solve
+        self._records = None          # ``SolveRecord`` of every solve while recording
         self.reset()
 
     # ------------------------------------------------------------------ hooks
@@ -208,12 +212,34 @@ class Mpc(IcmController):
         start = self.warm_start() if U0 is None else np.asarray(U0, dtype=float)
         if self.paper:
             m = self.settings
-            sol = solve_pmp(self.costs, start, m.pmp_step, m.max_iterations)
+            sol = solve_pmp(self.costs, start, m.pmp_step, m.paper_iterations)
         else:
             sol = self.solver.solve(start)
+        if self._records is not None and (self._own_vref
+                                          or self.costs.refs.vd_state is not None):
+            self._records.append(_convergence.record_of(self.costs, sol.U))
         self.solution = sol
         self.last_costs = sol.costs
         return sol.U, sol.cost, sol.iterations
+
+    # ------------------------------------------------------------------ convergence
+    def record_solves(self) -> None:
+        """
+        Start keeping every solve's problem and answer (``solve_log``; off by default).
+
+        A record holds the arrays the cost model was prepared with, so it costs a few
+        microseconds per cycle and memory that grows with the run: for runs, not for nodes.
+        Problems whose reference depends on the prediction in a subclass's own way are not
+        recorded (they cannot be rebuilt later).
+        """
+        self._records = []
+
+    def solve_log(self) -> Optional[_convergence.SolveLog]:
+        """Return the recorded solves (``convergence.ratios`` rates them), None if not kept."""
+        if self._records is None:
+            return None
+        return _convergence.SolveLog(settings=self.settings, horizon=self.horizon,
+                                     records=self._records)
 
     # ------------------------------------------------------------------ interface
     def predict(self, x: np.ndarray, U: np.ndarray) -> np.ndarray:

@@ -3,7 +3,7 @@ The paper's solver (controller ``mpc_paper``): gradient descent from the discret
 
 Costates backwards, lambda_N = dPhi/dx_N, lambda_k = dL/dx_k + A' lambda_{k+1}, then
 u_k <- u_k - K (r u_k + B' lambda_{k+1}) with K = ``pmp_step``, exactly
-``max_iterations`` iterations per cycle, from the warm start. There is no safeguard: for a
+``paper_iterations`` iterations per cycle, from the warm start. There is no safeguard: for a
 step K above 2 / (largest eigenvalue of the Hessian) it diverges (the MPC's tests compute
 that bound and show both sides of it); close to a singular point the potentials'
 curvature lowers the bound. The overall scale of the default weights is chosen so that
