@@ -256,25 +256,32 @@ def closed_loop(cfg, scenario, label, controller, overrides, solver=None):
 
 # ---------------------------------------------------------------------- 5: cost
 def iteration_cost(solves, recs, repeat=5):
-    """Return (us per paper iteration, us per Gauss-Newton solve) on the records' problems."""
+    """
+    Return (us per paper iteration, us per Gauss-Newton solve) on the records' problems.
+
+    Per problem the fastest of ``repeat`` interleaved runs (a shared machine's load only
+    ever adds time), then the median over the problems.
+    """
     from cob_mpc_base.icm.mpc.paper import solve_pmp
     models = [prepared(solves, r) for r in recs]
     n2 = 2 * solves.horizon.n
-    times = {3: [], 30: [], 'gn': []}
+    best = np.full((len(models), 3), np.inf)
     gn = [GaussNewton(c, solves.settings.max_iterations, solves.settings.tolerance)
           for c in models]
     for _ in range(repeat):                  # interleaved, so load hits all alike
-        for c, g, r in zip(models, gn, recs):
-            for k in (3, 30):
+        for i, (c, g) in enumerate(zip(models, gn)):
+            c.prepare(recs[i].x, recs[i].target, recs[i].pts, recs[i].r0, recs[i].vs,
+                      recs[i].pref)
+            for j, k in enumerate((3, 30)):
                 t0 = time.perf_counter()
                 with np.errstate(over='ignore', invalid='ignore'):
                     solve_pmp(c, np.zeros(n2), solves.settings.pmp_step, k)
-                times[k].append(time.perf_counter() - t0)
+                best[i, j] = min(best[i, j], time.perf_counter() - t0)
             t0 = time.perf_counter()
             g.solve(np.zeros(n2))
-            times['gn'].append(time.perf_counter() - t0)
-    per_it = (np.median(times[30]) - np.median(times[3])) / 27.0
-    return 1e6 * float(per_it), 1e6 * float(np.median(times['gn']))
+            best[i, 2] = min(best[i, 2], time.perf_counter() - t0)
+    per_it = np.median((best[:, 1] - best[:, 0]) / 27.0)
+    return 1e6 * float(per_it), 1e6 * float(np.median(best[:, 2]))
 
 
 # ---------------------------------------------------------------------- main

@@ -8,10 +8,10 @@ weights Q and R are not legible. This script runs the closed loop of ``mpc`` and
 ``mpc_route`` on the built-in scenario and random ones (``--seeds``) with the package's
 defaults and with each of the paper's values put back alone (and all of them together),
 and prints per variant (``--budget 0``: without the steering budget, which otherwise caps
-the peak steer rate of every variant alike) the medians over the scenarios of: the slowest target's time
-against PF's (same run, PF at its defaults), max steer rate, reversals, closest approach
-to a singular point (normalised in the paper's ellipse), tracking RMS, and the count of
-targets not reached and of limit violations.
+the peak steer rate of every variant alike) the medians over the scenarios of: the
+slowest target's time against PF's (same run, PF at its defaults), max steer rate,
+reversals, closest approach to a singular point (normalised in the paper's ellipse),
+tracking RMS, and the count of targets not reached and of limit violations.
 
     python bench/paper_tuning.py [--seeds 1,2,3] [--controllers mpc,mpc_route] [--budget B]
         [--json FILE]
@@ -54,7 +54,7 @@ def main(argv=None) -> int:
     p.add_argument('--controllers', default='mpc,mpc_route')
     p.add_argument('--budget', type=float,
                    help='mpc.steer_rate_budget of every run (default: the configured; 0 = off, '
-                        'so the peak steer rates are the method\'s, not the cap\'s)')
+                        'so the peak steer rates are those of the method, not of the cap)')
     p.add_argument('--json', help='write the figures to this file')
     a = p.parse_args(argv)
     cfg = default_config()
