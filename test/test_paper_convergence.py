@@ -151,3 +151,20 @@ def test_figure_per_run():
     assert log.solves is not None and len(log.solves.records) == len(log.t) - \
         int(np.sum(log.iterations == 0))
     assert metrics.convergence(log, samples=20) > fig['mpc_paper']
+
+
+def test_recorder_keeps_an_even_bounded_spread():
+    """Of 1000 solves with keep 10: every stride-th from the first, 10 to 19 of them."""
+    mpc = Mpc(CFG)
+    mpc.cost(X_QUAD, T_QUAD, np.zeros(N2))           # a prepared cost model to record from
+    rec = cv.Recorder(keep=10)
+    for i in range(1000):
+        rec.add(mpc.costs, np.full(N2, float(i)))    # U tells which solve a record is
+    seen = [int(r.U[0]) for r in rec.records]
+    assert rec.count == 1000 and 10 <= len(seen) < 20
+    assert rec.stride & (rec.stride - 1) == 0       # a power of two
+    assert seen == list(range(0, 1000, rec.stride))
+    few = cv.Recorder(keep=10)
+    for i in range(7):
+        few.add(mpc.costs, np.full(N2, float(i)))
+    assert [int(r.U[0]) for r in few.records] == list(range(7))

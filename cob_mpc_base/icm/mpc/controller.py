@@ -107,7 +107,7 @@ class Mpc(IcmController):
         self._points_of = (None, None)     # (key, (points, r0)) of ``potential_points``
         self.solution: Optional[Solution] = None      # the last solve's
         self.last_costs = []          # cost after each iteration of the last solve
-        self._records = None          # ``SolveRecord`` of every solve while recording
+        self._recorder = None         # ``convergence.Recorder`` while recording
         self.reset()
 
     # ------------------------------------------------------------------ hooks
@@ -215,31 +215,31 @@ class Mpc(IcmController):
             sol = solve_pmp(self.costs, start, m.pmp_step, m.paper_iterations)
         else:
             sol = self.solver.solve(start)
-        if self._records is not None and (self._own_vref
-                                          or self.costs.refs.vd_state is not None):
-            self._records.append(_convergence.record_of(self.costs, sol.U))
+        if self._recorder is not None and (self._own_vref
+                                           or self.costs.refs.vd_state is not None):
+            self._recorder.add(self.costs, sol.U)
         self.solution = sol
         self.last_costs = sol.costs
         return sol.U, sol.cost, sol.iterations
 
     # ------------------------------------------------------------------ convergence
-    def record_solves(self) -> None:
+    def record_solves(self, keep: int = _convergence.KEEP) -> None:
         """
-        Start keeping every solve's problem and answer (``solve_log``; off by default).
+        Start keeping solves' problems and answers (``solve_log``; off by default).
 
-        A record holds the arrays the cost model was prepared with, so it costs a few
-        microseconds per cycle and memory that grows with the run: for runs, not for nodes.
-        Problems whose reference depends on the prediction in a subclass's own way are not
-        recorded (they cannot be rebuilt later).
+        ``keep`` to 2 ``keep`` of them, evenly spread over the run (``convergence.Recorder``;
+        all of them while there are fewer). A record holds the arrays the cost model was
+        prepared with. Problems whose reference depends on the prediction in a subclass's
+        own way are not recorded (they cannot be rebuilt later).
         """
-        self._records = []
+        self._recorder = _convergence.Recorder(keep)
 
     def solve_log(self) -> Optional[_convergence.SolveLog]:
         """Return the recorded solves (``convergence.ratios`` rates them), None if not kept."""
-        if self._records is None:
+        if self._recorder is None:
             return None
         return _convergence.SolveLog(settings=self.settings, horizon=self.horizon,
-                                     records=self._records)
+                                     records=self._recorder.records)
 
     # ------------------------------------------------------------------ interface
     def predict(self, x: np.ndarray, U: np.ndarray) -> np.ndarray:

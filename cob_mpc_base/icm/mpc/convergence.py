@@ -15,7 +15,8 @@ result kept. Cycles where zero input is already (nearly) optimal, J(0) - J(U*) a
 
 A cycle is recorded as the arrays the cost model was prepared with (``SolveRecord``), so
 the ratio is computed later, after the run, on a cost model of its own; the controllers
-never change those arrays in place.
+never change those arrays in place. A run keeps an evenly spread, bounded number of
+records (``Recorder``).
 """
 
 from typing import List, NamedTuple, Optional, Tuple
@@ -30,6 +31,7 @@ MINIMISER_ITERATIONS = 200
 MINIMISER_TOLERANCE = 1e-12
 MIN_DECREASE = 1e-6       # of J(0): below this zero input is as good as the minimum
 RATIO_FLOOR = -1e3        # a diverged solution (non-finite cost) counts as this
+KEEP = 200                # a run keeps KEEP to 2 KEEP records of its solves (``Recorder``)
 
 
 class SolveRecord(NamedTuple):
@@ -58,6 +60,32 @@ def record_of(costs: CostModel, U: np.ndarray) -> SolveRecord:
                        target=np.array(costs.target, dtype=float),
                        pts=costs.points.pts, r0=costs.points.r0, vs=costs.refs.of[0],
                        pref=costs.pref, U=np.array(U, dtype=float))
+
+
+class Recorder:
+    """
+    Keep the records of a run's solves, evenly spread and bounded in number.
+
+    Every ``stride``-th solve is recorded; when 2 * ``keep`` records are held, every other
+    one is dropped and the stride doubles, so a run of any length keeps between ``keep`` and
+    2 * ``keep`` records (once it has that many solves), spread evenly over it, and most
+    cycles cost one counter increment.
+    """
+
+    def __init__(self, keep: int = KEEP):
+        self.keep = int(keep)
+        self.stride = 1
+        self.count = 0                      # solves seen
+        self.records: List[SolveRecord] = []
+
+    def add(self, costs: CostModel, U: np.ndarray) -> None:
+        """Count one solve of the problem ``costs`` is prepared with; record it if due."""
+        if self.count % self.stride == 0:
+            self.records.append(record_of(costs, U))
+            if len(self.records) >= 2 * self.keep:
+                self.records = self.records[::2]
+                self.stride *= 2
+        self.count += 1
 
 
 def minimum(costs: CostModel, U: np.ndarray) -> float:
