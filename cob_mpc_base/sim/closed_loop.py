@@ -48,6 +48,10 @@ def simulate(cfg: Config, events: Sequence[Command], duration: Optional[float] =
     g, dt = cfg.geometry, cfg.period
     plant = Plant(g, cfg.limits, dt=dt / 2, steer=plant_steer, **(plant_kwargs or {}))
     bc = make_pipeline(cfg, plant.state().steer)
+    icm = getattr(bc, 'icm', None)      # per_wheel has no ICM controller
+    record = getattr(icm, 'record_solves', None)
+    if record is not None:
+        record()                        # for the convergence figure (metrics.convergence)
     k_total = int(round(duration / dt))
     times = np.arange(k_total) * dt
     cmds = command_at(events, times, cfg.cmd_vel_timeout)
@@ -92,4 +96,6 @@ def simulate(cfg: Config, events: Sequence[Command], duration: Optional[float] =
     rec['aligning'] = rec['aligning'].astype(bool)
     rec['limited'] = rec['limited'].astype(bool)
     rec['guarded'] = rec['guarded'].astype(bool)
-    return RunLog(cfg=cfg, t=times, cmd=cmds, events=list(events), **rec, **ps)
+    solve_log = getattr(icm, 'solve_log', None)
+    return RunLog(cfg=cfg, t=times, cmd=cmds, events=list(events), **rec, **ps,
+                  solves=None if solve_log is None else solve_log())

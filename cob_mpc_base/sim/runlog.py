@@ -44,6 +44,7 @@ class RunLog:
     residual: np.ndarray          # (P,) slip of the least-squares fit [m/s]
     events: List[Command] = field(default_factory=list)
     guarded: Optional[np.ndarray] = None   # (K,) bool: an output had to be replaced
+    solves: Optional[object] = None   # the MPC's recorded solves (``SolveLog``), if any
 
     @property
     def rates(self) -> np.ndarray:

@@ -72,7 +72,8 @@ def settings_of(cfg, name: str) -> Dict[str, object]:
     out = {k: v for k, v in dataclasses.asdict(cfg.mpc).items() if k not in MPC_UNLISTED}
     out['steer_rate_budget'] = budget
     if name == 'mpc_paper':
-        out.update(solver='pmp', pmp_step=cfg.mpc.pmp_step, steer_rate_budget=None)
+        out.update(solver='pmp', pmp_step=cfg.mpc.pmp_step, steer_rate_budget=None,
+                   paper_iterations=cfg.mpc.paper_iterations)
     return out
 
 
