@@ -46,11 +46,30 @@ class RunLog:
     twist: np.ndarray             # (P, 3) true body twist
     residual: np.ndarray          # (P,) slip of the least-squares fit [m/s]
     events: List[Command] = field(default_factory=list)
+    physics: Optional[Dict[str, np.ndarray]] = None   # floor figures (physics plant only)
 
     @property
     def rates(self) -> np.ndarray:
         """(K, 2n) commanded joint rates, steer joints first."""
         return np.concatenate([self.steer_rate, self.drive_rate], axis=1)
+
+
+PLANT_MODELS = ('kinematic', 'mujoco')
+
+
+def make_plant(plant_model: str, geometry, limits, **kwargs):
+    """
+    Build the plant ``plant_model`` (``kinematic`` or ``mujoco``) with ``kwargs``.
+
+    Raises ValueError for an unknown model and ``MujocoUnavailable`` (a RuntimeError with
+    what to install) when the physics plant is asked for without the ``mujoco`` package.
+    """
+    if plant_model == 'kinematic':
+        return Plant(geometry, limits, **kwargs)
+    if plant_model == 'mujoco':
+        from ..model.mujoco import MujocoPlant
+        return MujocoPlant(geometry, limits, **kwargs)
+    raise ValueError(f'unknown plant model {plant_model!r}: use ' + ' or '.join(PLANT_MODELS))
 
 
 def command_at(events: Sequence[Command], times: np.ndarray, timeout: float) -> np.ndarray:
@@ -96,13 +115,15 @@ def _columns(buf: array, rows: int, shapes: Dict[str, Tuple[int, ...]]
 def simulate(cfg: Config, events: Sequence[Command], duration: Optional[float] = None,
              controller: Optional[str] = None, plant_steer: Optional[Sequence[float]] = None,
              progress: Optional[Callable[[float, float], None]] = None,
-             plant_kwargs: Optional[Dict] = None) -> RunLog:
+             plant_kwargs: Optional[Dict] = None, plant_model: str = 'kinematic') -> RunLog:
     """
     Run the closed loop over ``events`` and return the log.
 
     ``duration`` defaults to the last event plus one second (so the base comes to rest);
     ``controller`` overrides cfg.controller; ``progress(t, duration)`` is called about
-    once per simulated second.
+    once per simulated second. ``plant_model`` is ``kinematic`` (the default) or
+    ``mujoco`` (the physics plant; the log then carries its floor figures in ``physics``);
+    ``plant_kwargs`` go to the plant's constructor.
     """
     if controller is not None and controller != cfg.controller:
         cfg = cfg.replace(controller=controller)
@@ -111,7 +132,8 @@ def simulate(cfg: Config, events: Sequence[Command], duration: Optional[float] =
     if duration is None:
         duration = (events[-1][0] if events else 0.0) + 1.0
     g, dt = cfg.geometry, cfg.period
-    plant = Plant(g, cfg.limits, dt=dt / 2, steer=plant_steer, **(plant_kwargs or {}))
+    plant = make_plant(plant_model, g, cfg.limits, dt=dt / 2, steer=plant_steer,
+                       **(plant_kwargs or {}))
     bc = BaseController(cfg, plant.state().steer)
     k_total = int(round(duration / dt))
     times = np.arange(k_total) * dt
@@ -156,7 +178,9 @@ def simulate(cfg: Config, events: Sequence[Command], duration: Optional[float] =
     ps = _columns(samples, 2 * k_total, plant_shapes)
     rec['aligning'] = rec['aligning'].astype(bool)
     rec['limited'] = rec['limited'].astype(bool)
-    return RunLog(cfg=cfg, t=times, cmd=cmds, events=list(events), **rec, **ps)
+    physics = plant.physics_log() if hasattr(plant, 'physics_log') else None
+    return RunLog(cfg=cfg, t=times, cmd=cmds, events=list(events), physics=physics, **rec,
+                  **ps)
 
 
 def runlog_from_topics(cfg: Config, events: Sequence[Command], jc_t, jc_steer, jc_steer_rate,
