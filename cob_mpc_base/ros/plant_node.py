@@ -19,7 +19,8 @@ from sensor_msgs.msg import JointState
 
 from . import common
 from ..config import config_from_dict, ParamError, PARAMS, ParamSpec
-from ..model.plant import Plant
+from ..model.mujoco.plant import MujocoUnavailable
+from ..sim.closed_loop import make_plant, PLANT_MODELS
 
 NODE_NAME = 'mock_plant'
 QOS_DEPTH = 10
@@ -47,6 +48,10 @@ OWN_PARAMS = (
     ParamSpec('steer_position_gain', 10.0,
               'Steer actuators: rate added per rad of position error [1/s].', 0.0, 1000.0,
               read_only=True),
+    ParamSpec('plant_model', 'kinematic',
+              'Plant model: kinematic (rates, delay, coupling) or mujoco (physics: contacts, '
+              'suspension, modelled drivers; needs the mujoco package).', read_only=True,
+              choices=PLANT_MODELS),
     ParamSpec('ground_truth_frame', 'odom', 'Frame id of ground_truth/odom.', read_only=True),
     ParamSpec('ground_truth_child_frame', 'base_link',
               'Child frame id of ground_truth/odom.', read_only=True),
@@ -86,17 +91,22 @@ class PlantNode(Node):
             raise common.StartupError(f'initial_steer needs {g.n} values, got '
                                       f'{p["initial_steer"]}')
         self.frames = p['ground_truth_frame'], p['ground_truth_child_frame']
-        self.plant = Plant(g, self.cfg.limits, dt=1.0 / p['rate'], delay=p['transport_delay'],
-                           pose=(p['start_x'], p['start_y'], p['start_yaw']),
-                           steer=p['initial_steer'], position_gain=p['steer_position_gain'],
-                           noise_steer=p['noise_steer'], noise_rate=p['noise_rate'],
-                           seed=p['noise_seed'])
+        try:
+            self.plant = make_plant(
+                p['plant_model'], g, self.cfg.limits, dt=1.0 / p['rate'],
+                delay=p['transport_delay'], pose=(p['start_x'], p['start_y'], p['start_yaw']),
+                steer=p['initial_steer'], position_gain=p['steer_position_gain'],
+                noise_steer=p['noise_steer'], noise_rate=p['noise_rate'], seed=p['noise_seed'])
+        except MujocoUnavailable as e:
+            raise common.StartupError(f'plant_model mujoco: {e}') from None
+        except ValueError as e:
+            raise common.StartupError(f'parameter plant_model: {e}') from None
         self.create_subscription(JointState, 'joint_command', self._on_command, QOS_DEPTH)
         self.js_pub = self.create_publisher(JointState, 'joint_states', QOS_DEPTH)
         self.gt_pub = self.create_publisher(OdometryMsg, 'ground_truth/odom', QOS_DEPTH)
         self.create_timer(1.0 / p['rate'], self._tick)
-        self.get_logger().info(f'plant at {p["rate"]:g} Hz, delay {p["transport_delay"]} s, '
-                               f'steer {p["initial_steer"]}')
+        self.get_logger().info(f'{p["plant_model"]} plant at {p["rate"]:g} Hz, delay '
+                               f'{p["transport_delay"]} s, steer {p["initial_steer"]}')
 
     def _on_command(self, msg: JointState) -> None:
         n = self.n

@@ -34,9 +34,13 @@ class PhysicsParams:
     suspension_stiffness: float = 80e3  # N/m per module
     suspension_damping: float = 2000.0  # N s/m per module
     timestep: float = 0.001             # s, physics step
+    drive_armature: float = 0.05        # kg m^2, drive motor and gear reflected to the wheel
+    steer_armature: float = 0.05        # kg m^2, steer motor and gear reflected to the steer
     steer_torque: float = 20.0          # N m, steer motor torque limit
     drive_torque: float = 12.0          # N m, drive motor torque limit (at the wheel)
-    steer_gain: float = 4.0             # N m per rad/s, steer velocity loop
+    steer_gain: float = 30.0            # N m per rad/s, steer velocity loop
+    steer_stiffness: float = 600.0      # N m per rad, steer loop's integral (position) term
+    steer_windup: float = 0.05          # rad, bound of that integral
     drive_gain: float = 3.0             # N m per rad/s, drive velocity loop (P only)
 
     def total_mass(self, n: int) -> float:
@@ -101,11 +105,13 @@ def build_mjcf(geometry: Geometry, params: PhysicsParams = PhysicsParams()) -> s
             f'springref="{_f(springref)}"/>',
             '        <inertial pos="0 0 0" mass="0.5" diaginertia="0.001 0.001 0.001"/>',
             f'        <body name="{w}_steer">',
-            f'          <joint name="{g.steer_joints[i]}" type="hinge" axis="0 0 1"{rng}/>',
+            f'          <joint name="{g.steer_joints[i]}" type="hinge" axis="0 0 1" '
+            f'armature="{_f(p.steer_armature)}"{rng}/>',
             f'          <inertial pos="0 0 0" mass="{_f(p.module_mass - 0.5)}" '
             f'diaginertia="{_vec(0.6 * js, 0.6 * js, js)}"/>',
             f'          <body name="{w}_wheel" pos="{_vec(0.0, -g.offset, 0.0)}">',
-            f'            <joint name="{g.drive_joints[i]}" type="hinge" axis="0 1 0"/>',
+            f'            <joint name="{g.drive_joints[i]}" type="hinge" axis="0 1 0" '
+            f'armature="{_f(p.drive_armature)}"/>',
             f'            <inertial pos="0 0 0" mass="{_f(p.wheel_mass)}" '
             f'diaginertia="{_vec(iw_axle, iw_axle, iw_axle)}"/>',
             f'            <geom name="{w}_wheel" type="sphere" size="{_f(r_sphere)}" '

@@ -6,8 +6,10 @@ setpoint queue, transport delay and setpoint interpolation of the kinematic plan
 steer driver's servo law (``joint_state`` interface: commanded rate plus a position
 correction; ``velocity`` interface: the commanded rate only) and the drive's commanded rate,
 each shaped by the joint rate and acceleration limits into a reference; then velocity
-loops with inertia feed-forward and a torque limit (proportional only: an integral term
-holds opposing torques between wheels after each transient). The drive motor acts through
+loops with inertia feed-forward and a torque limit: proportional only for the drives (an
+integral term holds opposing torques between wheels after each transient), with a bounded
+integral for the steer (it holds the steering torque the drive force makes about the
+caster offset). The drive motor acts through
 the steer/drive coupling of the gearbox. Measured joints are the motor-side positions and
 rates; pose and twist are MuJoCo's true ones; ``residual`` is the rigid-fit residual of
 the measured joints, as the kinematic plant reports it.
@@ -93,8 +95,9 @@ class MujocoPlant:
             self._wheel_of_geom[m.geom(w + '_wheel').id] = i
         r = g.radius
         share = p.total_mass(n) / n
-        self._jd = 0.4 * p.wheel_mass * (r + p.radius_margin) ** 2 + share * r * r
-        self._js = p.steer_inertia + p.wheel_mass * g.offset ** 2
+        self._jd = 0.4 * p.wheel_mass * (r + p.radius_margin) ** 2 + share * r * r + \
+            p.drive_armature
+        self._js = p.steer_inertia + p.wheel_mass * g.offset ** 2 + p.steer_armature
         self._c = g.coupling
         self._ax, self._ay = g.axes[:, 0].tolist(), g.axes[:, 1].tolist()
         # start: pose, steer angles; the base settles on its springs with the wheels held
@@ -109,6 +112,7 @@ class MujocoPlant:
         self.t = 0.0
         self._tp = 0.0                 # time of the next physics step
         self._ref_s, self._ref_d = [0.0] * n, [0.0] * n
+        self._int_s = [0.0] * n        # steer loop: integral of the rate error [rad]
         self._queue = deque()
         self._active = (list(s0), [0.0] * n, [0.0] * n)
         self._since, self._period = 0.0, 0.02
@@ -185,12 +189,14 @@ class MujocoPlant:
         p = self.params
         ks, kd, js, jd = p.steer_gain, p.drive_gain, self._js, self._jd
         ts_max, td_max = p.steer_torque, p.drive_torque
+        kis, wind = p.steer_stiffness, p.steer_windup
         qs = d.qpos[self._s_q].tolist()
         vs = d.qvel[self._s_v].tolist()
         vw = d.qvel[self._w_v].tolist()
-        q_s, q_w, ref_s, ref_d = [], [], [], []
-        for sc, src, drc, st, sv, wv, rs0, rd0 in zip(s_cmd, sr_cmd, dr_cmd, qs, vs, vw,
-                                                      self._ref_s, self._ref_d):
+        q_s, q_w, ref_s, ref_d, int_s = [], [], [], [], []
+        for sc, src, drc, st, sv, wv, rs0, rd0, i0 in zip(s_cmd, sr_cmd, dr_cmd, qs, vs, vw,
+                                                          self._ref_s, self._ref_d,
+                                                          self._int_s):
             err = sc + src * lead - st
             err = 0.0 if err != err else (err + pi) % two_pi - pi
             want = src + kp * err
@@ -203,13 +209,16 @@ class MujocoPlant:
             acc_s, acc_d = (rs - rs0) / h, (rd - rd0) / h
             td = jd * (acc_d + c * acc_s) + kd * (rd - (wv - c * sv))
             td = td_max if td > td_max else -td_max if td < -td_max else td
-            ts = js * acc_s + ks * (rs - sv) + c * td
+            i0 += h * (rs - sv)
+            i0 = wind if i0 > wind else -wind if i0 < -wind else i0
+            ts = js * acc_s + ks * (rs - sv) + kis * i0 + c * td
             ts = ts_max if ts > ts_max else -ts_max if ts < -ts_max else ts
             q_s.append(ts - c * td)
             q_w.append(td)
             ref_s.append(rs)
             ref_d.append(rd)
-        self._ref_s, self._ref_d = ref_s, ref_d
+            int_s.append(i0)
+        self._ref_s, self._ref_d, self._int_s = ref_s, ref_d, int_s
         d.qfrc_applied[self._s_v] = q_s
         d.qfrc_applied[self._w_v] = q_w
         self._mj.mj_step(self.model, d)
