@@ -16,7 +16,7 @@ setup(
         ('share/' + package_name, ['package.xml']),
         (os.path.join('share', package_name, 'config'), sorted(glob('config/*.yaml'))),
     ],
-    install_requires=['numpy', 'scipy', 'pyyaml', 'rosbags', 'matplotlib'],
+    install_requires=['numpy', 'scipy', 'pyyaml', 'rosbags', 'matplotlib', 'mujoco'],
     zip_safe=True,
     maintainer='cob_mpc_base maintainers',
     maintainer_email='cob_mpc_base@todo.todo',

@@ -19,8 +19,8 @@ from sensor_msgs.msg import JointState
 
 from . import common
 from ..config import config_from_dict, ParamError, PARAMS, ParamSpec
-from ..model.mujoco.plant import MujocoUnavailable
-from ..sim.closed_loop import make_plant, PLANT_MODELS
+from ..model.mujoco.plant import MujocoUnavailable, PLANT_MODELS
+from ..sim.closed_loop import make_plant
 
 NODE_NAME = 'mock_plant'
 QOS_DEPTH = 10

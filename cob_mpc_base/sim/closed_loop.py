@@ -13,6 +13,7 @@ from typing import Callable, Dict, List, Optional, Sequence, Tuple
 import numpy as np
 
 from ..config import Config
+from ..model.mujoco.plant import PLANT_MODELS
 from ..model.plant import Plant
 from ..pipeline.controller import BaseController
 
@@ -52,9 +53,6 @@ class RunLog:
     def rates(self) -> np.ndarray:
         """(K, 2n) commanded joint rates, steer joints first."""
         return np.concatenate([self.steer_rate, self.drive_rate], axis=1)
-
-
-PLANT_MODELS = ('kinematic', 'mujoco')
 
 
 def make_plant(plant_model: str, geometry, limits, **kwargs):

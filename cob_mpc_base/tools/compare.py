@@ -25,6 +25,8 @@ from typing import Dict, List, Optional, Sequence
 from ..config import CONTROLLERS, load_config, ParamError
 from ..evaluation import scenarios as sc
 from ..evaluation.metrics import figures
+from ..evaluation.physics import PHYSICS_KEYS
+from ..model.mujoco.plant import PLANT_MODELS
 
 DEFAULT_CONTROLLERS = ('pf', 'mpc', 'mpc_paper', 'mpc_route')
 FIGURE_KEYS = ('time_to_targets', 'max_steer_rate', 'p99_steer_rate', 'reversals',
@@ -126,14 +128,22 @@ def machine() -> Dict[str, object]:
             'python': platform.python_version(), 'numpy': numpy.__version__}
 
 
-def run_one(cfg, scenario, name: str):
-    """Simulate one controller on the scenario; return (RunLog, figures, wall seconds)."""
+def run_one(cfg, scenario, name: str, plant: str = 'kinematic'):
+    """
+    Simulate one controller on the scenario; return (RunLog, figures, wall seconds).
+
+    On the MuJoCo plant (``plant='mujoco'``) the figures include the floor figures.
+    """
+    from ..evaluation.physics import physical_figures
     from ..sim.closed_loop import simulate
     events, switches, targets = sc.sim_inputs(scenario)
     t0 = time.perf_counter()
-    log = simulate(cfg, events, duration=scenario.duration, controller=name)
+    log = simulate(cfg, events, duration=scenario.duration, controller=name,
+                   plant_model=plant)
     wall = time.perf_counter() - t0
-    return log, figures(log, switches, targets), wall
+    fig = figures(log, switches, targets)
+    fig.update(physical_figures(log))
+    return log, fig, wall
 
 
 def _fmt(v) -> str:
@@ -164,7 +174,11 @@ def table(figs: Dict[str, Dict], base_name: str = 'pf') -> str:
     units = {'max_steer_rate': 'rad/s', 'p99_steer_rate': 'rad/s', 'fighting_max': 'm/s',
              'fighting_rms': 'm/s', 'tracking_rms': 'm/s', 'min_clearance': 'r',
              'max_drive_rate': 'rad/s', 'solve_ms_median': 'ms', 'solve_ms_p99': 'ms'}
-    for k in FIGURE_KEYS[1:] + ('max_drive_rate', 'solve_ms_median', 'solve_ms_p99'):
+    units.update({'slip_long_max': 'm/s', 'slip_long_rms': 'm/s', 'slip_lat_max': 'm/s',
+                  'slip_lat_rms': 'm/s', 'internal_force_max': 'N', 'internal_force_rms': 'N',
+                  'slip_energy': 'J', 'odom_drift': 'm'})
+    extra = tuple(k for k in PHYSICS_KEYS if all(k in f for f in figs.values()))
+    for k in FIGURE_KEYS[1:] + ('max_drive_rate', 'solve_ms_median', 'solve_ms_p99') + extra:
         keys.append((f'{k} [{units[k]}]' if k in units else k, k, None))
     for label, k, i in keys:
         row = [label]
@@ -174,7 +188,8 @@ def table(figs: Dict[str, Dict], base_name: str = 'pf') -> str:
             row.append(_fmt(v))
             if base is not None and n != base_name:
                 b = base[k] if i is None else (base[k][i] if i < len(base[k]) else None)
-                row.append(_fmt(ratio(v, b)) if k in RATIO_KEYS or i is not None else '')
+                row.append(_fmt(ratio(v, b)) if k in RATIO_KEYS + extra or i is not None
+                           else '')
         rows.append(row)
     head = ['figure'] + cols
     widths = [max(len(str(r[c])) for r in rows + [head]) for c in range(len(head))]
@@ -196,6 +211,11 @@ def markdown_table(figs: Dict[str, Dict], base_name: str = 'pf') -> str:
             ('fighting max / rms [mm/s]', 'fighting'),
             ('limit violations', 'limit_violations'), ('non-finite setpoints', 'nonfinite'),
             ('tracking rms [m/s]', 'tracking_rms')]
+    if all('slip_energy' in f for f in figs.values()):
+        rows += [('slip long max / rms [mm/s]', 'slip_long'),
+                 ('slip lat max / rms [mm/s]', 'slip_lat'),
+                 ('internal force max / rms [N]', 'internal_force'),
+                 ('slip energy [J]', 'slip_energy'), ('odometry drift [m]', 'odom_drift')]
 
     def cell(n, key):
         f = figs[n]
@@ -203,6 +223,13 @@ def markdown_table(figs: Dict[str, Dict], base_name: str = 'pf') -> str:
             return ', '.join('not reached' if v is None else _fmt(v) for v in f[key])
         if key == 'fighting':
             return f"{1e3 * f['fighting_max']:.1f} / {1e3 * f['fighting_rms']:.1f}"
+        if key in ('slip_long', 'slip_lat'):
+            return f"{1e3 * f[key + '_max']:.2f} / {1e3 * f[key + '_rms']:.2f}"
+        if key == 'internal_force':
+            return f"{f[key + '_max']:.0f} / {f[key + '_rms']:.0f}"
+        if key == 'slip_energy':
+            r = ratio(f[key], base[key]) if base is not None and n != base_name else None
+            return f'{f[key]:.3g}' + (f' ({_fmt(r)}x)' if r is not None else '')
         text = _fmt(f[key])
         if base is not None and n != base_name and key in RATIO_KEYS:
             r = ratio(f[key], base[key])
@@ -235,6 +262,10 @@ def parse_args(argv: Optional[Sequence[str]]):
                         'mpc_route when available); known: ' + ', '.join(CONTROLLERS))
     p.add_argument('--config', metavar='YAML',
                    help='parameter file (default: the package config/cob3.yaml)')
+    p.add_argument('--plant', choices=PLANT_MODELS, default='kinematic',
+                   help='plant model: kinematic (default) or mujoco (physics; adds slip, '
+                        'internal force, slip energy and odometry drift to the figures and '
+                        'writes DIR/compare_physics.png)')
     p.add_argument('--check', action='store_true',
                    help='exit 1 when the default MPC misses a bound of issue 2')
     p.add_argument('--no-plot', action='store_true', help='skip compare.png')
@@ -284,6 +315,13 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         else:
             unavailable[c] = why
             say(f'note: {c} is not available ({why}); left out')
+    if args.plant == 'mujoco':
+        from ..model.mujoco import MujocoUnavailable, require_mujoco
+        try:
+            require_mujoco()
+        except MujocoUnavailable as e:
+            print(f'cob_mpc_compare: --plant mujoco: {e}', file=sys.stderr)
+            return 2
     os.makedirs(args.out, exist_ok=True)
     say(f'scenario {scenario.name!r}: {len(scenario.targets)} targets, '
         f'{scenario.duration:.1f} s; controllers: {", ".join(names)}')
@@ -293,11 +331,11 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
             + ' lie inside the PF repulsive regions: PF cannot reach them (time None)')
     runs, figs, walls = {}, {}, {}
     for c in names:
-        log, fig, wall = run_one(cfg, scenario, c)
+        log, fig, wall = run_one(cfg, scenario, c, args.plant)
         runs[c], figs[c], walls[c] = log, fig, round(wall, 2)
         say(f'  {c}: simulated in {wall:.1f} s')
     base = figs.get('pf')
-    doc: Dict[str, object] = {'scenario': scenario.to_json()}
+    doc: Dict[str, object] = {'scenario': scenario.to_json(), 'plant': args.plant}
     for c in names:
         doc[c] = figs[c]
     doc['ratios_vs_pf'] = {c: ratios(figs[c], base) for c in names if c != 'pf' and base}
@@ -326,6 +364,12 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
                      f'cob_mpc_compare: scenario {scenario.name!r} '
                      f'({len(scenario.targets)} targets from rest)', figs)
         say(f'wrote {path_json} and {path_png}')
+        if args.plant == 'mujoco':
+            from ..evaluation.physics import plot_physics
+            path_ph = os.path.join(args.out, 'compare_physics.png')
+            plot_physics(runs, path_ph, f'cob_mpc_compare on the MuJoCo plant: scenario '
+                         f'{scenario.name!r}', scenario.switches)
+            say(f'wrote {path_ph}')
     else:
         say(f'wrote {path_json}')
     if args.check and 'mpc' in doc['checks']:

@@ -8,6 +8,7 @@ subscriptions, shows progress while the base drives, then prints a table of figu
 writes ``OUT/demo.png``, ``OUT/figures.json`` and a rosbag2 ``OUT/bag`` of the run.
 
     cob_mpc_demo [--out DIR] [--controller mpc|mpc_route|mpc_paper|pf] [--params-file F]
+                 [--plant kinematic|mujoco]
 """
 
 import argparse
@@ -52,6 +53,8 @@ def parse_args(argv: Optional[Sequence[str]] = None) -> argparse.Namespace:
                     help="ICM controller (default: the parameter file's, i.e. mpc)")
     ap.add_argument('--params-file', default=None,
                     help="ROS parameter file (default: the package's config/cob3.yaml)")
+    ap.add_argument('--plant', choices=('kinematic', 'mujoco'), default='kinematic',
+                    help="mock_plant's plant model: kinematic (default) or mujoco (physics)")
     ap.add_argument('--ready-timeout', type=float, default=20.0,
                     help='seconds to wait for the nodes to come up')
     ap.add_argument('--publish-script', action='store_true', help=argparse.SUPPRESS)
@@ -308,7 +311,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
                                        start_new_session=True)
     print(f'[demo] ROS_DOMAIN_ID={domain}; parameters {params}; controller {cfg.controller}')
     ros = ['--ros-args', '--params-file', params]
-    spawn('mock_plant', [_exe('mock_plant')] + ros)
+    spawn('mock_plant', [_exe('mock_plant')] + ros + ['-p', f'plant_model:={args.plant}'])
     spawn('mpc_controller',
           [_exe('mpc_controller')] + ros + ['-p', f'controller:={cfg.controller}'])
     rec = Recorder(domain)

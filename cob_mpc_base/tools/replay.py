@@ -3,6 +3,7 @@ Offline replay of a bag's velocity command through the controller and the plant 
 
     cob_mpc_replay BAG [--topic T] [--controller mpc|pf|...] [--out DIR]
                    [--storage mcap|sqlite3] [--params-file YAML] [--tail S] [--quiet]
+                   [--plant kinematic|mujoco]
 
 The bag's Twist or TwistStamped messages are fed with their receive timing (relative to the
 first one, each held until the next, with the node's cmd_vel timeout) into the core
@@ -24,9 +25,11 @@ from typing import Any, Callable, Dict, Optional
 
 from ..config import Config, CONTROLLERS, default_config, default_config_path, load_config
 from ..interface import bags
+from ..model.mujoco.plant import PLANT_MODELS
 
 PROG = 'cob_mpc_replay'
 PNG_NAME = 'replay.png'
+PHYSICS_PNG_NAME = 'replay_physics.png'
 BAG_NAME = 'bag'
 METRICS_NAME = 'metrics.json'
 TAIL_S = 2.0                # simulated after the last command: timeout, then the stop
@@ -109,9 +112,13 @@ def _plot_minimal(log, path: str, title: str) -> None:
 def replay(bag_path, out: Optional[str] = None, topic: Optional[str] = None,
            controller: Optional[str] = None, storage: str = 'mcap',
            cfg: Optional[Config] = None, tail: float = TAIL_S, png: bool = True,
-           progress: Optional[Callable[[float, float], None]] = None) -> Dict[str, Any]:
+           progress: Optional[Callable[[float, float], None]] = None,
+           plant: str = 'kinematic') -> Dict[str, Any]:
     """
     Replay a bag; return {'metrics', 'log', 'velocity', 'out'} (out None: nothing written).
+
+    ``plant`` is the plant model, ``kinematic`` or ``mujoco`` (the physics plant: the
+    metrics then include the floor figures and ``replay_physics.png`` is drawn).
 
     Raises bags.BagError or ReplayError with one-line messages.
     """
@@ -128,6 +135,14 @@ def replay(bag_path, out: Optional[str] = None, topic: Optional[str] = None,
                           + ', '.join(CONTROLLERS))
     if storage not in bags.STORAGES:
         raise ReplayError(f'unknown storage {storage!r}: use mcap or sqlite3')
+    if plant not in PLANT_MODELS:
+        raise ReplayError(f'unknown plant {plant!r}: use ' + ' or '.join(PLANT_MODELS))
+    if plant == 'mujoco':
+        from ..model.mujoco import MujocoUnavailable, require_mujoco
+        try:
+            require_mujoco()
+        except MujocoUnavailable as e:
+            raise ReplayError(f'--plant mujoco: {e}') from None
     out_dir = None
     if out is not None:
         out_dir = Path(out)
@@ -146,12 +161,14 @@ def replay(bag_path, out: Optional[str] = None, topic: Optional[str] = None,
         wall['startup'] = time.perf_counter() - t_s
         t1, c1 = time.perf_counter(), time.process_time()
         log = simulate(cfg, vb.events, duration=duration, controller=controller,
-                       progress=progress)
+                       progress=progress, plant_model=plant)
     except ImportError as e:
         raise ReplayError(f'controller {controller!r} is not available: {e}') from None
     wall['simulate'] = time.perf_counter() - t1
     cpu_sim = time.process_time() - c1
     fig = M.figures(log)
+    from ..evaluation.physics import physical_figures
+    fig.update(physical_figures(log))
     sim_s = float(fig['duration_s'])
     result: Dict[str, Any] = dict(fig)
     result.update({
@@ -164,6 +181,7 @@ def replay(bag_path, out: Optional[str] = None, topic: Optional[str] = None,
         'topic': vb.topic,
         'msgtype': vb.msgtype,
         'controller': controller,
+        'plant': plant,
         'bag': str(bag_path),
         'start_ns': vb.start_ns,
         'limited_ticks': int(log.limited.sum()),
@@ -180,6 +198,11 @@ def replay(bag_path, out: Optional[str] = None, topic: Optional[str] = None,
             t3 = time.perf_counter()
             plot(log, str(out_dir / PNG_NAME),
                  f'{Path(str(bag_path)).name} {vb.topic} - {controller}')
+            if log.physics is not None:
+                from ..evaluation.physics import plot_physics
+                plot_physics({controller: log}, str(out_dir / PHYSICS_PNG_NAME),
+                             f'{Path(str(bag_path)).name} {vb.topic} - {controller} on the '
+                             'MuJoCo plant')
             wall['plot'] = time.perf_counter() - t3
     wall['total'] = time.perf_counter() - t0
     result['realtime_factor_total'] = round(sim_s / max(wall['total'], 1e-9), 2)
@@ -204,6 +227,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--storage', choices=bags.STORAGES, default='mcap',
                    help='storage of the output bag (default mcap)')
     p.add_argument('--params-file', help='ROS parameter YAML (default config/cob3.yaml)')
+    p.add_argument('--plant', choices=PLANT_MODELS, default='kinematic',
+                   help='plant model: kinematic (default) or mujoco (physics; adds slip, '
+                        'internal force, slip energy and odometry drift to metrics.json)')
     p.add_argument('--tail', type=float, default=TAIL_S,
                    help=f'seconds simulated after the last command (default {TAIL_S:g})')
     p.add_argument('--no-plot', action='store_true', help='do not write the PNG')
@@ -220,7 +246,7 @@ def main(argv=None) -> int:
         cfg = load_cfg(args.params_file)
         prog = None if args.quiet else Progress(PROG)
         res = replay(bag_path, out, args.topic, args.controller, args.storage, cfg,
-                     args.tail, not args.no_plot, prog)
+                     args.tail, not args.no_plot, prog, args.plant)
     except (bags.BagError, ReplayError) as e:
         print(f'{PROG}: error: {e}', file=sys.stderr)
         return 1

@@ -8,7 +8,7 @@ scrubbing energy). Importing this package does not import ``mujoco``; building a
 """
 
 from .mjcf import build_mjcf, PhysicsParams
-from .plant import MujocoPlant, MujocoUnavailable, require_mujoco
+from .plant import MujocoPlant, MujocoUnavailable, PLANT_MODELS, require_mujoco
 
-__all__ = ['build_mjcf', 'MujocoPlant', 'MujocoUnavailable', 'PhysicsParams',
+__all__ = ['build_mjcf', 'MujocoPlant', 'MujocoUnavailable', 'PhysicsParams', 'PLANT_MODELS',
            'require_mujoco']

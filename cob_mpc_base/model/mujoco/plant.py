@@ -32,6 +32,7 @@ from ...config import Geometry, Limits
 
 MAX_SETPOINT_PERIOD = 0.1      # s: setpoints further apart than this count as this far
 COMMAND_INTERFACES = ('joint_state', 'velocity')
+PLANT_MODELS = ('kinematic', 'mujoco')   # the plant models a closed loop can run on
 SETTLE_S = 0.3                 # s the base settles on its springs before time 0
 INSTALL_HINT = 'pip install mujoco (it is in scripts/setup_venv.sh)'
 
