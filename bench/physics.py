@@ -3,17 +3,20 @@
 Physics benchmark: the controllers on the MuJoCo plant, floor figures side by side.
 
 Runs every controller asked for (any name of the controller registry) through the closed
-loop on the MuJoCo plant, on the built-in scenario and on random variants of it, and prints
+loop on the MuJoCo plant, on the built-in scenario, random variants of it and sweeps of the
+direction of travel phi from 0 to 2 pi at fixed theta (0.3 m/s, 8 s, through the rows of
+singular points; with +-0.01 rad of noise at 50 Hz when --noise is given), and prints
 per scenario the floor figures (slip, internal force, slip energy, odometry drift, the
 measured-joint residual) with each controller's ratio against a reference controller, plus
 the realtime factor of the physics loop (simulated seconds per wall and per CPU second).
 
     python bench/physics.py [--controllers pf,mpc,mpc_route] [--seeds 1,7] [--ref pf]
-                            [--timestep 0.001] [--json FILE]
+                            [--thetas 0.79,-0.79] [--noise] [--timestep 0.001] [--json FILE]
 """
 
 import argparse
 import json
+import math
 import sys
 import time
 
@@ -21,27 +24,61 @@ from cob_mpc_base.config import CONTROLLERS, default_config
 from cob_mpc_base.evaluation import scenarios as sc
 from cob_mpc_base.evaluation.metrics import figures
 from cob_mpc_base.evaluation.physics import physical_figures
+from cob_mpc_base.model.twist_space import from_sph
 from cob_mpc_base.sim.closed_loop import simulate
 from cob_mpc_base.tools.compare import available, machine
+import numpy as np
 
 KEYS = ('slip_energy', 'slip_long_max', 'slip_long_rms', 'slip_lat_max', 'slip_lat_rms',
         'internal_force_max', 'internal_force_rms', 'odom_drift', 'fighting_max',
         'fighting_rms', 'tracking_rms')
 
 
-def run(cfg, scenario, name, timestep):
-    """Return the figures of one controller on one scenario, with its realtime factors."""
-    events, switches, targets = sc.sim_inputs(scenario)
+SWEEP_S, SWEEP_SPEED, NOISE = 8.0, 0.3, 0.01
+
+
+def sweep(cfg, theta, noise=0.0, seed=0, rate=50.0):
+    """Return (events, duration): phi swept 0 -> 2 pi at ``theta``, optional phi/theta noise."""
+    rng = np.random.default_rng(seed)
+    d = cfg.geometry.d_max
+    events = []
+    for k in range(int(round(SWEEP_S * rate))):
+        t = k / rate
+        phi = 2 * math.pi * t / SWEEP_S + (rng.uniform(-noise, noise) if noise else 0.0)
+        th = theta + (rng.uniform(-noise, noise) if noise else 0.0)
+        events.append((t, tuple(float(v) for v in from_sph(SWEEP_SPEED, phi, th, d))))
+    return events, SWEEP_S + 1.0
+
+
+def run(cfg, case, name, timestep):
+    """Return the figures of one controller on one case, with its realtime factors."""
+    events, switches, targets, duration = case
     t0, c0 = time.perf_counter(), time.process_time()
-    log = simulate(cfg, events, duration=scenario.duration, controller=name,
+    log = simulate(cfg, events, duration=duration, controller=name,
                    plant_model='mujoco', plant_kwargs={'timestep': timestep})
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     fig = figures(log, switches, targets)
     fig.update(physical_figures(log))
     out = {k: fig[k] for k in KEYS}
     out['time_to_targets'] = fig['time_to_targets']
-    out['realtime_factor'] = round(scenario.duration / wall, 2)
-    out['realtime_factor_cpu'] = round(scenario.duration / cpu, 2)
+    out['realtime_factor'] = round(duration / wall, 2)
+    out['realtime_factor_cpu'] = round(duration / cpu, 2)
+    return out
+
+
+def cases(cfg, seeds, thetas, noise):
+    """Return [(label, (events, switches, targets, duration))] of the benchmark."""
+    out = []
+    for label, scen in [('builtin', sc.builtin(cfg))] + [
+            (f'seed {s}', sc.random_scenario(int(s), cfg)) for s in seeds]:
+        events, switches, targets = sc.sim_inputs(scen)
+        out.append((label, (events, switches, targets, scen.duration)))
+    for th in thetas:
+        events, duration = sweep(cfg, th)
+        out.append((f'sweep theta {th:g}', (events, [], [], duration)))
+        if noise:
+            events, duration = sweep(cfg, th, NOISE, seed=1)
+            out.append((f'noisy sweep theta {th:g}', (events, [], [], duration)))
     return out
 
 
@@ -52,6 +89,10 @@ def main(argv=None) -> int:
                    help='comma-separated controllers (default: all of ' +
                         ', '.join(CONTROLLERS) + ')')
     p.add_argument('--seeds', default='1,7', help='random scenario seeds (default 1,7)')
+    p.add_argument('--thetas', default='0.79,-0.79',
+                   help='theta of the phi sweeps [rad] (default 0.79,-0.79; empty: none)')
+    p.add_argument('--noise', action='store_true',
+                   help='also each sweep with +-0.01 rad of noise on phi and theta')
     p.add_argument('--ref', default='pf', help='reference controller of the ratios')
     p.add_argument('--timestep', type=float, default=0.001, help='physics step [s]')
     p.add_argument('--json', help='write the figures to this file')
@@ -64,15 +105,14 @@ def main(argv=None) -> int:
             names.append(c)
         else:
             print(f'note: {c} left out ({why})', file=sys.stderr)
-    scenarios = [('builtin', sc.builtin(cfg))]
-    scenarios += [(f'seed {s}', sc.random_scenario(int(s), cfg))
-                  for s in args.seeds.split(',') if s.strip()]
+    seeds = [s for s in args.seeds.split(',') if s.strip()]
+    thetas = [float(t) for t in args.thetas.split(',') if t.strip()]
     doc = {'machine': machine(), 'timestep': args.timestep, 'scenarios': {}}
-    for label, scen in scenarios:
-        res = {c: run(cfg, scen, c, args.timestep) for c in names}
+    for label, case in cases(cfg, seeds, thetas, args.noise):
+        res = {c: run(cfg, case, c, args.timestep) for c in names}
         doc['scenarios'][label] = res
         ref = res.get(args.ref)
-        head = f'{label} ({scen.duration:.1f} s)'
+        head = f'{label} ({case[3]:.1f} s)'
         cols = []
         for c in names:
             cols.append(c)
@@ -88,6 +128,7 @@ def main(argv=None) -> int:
                     r = v / ref[k] if ref[k] else float('nan')
                     row += f'{r:>12.3f}'
             print(row)
+        sys.stdout.flush()
     if args.json:
         with open(args.json, 'w', encoding='utf-8') as fh:
             json.dump(doc, fh, indent=2)

@@ -91,9 +91,15 @@ class MujocoPlant:
         self._steer_body = np.array([m.body(w + '_steer').id for w in g.names])
         self._wheel_body = np.array([m.body(w + '_wheel').id for w in g.names])
         self._base = m.body('base').id
+        self._s_ql, self._s_vl, self._w_vl = (a.tolist() for a in (self._s_q, self._s_v,
+                                                                   self._w_v))
+        self._steer_bl, self._wheel_bl = self._steer_body.tolist(), self._wheel_body.tolist()
+        self._wheel_of_geom_l = [-1] * m.ngeom
+        self._qf = [0.0] * m.nv
         self._wheel_of_geom = np.full(m.ngeom, -1)
         for i, w in enumerate(g.names):
             self._wheel_of_geom[m.geom(w + '_wheel').id] = i
+            self._wheel_of_geom_l[m.geom(w + '_wheel').id] = i
         r = g.radius
         share = p.total_mass(n) / n
         self._jd = 0.4 * p.wheel_mass * (r + p.radius_margin) ** 2 + share * r * r + \
@@ -191,9 +197,12 @@ class MujocoPlant:
         ks, kd, js, jd = p.steer_gain, p.drive_gain, self._js, self._jd
         ts_max, td_max = p.steer_torque, p.drive_torque
         kis, wind = p.steer_stiffness, p.steer_windup
-        qs = d.qpos[self._s_q].tolist()
-        vs = d.qvel[self._s_v].tolist()
-        vw = d.qvel[self._w_v].tolist()
+        # whole arrays to lists, then picked in Python: one numpy call each instead of a
+        # fancy index per joint group (the driver code sets this plant's speed)
+        qpos, qvel = d.qpos.tolist(), d.qvel.tolist()
+        qs = [qpos[i] for i in self._s_ql]
+        vs = [qvel[i] for i in self._s_vl]
+        vw = [qvel[i] for i in self._w_vl]
         q_s, q_w, ref_s, ref_d, int_s = [], [], [], [], []
         for sc, src, drc, st, sv, wv, rs0, rd0, i0 in zip(s_cmd, sr_cmd, dr_cmd, qs, vs, vw,
                                                           self._ref_s, self._ref_d,
@@ -220,8 +229,12 @@ class MujocoPlant:
             ref_d.append(rd)
             int_s.append(i0)
         self._ref_s, self._ref_d, self._int_s = ref_s, ref_d, int_s
-        d.qfrc_applied[self._s_v] = q_s
-        d.qfrc_applied[self._w_v] = q_w
+        qf = self._qf
+        for i, v in zip(self._s_vl, q_s):
+            qf[i] = v
+        for i, v in zip(self._w_vl, q_w):
+            qf[i] = v
+        d.qfrc_applied[:] = qf
         self._mj.mj_step(self.model, d)
         self._tp += h
         if self._measuring:
@@ -248,23 +261,23 @@ class MujocoPlant:
         k = d.ncon
         if k:
             con = d.contact
-            wheel_of = self._wheel_of_geom
-            efc = d.efc_force
-            for (g1, g2), adr, fr, pos in zip(con.geom[:k].tolist(),
-                                              con.efc_address[:k].tolist(),
-                                              con.frame[:k].tolist(), con.pos[:k].tolist()):
-                i, sign = int(wheel_of[g2]), 1.0      # the force acts on geom2 along the frame
+            wheel_of = self._wheel_of_geom_l
+            efc = d.efc_force.tolist()
+            for (g1, g2), adr, fr, pos in zip(con.geom.tolist(), con.efc_address.tolist(),
+                                              con.frame.tolist(), con.pos.tolist()):
+                i, sign = wheel_of[g2], 1.0           # the force acts on geom2 along the frame
                 if i < 0:
-                    i, sign = int(wheel_of[g1]), -1.0
+                    i, sign = wheel_of[g1], -1.0
                 if i < 0 or adr < 0:
                     continue
-                f0, f1, f2 = efc[adr:adr + 3].tolist()
+                f0, f1, f2 = efc[adr:adr + 3]
                 fx[i] += sign * (f0 * fr[0] + f1 * fr[3] + f2 * fr[6])
                 fy[i] += sign * (f0 * fr[1] + f1 * fr[4] + f2 * fr[7])
                 fz[i] += sign * (f0 * fr[2] + f1 * fr[5] + f2 * fr[8])
                 pts[i] = pos
-        xm = d.xmat[self._steer_body].tolist()       # rows of 9: columns heading, axle, z
-        vel = d.cvel[self._wheel_body].tolist()      # rotation, translation at subtree com
+        xmat, cvel = d.xmat.tolist(), d.cvel.tolist()
+        xm = [xmat[b] for b in self._steer_bl]       # rows of 9: columns heading, axle, z
+        vel = [cvel[b] for b in self._wheel_bl]      # rotation, translation at subtree com
         rx, ry, rz = d.subtree_com[self._base].tolist()
         centres = None
         energy, slip_long, slip_lat, px, py = 0.0, [], [], [], []
