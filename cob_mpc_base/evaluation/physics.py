@@ -95,8 +95,9 @@ def plot_physics(runs: Mapping[str, RunLog], path: str, title: str = '',
     """
     Draw slip and internal force over time, one line per controller; return the path.
 
-    Panels: longitudinal and lateral slip (RMS over the wheels, mm/s), internal force (N)
-    and the slip energy accumulated (J). Returns None (nothing drawn) without physics runs.
+    Panels: longitudinal and lateral slip (RMS over the wheels, mm/s), internal force (N,
+    log scale from 0.1 N) and the slip energy accumulated (J). Returns None (nothing
+    drawn) without physics runs.
     """
     from .plots import _figure, _style
     data = {name: series(log) for name, log in runs.items()}
@@ -118,8 +119,8 @@ def plot_physics(runs: Mapping[str, RunLog], path: str, title: str = '',
         ax.grid(alpha=0.3)
         for t in switches or ():
             ax.axvline(t, color='0.6', lw=0.6, ls=':')
-    for ax in axes[:3]:
-        ax.set_yscale('symlog', linthresh=1.0)
+    axes[2].set_yscale('log')
+    axes[2].set_ylim(bottom=0.1)
     axes[0].legend(fontsize=7, ncol=2)
     axes[-1].set_xlabel('t [s]')
     fig.suptitle(title or 'What the wheels do to the floor (MuJoCo plant)', fontsize=10)

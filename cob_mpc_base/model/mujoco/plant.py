@@ -33,7 +33,7 @@ from ...config import Geometry, Limits
 MAX_SETPOINT_PERIOD = 0.1      # s: setpoints further apart than this count as this far
 COMMAND_INTERFACES = ('joint_state', 'velocity')
 PLANT_MODELS = ('kinematic', 'mujoco')   # the plant models a closed loop can run on
-SETTLE_S = 0.3                 # s the base settles on its springs before time 0
+SETTLE_S = 0.5                 # s the base settles on its springs before time 0
 INSTALL_HINT = 'pip install mujoco (it is in scripts/setup_venv.sh)'
 
 
@@ -118,6 +118,7 @@ class MujocoPlant:
         mujoco.mj_forward(m, d)
         self.t = 0.0
         self._tp = 0.0                 # time of the next physics step
+        self._w0 = [0.0] * n
         self._ref_s, self._ref_d = [0.0] * n, [0.0] * n
         self._int_s = [0.0] * n        # steer loop: integral of the rate error [rad]
         self._queue = deque()
@@ -126,13 +127,13 @@ class MujocoPlant:
         self._measuring = False
         for _ in range(int(round(SETTLE_S / self.h))):
             self._substep()
-        d.qvel[:] = 0.0
+        # the settled state is kept (resetting it would start a transient), moved back to
+        # the start position (the floor is the same everywhere); the drive positions count
+        # from here
         d.qpos[0:2] = [x, y]
-        d.qpos[3:7] = _yaw_quat(yaw)
-        d.qpos[self._s_q] = s0
-        d.qpos[self._w_q] = 0.0
-        d.qfrc_applied[:] = 0.0
         mujoco.mj_forward(m, d)
+        self._w0 = [w - self._c * q for w, q in zip(d.qpos[self._w_q].tolist(),
+                                                    d.qpos[self._s_q].tolist())]
         self._tp, self._since = 0.0, 0.0
         self._measuring = True
         self._rec = {k: array('d') for k in (
@@ -376,7 +377,7 @@ class MujocoPlant:
         vs = d.qvel[self._s_v].tolist()
         vw = d.qvel[self._w_v].tolist()
         self._steer, self._steer_rate = qs, vs
-        self._drive_pos = [w - c * s for w, s in zip(qw, qs)]
+        self._drive_pos = [w - c * s - w0 for w, w0, s in zip(qw, self._w0, qs)]
         self._drive_rate = [w - c * s for w, s in zip(vw, vs)]
         qw0, _, _, qz = d.qpos[3:7].tolist()
         x, y = d.qpos[0:2].tolist()
