@@ -4,9 +4,12 @@ Kinematic plant model: 8 actuators with limits, transport delay, coupling, base 
 Steer actuators follow the commanded rate plus a position correction towards the commanded
 angle (a setpoint's angle is where the wheel is to be one setpoint period after it takes
 effect: the correction pulls towards the point moving there at the commanded rate, as a servo
-drive interpolating its setpoints does), drive actuators follow the commanded rate; both
-are clipped to the rate limit and then to the acceleration limit, so the plant never
-exceeds its limits whatever it is sent.
+drive interpolating its setpoints does). Drive actuators interpolate alike: a setpoint's
+drive rate belongs to its angle, so its rolling part (the rate minus the coupling's share of
+the commanded steer rate) moves from where it was to the new value over one setpoint period,
+as the angle does, and the coupling's share follows the commanded steer rate. Both are
+clipped to the rate limit and then to the acceleration limit, so the plant never exceeds its
+limits whatever it is sent.
 Commands take effect after the transport delay. The base moves with the least-squares
 twist of the four contact-point velocities; the fit residual is the slip the wheels would
 fight with.
@@ -64,6 +67,7 @@ class Plant:
                  seed: int = 0):
         self.g, self.lim, self.dt, self.delay = geometry, limits, float(dt), float(delay)
         self._ax, self._ay = geometry.axes[:, 0].tolist(), geometry.axes[:, 1].tolist()
+        self._f = geometry.f
         n = geometry.n
         self.t = 0.0
         # the state is kept as lists of floats (see ``advance``); the array attributes
@@ -81,6 +85,7 @@ class Plant:
         self._queue = deque()          # (time it takes effect, steer, steer_rate, drive_rate)
         self._active = (list(self._steer), [0.0] * n, [0.0] * n)
         self._since, self._period = 0.0, 0.02
+        self._roll_from, self._roll = [0.0] * n, [0.0] * n   # drive rates' rolling part
 
     steer = _list_property('steer', 'Steer angles [rad] (a copy).')
     steer_rate = _list_property('steer_rate', 'Steer rates [rad/s] (a copy).')
@@ -130,10 +135,18 @@ class Plant:
         """
         while self._queue and self._queue[0][0] <= self.t:
             self._active = self._queue.popleft()[1:]
+            self._roll_from = self._roll
             gap = self.t - self._since
             self._since = self.t
             self._period = min(max(gap, self.dt), MAX_SETPOINT_PERIOD)
         s_cmd, sr_cmd, dr_cmd = self._active
+        # the drive rate's rolling part moves to the setpoint's over one period, as the angle
+        # it belongs to does (where the step ends); the coupling's share goes with the
+        # commanded steer rate. Holding the whole rate from the start instead would pair
+        # the new wheel speeds with the old angles for a period: a sawtooth of slip that no
+        # drive interpolating its setpoints has.
+        frac = (self.t + self.dt - self._since) / self._period
+        interp = frac < 1.0
         # A setpoint's angle is where the wheel is to be one setpoint period after it took
         # effect, its rate how to get there: the position loop pulls towards that moving
         # point (as a servo drive interpolating its setpoints), not to the end point early.
@@ -143,14 +156,19 @@ class Plant:
         smax, dmax = lim.steer_rate, lim.drive_rate
         ds, dd = lim.steer_acc * dt, lim.drive_acc * dt
         half_dt = 0.5 * dt
-        f, radius, e = g.f, g.radius, g.offset
+        f, radius, e = self._f, g.radius, g.offset
         n = g.n
         scx = scy = srr = sbx = sby = sm = 0.0
-        steer, srate, dpos, drate, fit = [], [], [], [], []
+        steer, srate, dpos, drate, fit, roll = [], [], [], [], [], []
         # clipping written as conditionals: the same values as min(max(v, -m), m), cheaper
-        for sc, src, drc, st0, sr0, dp0, dr0, ax, ay in zip(
-                s_cmd, sr_cmd, dr_cmd, self._steer, self._steer_rate, self._drive_pos,
-                self._drive_rate, self._ax, self._ay):
+        for sc, src, drc, rf, st0, sr0, dp0, dr0, ax, ay in zip(
+                s_cmd, sr_cmd, dr_cmd, self._roll_from, self._steer, self._steer_rate,
+                self._drive_pos, self._drive_rate, self._ax, self._ay):
+            rl = drc - f * src
+            if interp:
+                rl = rf + frac * (rl - rf)
+            roll.append(rl)
+            drc = rl + f * src
             err = sc + src * lead - st0
             err = 0.0 if err != err else (err + pi) % two_pi - pi
             want = src + kp * err
@@ -178,6 +196,7 @@ class Plant:
             sm += cx * by - cy * bx
         self._steer, self._steer_rate, self._drive_pos, self._drive_rate = \
             steer, srate, dpos, drate
+        self._roll = roll
         # least-squares twist, as kinematics.rigid_fit
         w = (sm - (scx * sby - scy * sbx) / n) / (srr - (scx * scx + scy * scy) / n)
         vx = (sbx + scy * w) / n

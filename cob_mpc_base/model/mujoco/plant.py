@@ -2,17 +2,17 @@
 The physics plant: ``Plant``'s interface over a MuJoCo simulation of the base.
 
 The drivers are modelled as on the robot and computed here, once per physics step: the
-setpoint queue, transport delay and setpoint interpolation of the kinematic plant; the
-steer driver's servo law (``joint_state`` interface: commanded rate plus a position
-correction; ``velocity`` interface: the commanded rate only) and the drive's commanded rate,
-each shaped by the joint rate and acceleration limits into a reference; then velocity
-loops with inertia feed-forward and a torque limit: proportional only for the drives (an
-integral term holds opposing torques between wheels after each transient), with a bounded
-integral for the steer (it holds the steering torque the drive force makes about the
-caster offset). The drive motor acts through
-the steer/drive coupling of the gearbox. Measured joints are the motor-side positions and
-rates; pose and twist are MuJoCo's true ones; ``residual`` is the rigid-fit residual of
-the measured joints, as the kinematic plant reports it.
+setpoint queue, transport delay and setpoint interpolation (steer angle and the drive
+rate's rolling part) of the kinematic plant; the steer driver's servo law (``joint_state``
+interface: commanded rate plus a position correction; ``velocity`` interface: the commanded
+rate only) and the drive's commanded rate, each shaped by the joint rate and acceleration
+limits into a reference; then velocity loops with inertia feed-forward and a torque limit:
+proportional only for the drives (an integral term holds opposing torques between wheels
+after each transient), with a bounded integral for the steer (it holds the steering torque
+the drive force makes about the caster offset). The drive motor acts through the
+steer/drive coupling of the gearbox. Measured joints are the motor-side positions and
+rates; pose and twist are MuJoCo's true ones; ``residual`` is the rigid-fit residual of the
+measured joints, as the kinematic plant reports it.
 
 Besides, every physics step records what the wheels do to the floor: the slip of each
 contact (longitudinal along the wheel heading, lateral along the axle), the horizontal
@@ -124,6 +124,7 @@ class MujocoPlant:
         self._queue = deque()
         self._active = (list(s0), [0.0] * n, [0.0] * n)
         self._since, self._period = 0.0, 0.02
+        self._roll_from, self._roll = [0.0] * n, [0.0] * n   # drive rates' rolling part
         self._measuring = False
         for _ in range(int(round(SETTLE_S / self.h))):
             self._substep()
@@ -184,12 +185,24 @@ class MujocoPlant:
         d = self.data
         while self._queue and self._queue[0][0] <= self._tp:
             self._active = self._queue.popleft()[1:]
+            self._roll_from = self._roll
             gap = self._tp - self._since
             self._since = self._tp
             self._period = min(max(gap, self.dt), MAX_SETPOINT_PERIOD)
         s_cmd, sr_cmd, dr_cmd = self._active
         lead = self._tp - self._since - self._period
         h, lim, c = self.h, self.lim, self._c
+        f = self.g.f
+        # as the kinematic plant: the rolling part of the drive rate moves to the setpoint's
+        # over one period, as the angle it belongs to does; the coupling's share goes with
+        # the commanded steer rate
+        frac = (self._tp + h - self._since) / self._period
+        if frac >= 1.0:
+            roll = [dc - f * r for dc, r in zip(dr_cmd, sr_cmd)]
+        else:
+            roll = [a + frac * (dc - f * r - a) for a, dc, r in zip(self._roll_from, dr_cmd,
+                                                                    sr_cmd)]
+        self._roll = roll
         kp = self.kp if self.command_interface == 'joint_state' else 0.0
         two_pi, pi = 2.0 * math.pi, math.pi
         smax, dmax = lim.steer_rate, lim.drive_rate
@@ -205,9 +218,10 @@ class MujocoPlant:
         vs = [qvel[i] for i in self._s_vl]
         vw = [qvel[i] for i in self._w_vl]
         q_s, q_w, ref_s, ref_d, int_s = [], [], [], [], []
-        for sc, src, drc, st, sv, wv, rs0, rd0, i0 in zip(s_cmd, sr_cmd, dr_cmd, qs, vs, vw,
-                                                          self._ref_s, self._ref_d,
-                                                          self._int_s):
+        for sc, src, rl, st, sv, wv, rs0, rd0, i0 in zip(s_cmd, sr_cmd, roll, qs, vs, vw,
+                                                         self._ref_s, self._ref_d,
+                                                         self._int_s):
+            drc = rl + f * src
             err = sc + src * lead - st
             err = 0.0 if err != err else (err + pi) % two_pi - pi
             want = src + kp * err
