@@ -113,6 +113,13 @@ def test_transport_delay_and_velocity_interface():
             assert np.abs(st).max() < 0.02
     with pytest.raises(ValueError):
         MujocoPlant(G, CFG.limits, command_interface='torque')
+    # an uncalibrated velocity loop: the steer turns at the bias with a zero command
+    bias = [0.2, 0.0, 0.0, -0.1]
+    p = MujocoPlant(G, CFG.limits, dt=0.01, command_interface='velocity', steer_rate_bias=bias)
+    for _ in range(50):
+        p.command([0.0] * n, [0.0] * n, [0.0] * n)
+        p.advance()
+    assert np.array(p.sample()[2]) == pytest.approx(bias, abs=0.01)
 
 
 def test_bad_setpoints_are_refused():

@@ -63,6 +63,7 @@ class MujocoPlant:
                  pose: Sequence[float] = (0.0, 0.0, 0.0), steer: Optional[Sequence[float]] = None,
                  position_gain: float = 10.0, noise_steer: float = 0.0, noise_rate: float = 0.0,
                  seed: int = 0, command_interface: str = 'joint_state',
+                 steer_rate_bias: Optional[Sequence[float]] = None,
                  physics: Optional[PhysicsParams] = None, timestep: Optional[float] = None):
         mujoco = require_mujoco()
         if command_interface not in COMMAND_INTERFACES:
@@ -124,6 +125,8 @@ class MujocoPlant:
         self._queue = deque()
         self._active = (list(s0), [0.0] * n, [0.0] * n)
         self._since, self._period = 0.0, 0.02
+        self._bias = [0.0] * n if steer_rate_bias is None else \
+            np.asarray(steer_rate_bias, dtype=float).reshape(n).tolist()
         self._roll_from, self._roll = [0.0] * n, [0.0] * n   # drive rates' rolling part
         self._measuring = False
         for _ in range(int(round(SETTLE_S / self.h))):
@@ -136,6 +139,8 @@ class MujocoPlant:
         self._w0 = [w - self._c * q for w, q in zip(d.qpos[self._w_q].tolist(),
                                                     d.qpos[self._s_q].tolist())]
         self._tp, self._since = 0.0, 0.0
+        if command_interface == 'velocity':    # no position loop: rate 0 (plus bias) from now
+            self._active = ([math.nan] * n, list(self._bias), [0.0] * n)
         self._measuring = True
         self._rec = {k: array('d') for k in (
             't', 'slip_long_rms', 'slip_long_max', 'slip_lat_rms', 'slip_lat_max',
@@ -156,14 +161,26 @@ class MujocoPlant:
 
     def command_lists(self, steer: list, steer_rate: list, drive_rate: list,
                       t: Optional[float] = None) -> bool:
-        """Queue a setpoint given as lists of n floats each; non-finite rates are refused."""
+        """
+        Queue a setpoint given as lists of n floats each; non-finite rates are refused.
+
+        A ``velocity`` plant ignores ``steer`` and realises ``steer_rate`` plus its bias.
+        """
         if not (all(map(math.isfinite, steer_rate)) and all(map(math.isfinite, drive_rate))):
             return False
+        if self.command_interface == 'velocity':
+            steer = [math.nan] * len(steer_rate)
+            steer_rate = [v + b for v, b in zip(steer_rate, self._bias)]
         nan = math.nan
         s = [v if math.isfinite(v) else nan for v in steer]
         self._queue.append(((self.t if t is None else t) + self.delay - 1e-9, s,
                             list(steer_rate), list(drive_rate)))
         return True
+
+    @property
+    def steer_rate_bias(self) -> np.ndarray:
+        """Return the steer rate bias of the velocity loops [rad/s] (``velocity`` only)."""
+        return np.array(self._bias)
 
     # ------------------------------------------------------------------ stepping
     def step(self):
