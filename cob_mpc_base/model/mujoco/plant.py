@@ -80,6 +80,8 @@ class MujocoPlant:
         self.noise_steer, self.noise_rate = float(noise_steer), float(noise_rate)
         self.rng = np.random.default_rng(seed)
         g, n = geometry, geometry.n
+        self._bias = [0.0] * n if steer_rate_bias is None else \
+            np.asarray(steer_rate_bias, dtype=float).reshape(n).tolist()
         self.model = m = mujoco.MjModel.from_xml_string(build_mjcf(g, p))
         m.opt.timestep = self.h
         self.data = d = mujoco.MjData(m)
@@ -125,8 +127,6 @@ class MujocoPlant:
         self._queue = deque()
         self._active = (list(s0), [0.0] * n, [0.0] * n)
         self._since, self._period = 0.0, 0.02
-        self._bias = [0.0] * n if steer_rate_bias is None else \
-            np.asarray(steer_rate_bias, dtype=float).reshape(n).tolist()
         self._roll_from, self._roll = [0.0] * n, [0.0] * n   # drive rates' rolling part
         self._measuring = False
         for _ in range(int(round(SETTLE_S / self.h))):
