@@ -20,7 +20,7 @@ setup(
         (os.path.join('share', package_name, 'config'), sorted(glob('config/*.yaml'))),
         (os.path.join('share', package_name, 'launch'), sorted(glob('launch/*.launch.xml'))),
     ],
-    install_requires=['numpy', 'scipy', 'pyyaml', 'rosbags', 'matplotlib'],
+    install_requires=['numpy', 'scipy', 'pyyaml', 'rosbags', 'matplotlib', 'mujoco'],
     zip_safe=True,
     maintainer=MAINTAINER,
     maintainer_email=MAINTAINER_EMAIL,
