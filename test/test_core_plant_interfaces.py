@@ -57,6 +57,38 @@ def test_velocity_plant_with_bias_drifts_from_the_start():
     np.testing.assert_allclose(plant.steer_rate_bias, BIAS)
 
 
+def test_a_bias_alone_leaves_the_drive_at_rest():
+    """A velocity plant's drive starts at rate 0: it rolls only with the steer coupling."""
+    plant = Plant(G, LIM, dt=DT, command_interface='velocity', steer_rate_bias=BIAS)
+    for _ in range(5):
+        st = plant.step()
+        assert np.all(st.drive_rate == 0.0)
+    np.testing.assert_allclose(st.steer_rate, BIAS, atol=1e-12)
+
+
+@pytest.mark.parametrize('interface', ['joint_state', 'velocity'])
+def test_the_drive_interpolates_alike_in_either_interface(interface):
+    """
+    The drive rate's rolling part moves to the new setpoint's over the period (two steps).
+
+    Setpoints every 2 steps (the first one at once): rolling parts 0.1, 0.2, 0.1 rad/s,
+    the middle one with a steer rate of 0.5 rad/s, whose coupling share (f x 0.5) the drive
+    rate carries at once. The step halfway through a period is the mean of the rolling
+    parts; a bias (velocity) changes nothing of it.
+    """
+    f = G.f
+    plant = Plant(G, LIM, dt=DT, delay=0.0, command_interface=interface, steer_rate_bias=BIAS)
+    drive = []
+    for sr, roll in ((0.0, 0.1), (0.5, 0.2), (0.0, 0.1)):
+        st = plant.state().steer
+        plant.command(st + sr * 2 * DT, np.full(4, sr), np.full(4, roll + f * sr))
+        for _ in range(2):
+            drive.append(plant.step().drive_rate)
+    want = [0.1, 0.1, 0.15 + f * 0.5, 0.2 + f * 0.5, 0.15, 0.1]
+    np.testing.assert_allclose(np.array(drive), np.array(want)[:, None] * np.ones(4),
+                               atol=1e-12)
+
+
 def test_joint_state_plant_ignores_the_bias():
     rng = np.random.default_rng(3)
     a = Plant(G, LIM, dt=DT)

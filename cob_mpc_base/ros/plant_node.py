@@ -32,7 +32,9 @@ from std_msgs.msg import Float64MultiArray
 
 from . import common
 from ..config import coerce, config_from_dict, ParamError, PARAMS, ParamSpec
-from ..model.plant import Plant, PositionSetpoints
+from ..model.mujoco.plant import MujocoUnavailable, PLANT_MODELS
+from ..model.plant import PositionSetpoints
+from ..model.plants import make_plant
 
 NODE_NAME = 'mock_plant'
 COMMAND_INTERFACES = ('joint_state', 'velocity', 'forward_controllers')
@@ -62,6 +64,10 @@ OWN_PARAMS = (
     ParamSpec('steer_position_gain', 10.0,
               'Steer actuators: rate added per rad of position error [1/s].', 0.0, 1000.0,
               read_only=True),
+    ParamSpec('plant_model', 'kinematic',
+              'Plant model: kinematic (rates, delay, coupling) or mujoco (physics: contacts, '
+              'suspension, modelled drivers; needs the mujoco package).', read_only=True,
+              choices=PLANT_MODELS),
     ParamSpec('ground_truth_frame', 'odom', 'Frame id of ground_truth/odom.', read_only=True),
     ParamSpec('ground_truth_child_frame', 'base_link',
               'Child frame id of ground_truth/odom.', read_only=True),
@@ -138,12 +144,17 @@ class PlantNode(Node):
         # the plant's own interface: position targets with rates, or rates only
         plant_interface = 'joint_state' if self.interface == 'joint_state' or \
             self.steer_positions else 'velocity'
-        self.plant = Plant(g, self.cfg.limits, dt=1.0 / p['rate'], delay=p['transport_delay'],
-                           pose=(p['start_x'], p['start_y'], p['start_yaw']),
-                           steer=p['initial_steer'], position_gain=p['steer_position_gain'],
-                           noise_steer=p['noise_steer'], noise_rate=p['noise_rate'],
-                           seed=p['noise_seed'], command_interface=plant_interface,
-                           steer_rate_bias=p['steer_rate_bias'])
+        try:
+            self.plant = make_plant(
+                p['plant_model'], g, self.cfg.limits, dt=1.0 / p['rate'],
+                delay=p['transport_delay'], pose=(p['start_x'], p['start_y'], p['start_yaw']),
+                steer=p['initial_steer'], position_gain=p['steer_position_gain'],
+                noise_steer=p['noise_steer'], noise_rate=p['noise_rate'], seed=p['noise_seed'],
+                command_interface=plant_interface, steer_rate_bias=p['steer_rate_bias'])
+        except MujocoUnavailable as e:
+            raise common.StartupError(f'plant_model mujoco: {e}') from None
+        except ValueError as e:
+            raise common.StartupError(f'parameter plant_model: {e}') from None
         if forward:
             # the last command of each controller, merged into one setpoint per plant step
             self.steer_cmd = list(p['initial_steer']) if self.steer_positions else [0.0] * g.n
@@ -168,8 +179,9 @@ class PlantNode(Node):
             how += f', steer rate bias {p["steer_rate_bias"]} rad/s'
         elif any(p['steer_rate_bias']):
             how += ', steer_rate_bias ignored (position interface)'
-        self.get_logger().info(f'plant at {p["rate"]:g} Hz, delay {p["transport_delay"]} s, '
-                               f'steer {p["initial_steer"]}, interface {how}')
+        self.get_logger().info(f'{p["plant_model"]} plant at {p["rate"]:g} Hz, delay '
+                               f'{p["transport_delay"]} s, steer {p["initial_steer"]}, '
+                               f'interface {how}')
 
     def _on_command(self, msg: JointState) -> None:
         n = self.n

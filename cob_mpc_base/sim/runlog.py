@@ -43,6 +43,7 @@ class RunLog:
     twist: np.ndarray             # (P, 3) true body twist
     residual: np.ndarray          # (P,) slip of the least-squares fit [m/s]
     events: List[Command] = field(default_factory=list)
+    physics: Optional[Dict[str, np.ndarray]] = None   # floor figures (physics plant only)
     guarded: Optional[np.ndarray] = None   # (K,) bool: an output had to be replaced
     solves: Optional[object] = None   # the MPC's recorded solves (``SolveLog``), if any
 
