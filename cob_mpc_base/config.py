@@ -260,7 +260,7 @@ class Geometry:
 
     @property
     def f(self) -> float:
-        """Coupling factor f of ``drive = v_c/R + f * steer_rate`` (spec §1)."""
+        """Coupling factor f of ``drive = v_c/R + f * steer_rate`` (doc/design.md, section 1)."""
         return -self.coupling + self.offset / self.radius
 
     @property

@@ -50,7 +50,7 @@ WHEELS = ('fl', 'bl', 'br', 'fr')
 STEER = tuple(w + '_caster_rotation_joint' for w in WHEELS)
 DRIVE = tuple(w + '_caster_r_wheel_joint' for w in WHEELS)
 JOINTS = STEER + DRIVE
-# Care-O-bot 3 limits (spec section 1), the oracle for limit checks.
+# Care-O-bot 3 limits (doc/design.md, section 14), the oracle for limit checks.
 STEER_RATE, DRIVE_RATE, STEER_ACC, DRIVE_ACC = 24.4, 12.267, 120.0, 25.0
 PERIOD, D_MAX = 0.02, 0.299
 STEER_JUMP_TOL = 0.03        # [rad] per period: steer target change beyond rate x time

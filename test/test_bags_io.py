@@ -68,7 +68,7 @@ def test_bag_sizes_are_small():
 
 def test_neato_copy_keeps_the_real_commands():
     vb = bags.read_velocity(BAGS / 'neato_person_follower')
-    # the figures of ../shared/realbags/README.md
+    # the figures the recording came with
     assert len(vb.stamps_ns) == 276 and vb.msgtype == bags.TWIST
     assert vb.duration == pytest.approx(27.5, abs=0.05)
     assert vb.twists[:, 0].min() == pytest.approx(0.0, abs=1e-9)

@@ -2,7 +2,7 @@
 Offline replay of the regression bags (cob_mpc_replay's replay()): limits, tracking, output.
 
 Oracles, none of them a snapshot of the current output:
-- the actuator limits of spec section 1, checked again on the joint_command messages of the
+- the actuator limits of doc/design.md section 14, checked again on the joint_command messages of the
   output bag (decoded with rclpy, so the bytes are what a ROS node would read);
 - steady-state tracking: the plant is kinematic and the setpoints describe one rigid motion,
   so once a feasible command has been held long enough the base moves exactly as commanded.
@@ -13,7 +13,7 @@ Oracles, none of them a snapshot of the current output:
 - after the last command the base comes to rest: the cmd_vel timeout (0.2 s), then the
   overdamped rho filter brings even 0.9 m/s below REST_TOL = 1e-3 m/s within STOP_S = 1.5 s
   (slowest pole 5.5 1/s: 0.9 * exp(-5.5 * 1.5) ~ 2.4e-4, times the double-pole overshoot factor);
-- the conventions of the nodes (spec section 6) on the output bag.
+- the conventions of the nodes (doc/design.md, section 12) on the output bag.
 """
 
 import json

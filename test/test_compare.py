@@ -1,9 +1,9 @@
 """
-cob_mpc_compare and its scenarios; the bounds of issue 2 on the built-in scenario.
+cob_mpc_compare and its scenarios; the bounds of the paper claim on the built-in scenario.
 
 The CLI runs in-process (``main(argv)``) on a short scenario file. The scenario rules are
 checked with geometry written out here (distance of a segment from a point, the PF ellipse),
-and the bounds of issue 2 with plain arithmetic on ``metrics.figures`` of the closed loop.
+and the bounds of the paper claim with plain arithmetic on ``metrics.figures`` of the closed loop.
 """
 
 import json
@@ -217,7 +217,7 @@ def test_scenario_file_round_trip(tmp_path):
     assert sc.pf_unreachable(CFG, inside) == [0]       # the contract's T2: inside bl+'s
 
 
-# ---------------------------------------------------------------------------- issue 2
+# ---------------------------------------------------------------------------- paper claim
 @pytest.fixture(scope='module')
 def runs():
     cache = {}

@@ -74,7 +74,7 @@ def run_to(bc, twist, ticks):
     return out
 
 
-# targets outside the PF's repulsive regions, so the PF settles there (spec §4)
+# targets outside the PF's repulsive regions, so the PF settles there (doc/design.md, section 6)
 SETTLING = [(0.3, 0.0, 0.2), (-0.2, 0.1, -0.3), (0.0, 0.25, 0.0)]
 
 

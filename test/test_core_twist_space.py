@@ -1,7 +1,7 @@
 """
 Twist space: spherical round trip, ICM, singular points, equivalent representations.
 
-Oracles are the closed forms of spec §2 and the plain point-velocity formula
+Oracles are the closed forms of doc/design.md section 1 and the plain point-velocity formula
 v_i = (vx - w y_i, vy + w x_i), not the code's own helpers.
 """
 
@@ -66,7 +66,7 @@ def test_pure_translation_has_the_icm_at_infinity():
 
 
 def singular_closed_form(x, y, d):
-    """(phi_i, theta_i) of spec §2: the ICM on the steering axis p_i."""
+    """(phi_i, theta_i) of doc/design.md section 2: the ICM on the steering axis p_i."""
     return math.atan2(-x, y), math.atan(d / math.hypot(x, y))
 
 

@@ -2,7 +2,7 @@
 mpc_controller + mock_plant over DDS: tracking, command timeout, bad and huge commands.
 
 Oracles: the commanded twist itself (the plant's true motion must reach it), the actuator
-limits of spec section 1 (every joint_command within rate limits and rate changes within
+limits of doc/design.md section 14 (every joint_command within rate limits and rate changes within
 acceleration x period), and the geometry of a stop (steering held where it was).
 """
 

@@ -1,5 +1,5 @@
 """
-The figures of spec §5, computed from a closed-loop run (``sim.RunLog``).
+The figures of merit (doc/design.md, section 16), computed from a closed-loop run (``sim.RunLog``).
 
 Keys (a contract: compare.json, metrics.json and the README use them):
 time_to_targets, max_steer_rate, p99_steer_rate, reversals, min_clearance, fighting_max,

@@ -31,7 +31,7 @@ CONTROLLER_STYLES: Dict[str, Style] = {
     'mpc': Style('#1f77b4', '-', 'MPC (Gauss-Newton, local)'),
     'mpc_route': Style('#2ca02c', '--', 'MPC + least-steering route (default)'),
     'mpc_paper': Style('#9467bd', '-.', 'MPC, paper solver (PMP, K = 0.065)'),
-    'pf': Style('#d62728', ':', 'PF (potential field, spec §4)'),
+    'pf': Style('#d62728', ':', 'PF (potential field)'),
     'per_wheel': Style('#7f7f7f', '-', 'per-wheel inverse kinematics, clamped per wheel'),
 }
 WHEEL_COLOURS = ('#ff7f0e', '#17becf', '#8c564b', '#e377c2', '#7f7f7f', '#bcbd22')

@@ -1,5 +1,5 @@
 """
-Twist space in spherical coordinates (spec §2): (vx, vy, w) <-> (rho, phi, theta).
+Twist space in spherical coordinates (doc/design.md, section 1): (vx, vy, w) <-> (rho, phi, theta).
 
 (phi, theta) fix the instantaneous centre of motion (ICM), rho scales the speed. The
 singular points of wheel i are the (phi, theta) where the ICM lies on its steering axis.

@@ -1,5 +1,5 @@
 """
-Print the parameter tables of the README from the one parameter table in params.py.
+Print the parameter tables of the README from the one parameter table in config.py.
 
     python -m cob_mpc_base.tools.paramdoc
 
