@@ -2,7 +2,7 @@
 Offline replay of the regression bags (cob_mpc_replay's replay()): limits, tracking, output.
 
 Oracles, none of them a snapshot of the current output:
-- the actuator limits of doc/design.md section 14, checked again on the joint_command messages of the
+- the actuator limits (doc/design.md, 14), checked again on the joint_command messages of the
   output bag (decoded with rclpy, so the bytes are what a ROS node would read);
 - steady-state tracking: the plant is kinematic and the setpoints describe one rigid motion,
   so once a feasible command has been held long enough the base moves exactly as commanded.

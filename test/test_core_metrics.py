@@ -1,4 +1,4 @@
-"""Figures of merit (doc/design.md, section 16) on synthetic signals whose answers are known in closed form."""
+"""Figures of merit (doc/design.md, 16) on signals whose answers are known in closed form."""
 
 from cob_mpc_base.evaluation.metrics import REVERSAL_THRESHOLD, reversals
 import numpy as np

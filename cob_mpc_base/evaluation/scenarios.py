@@ -1,5 +1,5 @@
 """
-Comparison scenarios: target twists held in turn, starting at rest (figures: doc/design.md, section 16).
+Comparison scenarios: target twists held in turn, starting at rest (doc/design.md, 16).
 
 A scenario is a list of target twists, each held for ``hold_s`` seconds, followed by a stop
 (zero twist for ``stop_s`` seconds). The built-in one and the random variants are of the
@@ -14,7 +14,7 @@ the straight line from T_{k-1} towards S_k is turned sideways so that it passes 
 distance d_k of 0.01-0.05 rad from S_k (Euclidean in (phi, theta)), and T_k lies on that
 line beyond S_k, the classic T_k = S_k + lam (S_k - T_{k-1}) with the sideways offset.
 
-**Fairness: where the targets lie.** The potential-field baseline (doc/design.md, section 6) is the robot's
+**Fairness: where the targets lie.** The potential-field baseline (design.md, 6) is the robot's
 controller as it is: its repulsive potential (eta = 8, d0 = 1 in its ellipse a = 0.75,
 b = 0.45) pushes the ICM away from every singular point within d0, so a target inside such a
 region is never reached exactly (its equilibrium sits where attraction and repulsion
@@ -223,7 +223,7 @@ def check_design(cfg: Config, points: Sequence[Tuple[float, float]],
     And no segment runs (in the PF's normalised coordinates phi/a, theta/b) within
     AXIS_ANGLE of an axis of the ellipse: approached head-on along an axis, attraction and
     repulsion are collinear and the ICM stalls on the saddle behind the singular point (a
-    property of every gradient-following controller, doc/design.md, "Traps" in section 4), not a race.
+    property of every gradient-following controller, design.md 4, "Traps"), not a race.
     """
     problems = []
     labels = singular_labels(cfg)

@@ -18,7 +18,7 @@ SINGULAR_EPS = 1e-9     # a^2 + b^2 below this: the wheel's heading is undefined
 
 
 def wheel_ab(geom: Geometry, phi, theta):
-    """a_i, b_i of doc/design.md section 1 (velocity of steering axis i per unit rho); shape (..., n)."""
+    """a_i, b_i (doc/design.md, 1): velocity of steering axis i per unit rho; shape (..., n)."""
     phi = np.asarray(phi, dtype=float)[..., None]
     theta = np.asarray(theta, dtype=float)[..., None]
     x, y, d = geom.axes[:, 0], geom.axes[:, 1], geom.d_max
