@@ -50,8 +50,9 @@ def point(fig: Dict, budget: Optional[float]) -> Dict[str, object]:
 
 def sweep_budgets(cfg: Config, run: CommandRun, names: Sequence[str],
                   budgets: Sequence[float],
-                  say: Callable[[str], None] = lambda s: None) -> Dict[str, object]:
-    """Run ``names`` on ``run`` at every budget; return the trade-off document."""
+                  say: Callable[[str], None] = lambda s: None,
+                  plant_model: str = 'kinematic') -> Dict[str, object]:
+    """Run ``names`` on ``run`` at every budget on ``plant_model``; return the document."""
     from ..sim.closed_loop import simulate
     events, switches, targets = run.sim_inputs()
     out: Dict[str, List[Dict[str, object]]] = {}
@@ -60,12 +61,14 @@ def sweep_budgets(cfg: Config, run: CommandRun, names: Sequence[str],
         rows = []
         for b in plans:
             c = cfg if b is None else cfg.replace(steer_rate_budget=float(b))
-            log = simulate(c, events, duration=run.duration, controller=name)
+            log = simulate(c, events, duration=run.duration, controller=name,
+                           plant_model=plant_model)
             rows.append(point(figures(log, switches, targets), None if not b else float(b)))
             say(f'  {name} at budget {"-" if b is None else (b or "none")}: max steer rate '
                 f'{rows[-1]["max_steer_rate"]:.3f} rad/s')
         out[name] = rows
-    return {'run': run.to_json(), 'budgets': [float(b) or None for b in budgets],
+    return {'run': run.to_json(), 'plant': plant_model,
+            'budgets': [float(b) or None for b in budgets],
             'budgeted': [n for n in names if n in BUDGETED], 'controllers': out}
 
 

@@ -1,16 +1,17 @@
 """
 From a commanded twist to the wheel setpoints, one control period at a time.
 
-    command -> limiter -> equivalent target -> ICM controller -> rho filter
+    command -> conditioning -> limiter -> equivalent target -> ICM controller -> rho filter
             -> coordinated desaturation (time scaling with lookahead) -> inverse kinematics
 
 ``BaseController`` is what the ROS node, the bag replay and the comparison all call. It
 keeps the ICM state (phi, theta, phi_dot, theta_dot), rho and its rate, the last setpoints
 and the start-up alignment, and guarantees that every setpoint it returns is finite and
 within the rate and acceleration limits, with all wheels on one ICM. The stages live
-beside it: ``limits`` (the speed limit and the command limiter), ``targets`` (the choice
-among equivalent targets), ``desaturation`` (the time scaling and its lookahead) and
-``alignment`` (start-up alignment at rest).
+beside it: ``conditioning`` (the command's direction held against jitter), ``limits`` (the
+speed limit and the command limiter), ``targets`` (the choice among equivalent targets),
+``desaturation`` (the time scaling and its lookahead) and ``alignment`` (start-up
+alignment at rest).
 """
 
 from dataclasses import dataclass, field
@@ -22,6 +23,7 @@ import numpy as np
 
 from .alignment import align_step, start_pose
 from .base_limits import BaseLimits, limit_base_twist
+from .conditioning import CommandConditioner
 from .desaturation import Desaturation
 from .limits import limit_twist, speed_floor, speed_limit, speed_limit_at, TwistLimiter
 from .targets import path_costs, TargetChoice
@@ -75,6 +77,7 @@ class BaseController:
         self.rho, self.rho_dot = 0.0, 0.0
         self.target = np.array([phi, theta, 0.0])
         self._choice.forget()
+        self._conditioner.reset()
         self._stopping = False
         self.last = kin.WheelCommand(steer.copy(), np.zeros(g.n), np.zeros(g.n))
         self.icm.reset()
@@ -102,6 +105,7 @@ class BaseController:
 
     def _limits_changed(self) -> None:
         self._limiter = TwistLimiter(self.cfg)
+        self._conditioner = CommandConditioner(self.cfg.geometry.d_max, self.cfg.rho_epsilon)
         self.desaturation = Desaturation(self.cfg)
         self._clr_key = None
         self._speed_floor = speed_floor(self.cfg)
@@ -139,11 +143,13 @@ class BaseController:
             not all(map(math.isfinite, twist))
         if self._stopping:
             twist = (0.0, 0.0, 0.0)
+            self._conditioner.reset()
             if self._base_limits.limits_acceleration:    # base limits: ramp from the stop
                 self._base_prev = tuple(float(v) for v in from_sph(self.rho, self.x[0],
                                                                    self.x[1], g.d_max))
         else:
-            twist = limit_base_twist(self._base_limits, twist, self._base_prev)
+            twist = limit_base_twist(self._base_limits, self._conditioner(twist),
+                                     self._base_prev)
             self._base_prev = twist
             twist, limited = self._limiter(twist)
         if self.align_goal is not None:

@@ -13,7 +13,7 @@ import numpy as np
 
 from .runlog import Command, command_at, RunLog, split_columns
 from ..config import Config
-from ..model.plant import Plant
+from ..model.plants import make_plant
 from ..pipeline.factory import make_pipeline
 
 
@@ -31,13 +31,15 @@ def hold_schedule(targets: Sequence[Tuple[Sequence[float], float]], rate: float 
 def simulate(cfg: Config, events: Sequence[Command], duration: Optional[float] = None,
              controller: Optional[str] = None, plant_steer: Optional[Sequence[float]] = None,
              progress: Optional[Callable[[float, float], None]] = None,
-             plant_kwargs: Optional[Dict] = None) -> RunLog:
+             plant_kwargs: Optional[Dict] = None, plant_model: str = 'kinematic') -> RunLog:
     """
     Run the closed loop over ``events`` and return the log.
 
     ``duration`` defaults to the last event plus one second (so the base comes to rest);
     ``controller`` overrides cfg.controller; ``progress(t, duration)`` is called about
-    once per simulated second.
+    once per simulated second. ``plant_model`` is ``kinematic`` (the default) or
+    ``mujoco`` (the physics plant; the log then carries its floor figures in ``physics``);
+    ``plant_kwargs`` go to the plant's constructor.
     """
     if controller is not None and controller != cfg.controller:
         cfg = cfg.replace(controller=controller)
@@ -46,8 +48,13 @@ def simulate(cfg: Config, events: Sequence[Command], duration: Optional[float] =
     if duration is None:
         duration = (events[-1][0] if events else 0.0) + 1.0
     g, dt = cfg.geometry, cfg.period
-    plant = Plant(g, cfg.limits, dt=dt / 2, steer=plant_steer, **(plant_kwargs or {}))
+    plant = make_plant(plant_model, g, cfg.limits, dt=dt / 2, steer=plant_steer,
+                       **(plant_kwargs or {}))
     bc = make_pipeline(cfg, plant.state().steer)
+    icm = getattr(bc, 'icm', None)      # per_wheel has no ICM controller
+    record = getattr(icm, 'record_solves', None)
+    if record is not None:
+        record()                        # for the convergence figure (metrics.convergence)
     k_total = int(round(duration / dt))
     times = np.arange(k_total) * dt
     cmds = command_at(events, times, cfg.cmd_vel_timeout)
@@ -92,4 +99,7 @@ def simulate(cfg: Config, events: Sequence[Command], duration: Optional[float] =
     rec['aligning'] = rec['aligning'].astype(bool)
     rec['limited'] = rec['limited'].astype(bool)
     rec['guarded'] = rec['guarded'].astype(bool)
-    return RunLog(cfg=cfg, t=times, cmd=cmds, events=list(events), **rec, **ps)
+    solve_log = getattr(icm, 'solve_log', None)
+    physics = plant.physics_log() if hasattr(plant, 'physics_log') else None
+    return RunLog(cfg=cfg, t=times, cmd=cmds, events=list(events), **rec, **ps,
+                  solves=None if solve_log is None else solve_log(), physics=physics)
