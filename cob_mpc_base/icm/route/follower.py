@@ -19,6 +19,8 @@ import numpy as np
 
 from .metric import extended_points, nearest_rep, path_length
 from .planner import Route, ROUTE_STEER_RATE, RoutePlanner
+from .replan import follows, keeps_old, lead, LEAD_SPEED, other_side, STALL_CYCLES, \
+    STALL_SPEED, tangent
 from .speed import CORNER_DV, horizon_reference, Profile, ProfileData, project, speed_profile
 from ..base import IcmStep, StepContext
 from ..mpc.controller import Mpc
@@ -33,13 +35,6 @@ CONTACT_ACC = 0.45       # m/s^2: turning rate of a wheel's contact velocity (se
 REPLAN_DEVIATION = 0.3   # rad: the ICM further than this from its route -> plan again
 REPLAN_PERIOD = 25       # cycles: while the target moves, a full plan at least this often
 SMALL_MOVE = 0.05        # rad: a target moving less than this only moves the route's end
-REPLAN_MARGIN = 0.1      # rad of steering: a new route must beat the old one's rest by this
-REPLAN_SHARE = 0.1       # ... plus this share of the old route's remaining cost
-STALL_SPEED = 0.1        # rad/s: an ICM slower than this short of its goal is stalled ...
-STALL_CYCLES = 5         # ... for this many cycles: the route is planned again, held or not
-LEAD_SPEED = 0.05        # rad/s: an ICM slower than this has no motion a new route must keep
-LEAD_ANGLE = 0.05        # rad: a first segment this close to the motion is tangent to it
-LEAD_MAX = 0.3           # rad: the longest lead (the stopping distance of 3.5 rad/s at 20)
 SCALAR_SEGMENTS = 64     # projection: up to this many segments in plain floats (numpy above)
 POINT_CACHE = 64         # windows whose singular points are kept
 POINT_WINDOW = 1.2       # rad: points further than this (+ their region) from the motion: left out
@@ -79,7 +74,7 @@ class RouteMpc(Mpc):
     stopping distance), so the reference starts at the ICM's velocity; when the target
     moves, a new route round the other side of a singular point replaces the old one only
     when it is cheaper than the old route's rest, recomputed from the state, by
-    REPLAN_MARGIN + REPLAN_SHARE of that rest (and the ICM still moves along the old one).
+    ``replan.REPLAN_MARGIN`` + ``REPLAN_SHARE`` of that rest, while the ICM moves along it.
     """
 
     name = 'mpc_route'
@@ -141,11 +136,11 @@ class RouteMpc(Mpc):
         speed profile always starts at the state with its current speed along the route.
         A full plan starts along the state's motion (``_fresh_route``), so the reference
         velocity at the plan is the ICM's own, not its projection; with ``hold`` (the target
-        moved) a new route round the other side of a singular point (``_other_side``)
+        moved) a new route round the other side of a singular point (``replan.other_side``)
         replaces the old one only when it is cheaper than the old route's rest by the
-        margin (``_keeps_old``) or the ICM does not move along the old one (``_follows``),
-        so a target near the tie between two sides does not flip the route from one side
-        to the other; a new route on the same side is taken as before.
+        margin (``replan.keeps_old``), or when the ICM does not move along the old one
+        (``replan.follows``), so a target near the tie between two sides does not flip the
+        route from one side to the other; a new route on the same side is taken as before.
         """
         t0 = time.perf_counter()
         if full or self.route is None:
@@ -153,9 +148,9 @@ class RouteMpc(Mpc):
             self._held = False
             if hold and self.route is not None:
                 rest = self._rest(x, target)
-                if self._follows(x, rest.points) and \
-                        self._other_side(route.points, rest.points) and \
-                        self._keeps_old(route.cost, rest.cost):
+                if follows(x, rest.points) and \
+                        other_side(route.points, rest.points, self._singular_points) and \
+                        keeps_old(route.cost, rest.cost):
                     route = rest
                     self.kept += 1
                     self._held = True
@@ -186,84 +181,20 @@ class RouteMpc(Mpc):
         self._fresh = True
         self.plan_ms = 1e3 * (time.perf_counter() - t0)
 
-    @staticmethod
-    def _keeps_old(new_cost: float, old_cost: float) -> bool:
-        """Tell whether the old route stays: the new one is not cheaper by the margin."""
-        return not new_cost < old_cost - (REPLAN_MARGIN + REPLAN_SHARE * old_cost)
-
-    def _other_side(self, new: np.ndarray, old: np.ndarray) -> bool:
-        """
-        Tell whether two routes from the state pass a singular point on different sides.
-
-        They do when the closed loop of the one and the other reversed winds round a
-        singular point (extended coordinates, so over a pole too), or when they end in
-        different representations of the target.
-        """
-        if abs(float(new[-1][0] - old[-1][0])) + abs(float(new[-1][1] - old[-1][1])) > 1e-6:
-            return True
-        loop = np.concatenate([new, old[::-1]])
-        lo, hi = loop.min(axis=0), loop.max(axis=0)
-        q = self._window(float(lo[0]), float(hi[0]), float(lo[1]), float(hi[1])).points
-        q = q[(q[:, 0] > lo[0]) & (q[:, 0] < hi[0]) & (q[:, 1] > lo[1]) & (q[:, 1] < hi[1])]
-        if not len(q):
-            return False
-        z = (loop[:, 0][None, :] - q[:, :1]) + 1j * (loop[:, 1][None, :] - q[:, 1:2])
-        turn = np.angle(z[:, 1:] * np.conj(z[:, :-1])).sum(axis=1)
-        return bool((np.abs(turn) > math.pi).any())
-
-    @staticmethod
-    def _follows(x: np.ndarray, pts: np.ndarray) -> bool:
-        """
-        Tell whether the ICM moves along the first segment of pts (faster than LEAD_SPEED).
-
-        Only a route the ICM makes progress on is worth holding: one it stalls on (e.g. at
-        a potential's region it runs through) is replaced by the cheapest at once.
-        """
-        if len(pts) < 2:
-            return False
-        d0, d1 = float(pts[1][0] - pts[0][0]), float(pts[1][1] - pts[0][1])
-        nrm = math.hypot(d0, d1)
-        return nrm > 1e-12 and (d0 * float(x[2]) + d1 * float(x[3])) / nrm > LEAD_SPEED
-
-    def _lead(self, x: np.ndarray) -> Optional[np.ndarray]:
-        """
-        Return the end of the lead along the ICM's motion, or None when it is (nearly) still.
-
-        The lead is the stopping distance |v|^2 / (2 accel) along the ICM velocity v (at
-        most LEAD_MAX): a route that starts with it can begin at the current velocity and
-        still turn at its corner within the profile's acceleration and corner caps.
-        """
-        v0, v1 = float(x[2]), float(x[3])
-        speed = math.hypot(v0, v1)
-        if not speed > LEAD_SPEED or not math.isfinite(speed):
-            return None
-        ell = min(LEAD_MAX, speed * speed / (2.0 * self.accel))
-        return np.array([float(x[0]) + ell * v0 / speed, float(x[1]) + ell * v1 / speed])
-
-    def _tangent(self, x: np.ndarray, pts: np.ndarray) -> bool:
-        """Tell whether the first segment of pts leaves x along its motion (or x is still)."""
-        speed = math.hypot(float(x[2]), float(x[3]))
-        if not speed > LEAD_SPEED or len(pts) < 2:
-            return True
-        d0, d1 = float(pts[1][0] - pts[0][0]), float(pts[1][1] - pts[0][1])
-        nrm = math.hypot(d0, d1)
-        if nrm < 1e-12:
-            return True
-        cos = (d0 * float(x[2]) + d1 * float(x[3])) / (nrm * speed)
-        return cos > math.cos(LEAD_ANGLE)
-
     def _fresh_route(self, x: np.ndarray, target: np.ndarray) -> Route:
         """
         Return the least-cost route from the state, starting along its motion.
 
         The planner's route from x when its first segment leaves x along the ICM velocity
-        (or the ICM is nearly still); else the lead along the motion (``_lead``) and the
+        (or the ICM is nearly still); else the lead along the motion (``replan.lead``) and the
         planner's route from the lead's end, costed together.
         """
         route = self.planner.plan(x[:2], target)
-        if self._tangent(x, route.points):
+        if tangent(x, route.points):
             return route
-        p1 = self._lead(x)
+        p1 = lead(x, self.accel)
+        if p1 is None:
+            return route
         rest = self.planner.plan(p1, target)
         pts = np.concatenate([x[None, :2], rest.points])
         c, s = self.planner.metric.segments(pts[:1], pts[1:2])
@@ -450,6 +381,11 @@ class RouteMpc(Mpc):
             hit = self._pts_cache[key] = PointWindow(pts, sorted(pts[:, 0].tolist()),
                                                      sorted(pts[:, 1].tolist()))
         return hit
+
+    def _singular_points(self, phi_lo: float, phi_hi: float, theta_lo: float,
+                         theta_hi: float) -> np.ndarray:
+        """Return the singular points (M, 3) of a window (``_window``'s, kept)."""
+        return self._window(phi_lo, phi_hi, theta_lo, theta_hi).points
 
     def points_near(self, phi_lo: float, phi_hi: float) -> np.ndarray:
         """Singular points in extended coordinates near phi and the last state's theta."""
