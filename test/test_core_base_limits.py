@@ -7,7 +7,7 @@ from cob_mpc_base.model.kinematics import forward
 from cob_mpc_base.model.twist_space import to_sph
 from cob_mpc_base.pipeline.base_limits import (BaseLimits, limit_acceleration,
                                                limit_base_twist, limit_speed)
-from cob_mpc_base.pipeline.controller import BaseController
+from cob_mpc_base.pipeline.factory import make_pipeline
 import numpy as np
 import pytest
 
@@ -36,7 +36,7 @@ def test_no_limit_passes_the_same_object():
 
 
 def run(cfg, cmd, seconds):
-    ctrl = BaseController(cfg)
+    ctrl = make_pipeline(cfg)
     out = []
     for _ in range(int(round(seconds / cfg.period))):
         c = ctrl.update(cmd).command
@@ -44,13 +44,17 @@ def run(cfg, cmd, seconds):
     return np.array(out)
 
 
-def test_in_the_pipeline_commanded_motion_keeps_the_limits_and_direction():
+@pytest.mark.parametrize('controller', ['mpc', 'per_wheel'])
+def test_in_the_pipeline_commanded_motion_keeps_the_limits_and_direction(controller):
     cfg = default_config().replace(max_linear_velocity=0.2, max_angular_velocity=0.5,
-                                   controller='mpc')
+                                   controller=controller)
     cmd = (0.4, 0.3, 1.0)
     tw = run(cfg, cmd, 3.0)
-    assert np.hypot(tw[:, 0], tw[:, 1]).max() <= 0.2 * (1 + 1e-6)
-    assert np.abs(tw[:, 2]).max() <= 0.5 * (1 + 1e-6)
+    # per_wheel's wheels are not on one rigid motion while they turn (no coordination): the
+    # least-squares twist of that transient is not the command; once they agree it is
+    moving = tw[50:] if controller == 'per_wheel' else tw
+    assert np.hypot(moving[:, 0], moving[:, 1]).max() <= 0.2 * (1 + 1e-6)
+    assert np.abs(moving[:, 2]).max() <= 0.5 * (1 + 1e-6)
     end = tw[-10:].mean(axis=0)
     assert end == pytest.approx((0.16, 0.12, 0.4), abs=5e-3)
     d = cfg.geometry.d_max
@@ -59,8 +63,9 @@ def test_in_the_pipeline_commanded_motion_keeps_the_limits_and_direction():
     assert abs(p1 - p0) < 0.01 and abs(t1 - t0) < 0.01
 
 
-def test_in_the_pipeline_acceleration_limit():
-    base = default_config().replace(controller='pf')
+@pytest.mark.parametrize('controller', ['pf', 'per_wheel'])
+def test_in_the_pipeline_acceleration_limit(controller):
+    base = default_config().replace(controller=controller)
     cfg = base.replace(max_linear_acceleration=0.25)
     tw = run(cfg, (0.5, 0.0, 0.0), 3.0)
     acc = np.abs(np.diff(tw[:, 0])) / cfg.period

@@ -29,6 +29,7 @@ from typing import Optional, Sequence
 
 import numpy as np
 
+from .base_limits import BaseLimits, limit_base_twist
 from .controller import limit_twist, Output
 from ..config import Config
 from ..icm.potentials import clearance
@@ -65,6 +66,7 @@ class PerWheelController:
         self.target = np.array([phi, theta, 0.0])
         self._limit_key = None
         self._limited = ((0.0, 0.0, 0.0), False)
+        self._base_prev = (0.0, 0.0, 0.0)       # base limits: the last limited command
 
     def set_config(self, cfg: Config) -> None:
         """Change tuning at run time; the state is kept."""
@@ -78,6 +80,7 @@ class PerWheelController:
         self._acc_s = ACC_MARGIN * lim.steer_acc
         self._acc_d = ACC_MARGIN * lim.drive_acc
         self._dt = dt
+        self._base_limits = BaseLimits.from_values(self.cfg.values, dt)
 
     @property
     def at_rest(self) -> bool:
@@ -157,7 +160,12 @@ class PerWheelController:
         stop = twist is None or not feedback_ok or not all(map(math.isfinite, twist))
         if stop:
             twist = (0.0, 0.0, 0.0)
+            self._base_prev = twist       # a stop is not ramped (the clamps brake the wheels)
         else:
+            # the base limits (speed, acceleration) as for the ICM controllers, then the joints'
+            twist = limit_base_twist(self._base_limits, tuple(float(v) for v in twist),
+                                     self._base_prev)
+            self._base_prev = tuple(twist)
             key = tuple(float(v) for v in twist)
             if key != self._limit_key:
                 self._limit_key, self._limited = key, limit_twist(self.cfg, key)
