@@ -4,7 +4,8 @@ import math
 
 from cob_mpc_base.config import default_config
 from cob_mpc_base.model import kinematics as kin
-from cob_mpc_base.pipeline.steer_loop import angle_error, close_steer_loop, SteerLoopLimits
+from cob_mpc_base.pipeline.steer_loop import (angle_error, close_steer_loop, planned_now,
+                                              SteerLoopLimits)
 import numpy as np
 import pytest
 
@@ -63,3 +64,26 @@ def test_a_biased_velocity_loop_is_held_on_target():
     assert abs(np.mean(errors[-100:]) + bias / gain) < 2e-3
     open_loop = bias * 4.0                    # what the same bias does without the loop
     assert open_loop > 10 * abs(np.mean(errors[-100:]))
+
+
+@pytest.mark.parametrize('lead', [False, True])
+def test_steady_steering_is_tracked_without_a_lead(lead):
+    """A velocity driver steering at a constant planned rate ends on the plan, not ahead."""
+    dt, rate, gain = 0.02, 1.5, 10.0
+    theta = np.zeros(4)                          # the wheels' measured angles
+    prev = None
+    errors = []
+    for k in range(1, 200):
+        setpoint = np.full(4, rate * k * dt)      # where the plan is at the period's end
+        sr = np.full(4, rate)
+        ref = setpoint if lead else planned_now(prev, setpoint, sr, dt)
+        now = planned_now(prev, setpoint, sr, dt)
+        errors.append(float(np.abs(now - theta).max()))
+        r = close_steer_loop(ref, sr, kin.drive_rates(G, np.full(4, 0.2), sr), theta, gain,
+                             G.f, LIM, wrap_angles=False)
+        theta = theta + dt * r.steer_rate          # the driver integrates the rate
+        prev = setpoint
+    if lead:        # the wheels settle one period ahead of the plan: rate * dt
+        assert errors[-1] == pytest.approx(rate * dt, rel=1e-3)
+    else:
+        assert errors[-1] < 1e-6

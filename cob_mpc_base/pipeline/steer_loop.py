@@ -56,6 +56,21 @@ def angle_error(planned: Sequence[float], measured: Sequence[float],
     return e
 
 
+def planned_now(previous_setpoint: Optional[Sequence[float]], setpoint: Sequence[float],
+                setpoint_rate: Sequence[float], period: float) -> np.ndarray:
+    """
+    Return the angles the wheels should be at now, for a setpoint that is due a period ahead.
+
+    A steer setpoint is where a wheel should be at the end of the coming period; the one
+    published a period ago is where it should be now (``previous_setpoint``). Without one
+    (the first period) it is the setpoint moved back by a period at its rate. Closing the
+    loop on the setpoint itself would make the wheels lead the plan by one period.
+    """
+    if previous_setpoint is not None:
+        return np.asarray(previous_setpoint, dtype=float)
+    return np.asarray(setpoint, dtype=float) - period * np.asarray(setpoint_rate, dtype=float)
+
+
 def close_steer_loop(planned_steer: Sequence[float], planned_steer_rate: Sequence[float],
                      planned_drive_rate: Sequence[float], measured_steer: Sequence[float],
                      gain: float, coupling_factor: float, limits: SteerLoopLimits,

@@ -72,7 +72,8 @@ from ..config import (config_from_dict, CONTROLLERS, PARAM_BY_NAME, ParamError, 
 from ..model.odometry import Odometry
 from ..pipeline import gate as gt
 from ..pipeline.factory import check_controller, make_pipeline, reconfigure, same_kind
-from ..pipeline.steer_loop import angle_error, close_steer_loop, SteerLoopLimits
+from ..pipeline.steer_loop import (angle_error, close_steer_loop, planned_now,
+                                   SteerLoopLimits)
 
 try:
     from tf2_msgs.msg import TFMessage
@@ -484,12 +485,13 @@ class ControllerNode(Node):
             sr, dr = np.zeros(self.n), np.zeros(self.n)
             self.ctrl.reset(self.fb_steer)
         # the angles the wheels should be at now: those planned one period ago
-        self._track(steer if self.plan_steer is None else self.plan_steer)
+        now = planned_now(self.plan_steer, steer, sr, self.cfg.period)
+        self._track(now)
         self.plan_steer = steer
         if self.closed_loop:
             lim, g = self.cfg.limits, self.cfg.geometry
             loop = close_steer_loop(
-                steer, sr, dr, self.fb_steer, self.own['steer_position_gain'], g.f,
+                now, sr, dr, self.fb_steer, self.own['steer_position_gain'], g.f,
                 SteerLoopLimits(RATE_MARGIN * lim.steer_rate, RATE_MARGIN * lim.drive_rate,
                                 ACC_MARGIN * lim.steer_acc, ACC_MARGIN * lim.drive_acc,
                                 self.cfg.period),
