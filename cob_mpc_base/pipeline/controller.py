@@ -24,7 +24,7 @@ import numpy as np
 from .alignment import align_step, start_pose
 from .base_limits import BaseLimits, limit_base_twist
 from .conditioning import CommandConditioner
-from .desaturation import Desaturation, scaled_icm
+from .desaturation import Desaturation
 from .limits import limit_twist, speed_floor, speed_limit, speed_limit_at, TwistLimiter
 from .targets import path_costs, TargetChoice
 from ..config import Config
@@ -174,22 +174,19 @@ class BaseController:
             # a controller must never break the loop; and once the base has stopped and is
             # told to stay, moving the ICM only turns wheels: it is braked to a hold, so
             # the steering comes to rest and is kept exactly (an ICM controller may still
-            # creep, e.g. pushed by a potential or easing along a route); the position
-            # moves by the trapezoid of the two velocities, as every step the setpoints
-            # describe (see desaturation.scaled_icm)
-            v0 = self.x[2:]
-            sp = float(np.hypot(v0[0], v0[1]))
-            v = v0 * max(0.0, 1.0 - ICM_BRAKE * cfg.period / sp) if sp > 0 else v0
-            x1 = np.concatenate([self.x[:2] + (0.5 * cfg.period) * (v0 + v), v])
+            # creep, e.g. pushed by a potential or easing along a route)
+            v = self.x[2:]
+            sp = float(np.hypot(v[0], v[1]))
+            v = v * max(0.0, 1.0 - ICM_BRAKE * cfg.period / sp) if sp > 0 else v
+            x1 = np.concatenate([self.x[:2] + cfg.period * v, v])
         rho_goal = self._rho_goal(res.horizon)
         r1, rd1 = self._rho_step(rho_goal)
         s, cmd = self.desaturation.desaturate(self.x, self.rho, self.last, x1, r1, res.horizon,
                                               self.icm.steer_rate_budget)
         self._guarded = self._guarded or self.desaturation.guarded
-        # the scaled step as one motion (desaturation.scaled_icm, as the setpoints were
-        # made): after the blend, which may have changed x1
-        phi, theta, dphi, dtheta = scaled_icm(x1.tolist(), s, cfg.period)
-        self.x = np.array([phi, theta, dphi, dtheta])
+        x1 = x1.tolist()                                # (after: desaturation may blend it)
+        phi, theta = x[0] + s * (x1[0] - x[0]), x[1] + s * (x1[1] - x[1])
+        self.x = np.array([phi, theta, s * x1[2], s * x1[3]])
         self.rho = self.rho + s * (r1 - self.rho)
         self.rho_dot = s * rd1
         self._settle()

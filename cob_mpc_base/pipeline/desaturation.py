@@ -2,12 +2,7 @@
 Coordinated desaturation: the whole motion slowed in time until every joint keeps its limits.
 
 The ICM step and the rho step of one period are scaled together by a time scale s in
-[0, 1], so the wheels stay on one ICM instead of one wheel being clamped. The scaled ICM
-step is one motion: its velocity is s times the step's end velocity, and its position is
-where the step's constant acceleration over the period takes it with that end velocity
-(``scaled_icm``), so the setpoint angles move by the trapezoid of the setpoint rates, as
-the rate and acceleration checks assume (the rates ramp from the last setpoint's to the
-new one's over the period). A lookahead over
+[0, 1], so the wheels stay on one ICM instead of one wheel being clamped. A lookahead over
 the ICM controller's predicted horizon caps s early where the path ahead would need it
 (steer rates above the budget, accelerations above the limits), so the base brakes in time.
 
@@ -17,7 +12,7 @@ every period.
 """
 
 import math
-from typing import NamedTuple, Optional, Sequence, Tuple
+from typing import NamedTuple, Optional
 
 import numpy as np
 
@@ -60,24 +55,6 @@ class Scales(NamedTuple):
     beta: np.ndarray
     steer_rate: np.ndarray
     drive_rate: np.ndarray
-
-
-def scaled_icm(x1: Sequence[float], s: float, dt: float) -> Tuple[float, float, float, float]:
-    """
-    Return the ICM state (phi, theta, phi_dot, theta_dot) of the step to x1 slowed by s.
-
-    The velocity is s times the step's end velocity; the position is the step's end less
-    (1 - s) dt / 2 times that velocity: a motion over the period at constant acceleration
-    from the same start ends (1 - s) v1 dt / 2 shorter when its end velocity is (1 - s) v1
-    lower. So the wheels' angles move by the trapezoid of their rates (the rate ramping
-    from the last setpoint's to the new one's), as the limit checks assume, whatever s is;
-    scaling the position step by s instead moves the angles by less than the rates say
-    (by (1 - s) v0 dt / 2), and a position-servo driver fights its own feed-forward. At
-    s = 1 this is x1 itself.
-    """
-    h = (1.0 - s) * 0.5 * dt
-    p, t, dp, dth = x1[0], x1[1], x1[2], x1[3]
-    return p - h * dp, t - h * dth, s * dp, s * dth
 
 
 def fold_steer(cfg: Config, steer: np.ndarray) -> np.ndarray:
@@ -299,17 +276,17 @@ class Desaturation:
         """
         Return the setpoints at time scale s if they keep every limit, else None.
 
-        ``steer_cap``: a steer rate the setpoints must not exceed either (the budget). The
-        scaled ICM state is ``scaled_icm`` of x1 (x0, the state the step starts from, is
-        what x1 was computed from; the last setpoints stand for it in the checks).
+        ``steer_cap``: a steer rate the setpoints must not exceed either (the budget).
 
         Scalar math per wheel (the same formulas as ``evaluate_scales``): the common case
         costs a few microseconds instead of a few dozen numpy calls.
         """
         g = self.cfg.geometry
-        x1 = x1.tolist()
+        x0, x1 = x0.tolist(), x1.tolist()
         s, r0, r1 = float(s), float(rho0), float(r1)
-        phi, th, dphi, dth = scaled_icm(x1, s, self.cfg.period)
+        phi = x0[0] + s * (x1[0] - x0[0])
+        th = x0[1] + s * (x1[1] - x0[1])
+        dphi, dth = s * x1[2], s * x1[3]
         rho = r0 + s * (r1 - r0)
         f, radius, offset = g.f, g.radius, g.offset
         c, sn, cp, sp = math.cos(th), math.sin(th), math.cos(phi), math.sin(phi)
@@ -353,7 +330,7 @@ class Desaturation:
         """Compute setpoints and their overload (max rate/limit ratio, 1 = at a limit) per s."""
         g = self.cfg.geometry
         Sc = S[:, None]
-        pos = x1[:2] - (1.0 - Sc) * (0.5 * self.cfg.period) * x1[2:]   # as scaled_icm
+        pos = x0[:2] + Sc * (x1[:2] - x0[:2])
         vel = Sc * x1[2:]
         rho = rho0 + S * (r1 - rho0)
         a, b, srs = kin.ab_and_rates(g, pos[:, 0], pos[:, 1], vel[:, 0], vel[:, 1])
