@@ -2,7 +2,13 @@
 Coordinated desaturation: the whole motion slowed in time until every joint keeps its limits.
 
 The ICM step and the rho step of one period are scaled together by a time scale s in
-[0, 1], so the wheels stay on one ICM instead of one wheel being clamped. A lookahead over
+[0, 1], so the wheels stay on one ICM instead of one wheel being clamped. A setpoint's steer
+rate is its angle step over the period (``steer_rates``): the rate at which the wheel goes
+from the last setpoint's angle to the new one, the slope a position servo interpolating its
+setpoints follows, and the rate the limits are checked for; so angles and rates describe one
+motion whatever s is (the ICM velocity at the end of the step, scaled by s, is not: the
+angles move by s times the step, which the end rate does not describe where the ICM
+accelerates, nor where s < 1). A lookahead over
 the ICM controller's predicted horizon caps s early where the path ahead would need it
 (steer rates above the budget, accelerations above the limits), so the base brakes in time.
 
@@ -55,6 +61,16 @@ class Scales(NamedTuple):
     beta: np.ndarray
     steer_rate: np.ndarray
     drive_rate: np.ndarray
+
+
+def steer_rates(prev, steer, dt: float):
+    """
+    Return the steer rates that take the wheels from ``prev`` to ``steer`` in one period dt.
+
+    ``steer`` is the heading copy nearest ``prev`` (differences within pi), before any fold
+    into the joint range (a 2 pi shift does not turn the wheel). Floats or arrays.
+    """
+    return (steer - prev) / dt
 
 
 def fold_steer(cfg: Config, steer: np.ndarray) -> np.ndarray:
@@ -286,7 +302,6 @@ class Desaturation:
         s, r0, r1 = float(s), float(rho0), float(r1)
         phi = x0[0] + s * (x1[0] - x0[0])
         th = x0[1] + s * (x1[1] - x0[1])
-        dphi, dth = s * x1[2], s * x1[3]
         rho = r0 + s * (r1 - r0)
         f, radius, offset = g.f, g.radius, g.offset
         c, sn, cp, sp = math.cos(th), math.sin(th), math.cos(phi), math.sin(phi)
@@ -297,9 +312,9 @@ class Desaturation:
         rmax_s, rmax_d, amax_s, amax_d = self._scalar_limits
         if steer_cap is not None and steer_cap < rmax_s:
             rmax_s = steer_cap
-        ccp, csp, scp, ssp = c * cp, c * sp, sn * cp, sn * sp
-        da0, db0 = -c * sp * dphi, ccp * dphi
+        ccp, csp = c * cp, c * sp
         pi, two_pi, eps = math.pi, 2 * math.pi, kin.SINGULAR_EPS
+        inv_dt = 1.0 / self.cfg.period
         beta, srs, drs = [], [], []
         for (x, y), prev_i, last_si, last_di in zip(self._axes, prev, last_s, last_d):
             a = ccp - sn * y / d
@@ -307,11 +322,9 @@ class Desaturation:
             n2 = a * a + b * b
             if n2 < eps:
                 return None
-            da = da0 - (scp + c * y / d) * dth
-            db = db0 + (c * x / d - ssp) * dth
-            sr = (a * db - b * da) / n2
             bt = math.atan2(b, a)
             bt = prev_i + (bt - prev_i + pi) % two_pi - pi
+            sr = (bt - prev_i) * inv_dt                 # steer_rates, as floats
             vc = (vx - w * y) * math.cos(bt) + (vy + w * x) * math.sin(bt) + w * offset
             dr = vc / radius + f * sr
             if abs(sr) > rmax_s or abs(dr) > rmax_d or abs(sr - last_si) > amax_s \
@@ -331,13 +344,13 @@ class Desaturation:
         g = self.cfg.geometry
         Sc = S[:, None]
         pos = x0[:2] + Sc * (x1[:2] - x0[:2])
-        vel = Sc * x1[2:]
         rho = rho0 + S * (r1 - rho0)
-        a, b, srs = kin.ab_and_rates(g, pos[:, 0], pos[:, 1], vel[:, 0], vel[:, 1])
+        a, b = kin.wheel_ab(g, pos[:, 0], pos[:, 1])
         prev = last.steer
         raw = np.arctan2(b, a)
         beta = prev + (raw - prev + np.pi) % (2 * np.pi) - np.pi
         beta = np.where(a * a + b * b < kin.SINGULAR_EPS, prev, beta)
+        srs = steer_rates(prev, beta, self.cfg.period)
         vc = kin.contact_speed(g, pos[:, 0], pos[:, 1], rho, beta)
         drs = vc / g.radius + g.f * srs
         rates = np.concatenate([srs, drs], axis=1)
