@@ -3,15 +3,17 @@
 Physics benchmark: the controllers on the MuJoCo plant, floor figures side by side.
 
 Runs every controller asked for (any name of the controller registry) through the closed
-loop on the MuJoCo plant, on the built-in scenario, random variants of it and sweeps of the
+loop on the MuJoCo plant, on the built-in scenario, random variants of it, sweeps of the
 direction of travel phi from 0 to 2 pi at fixed theta (0.3 m/s, 8 s, through the rows of
-singular points; with +-0.01 rad of noise at 50 Hz when --noise is given), and prints
+singular points; with +-0.01 rad of noise at 50 Hz when --noise is given) and the built-in
+sweep commands (``cob_mpc_compare --kind sweep --seed N``, --sweep-seeds), and prints
 per scenario the floor figures (slip, internal force, slip energy, odometry drift, the
 measured-joint residual) with each controller's ratio against a reference controller, plus
 the realtime factor of the physics loop (simulated seconds per wall and per CPU second).
 
     python bench/physics.py [--controllers pf,mpc,mpc_route] [--seeds 1,7] [--ref pf]
-                            [--thetas 0.79,-0.79] [--noise] [--timestep 0.001] [--json FILE]
+                            [--thetas 0.79,-0.79] [--noise] [--sweep-seeds 0,1,2,3,4]
+                            [--timestep 0.001] [--json FILE]
 """
 
 import argparse
@@ -21,6 +23,7 @@ import sys
 import time
 
 from cob_mpc_base.config import CONTROLLERS, default_config
+from cob_mpc_base.evaluation import commands as cm
 from cob_mpc_base.evaluation import scenarios as sc
 from cob_mpc_base.evaluation.metrics import figures
 from cob_mpc_base.evaluation.physics import physical_figures
@@ -66,7 +69,7 @@ def run(cfg, case, name, timestep):
     return out
 
 
-def cases(cfg, seeds, thetas, noise):
+def cases(cfg, seeds, thetas, noise, sweep_seeds=()):
     """Return [(label, (events, switches, targets, duration))] of the benchmark."""
     out = []
     for label, scen in [('builtin', sc.builtin(cfg))] + [
@@ -79,6 +82,10 @@ def cases(cfg, seeds, thetas, noise):
         if noise:
             events, duration = sweep(cfg, th, NOISE, seed=1)
             out.append((f'noisy sweep theta {th:g}', (events, [], [], duration)))
+    for seed in sweep_seeds:
+        run = cm.sweep(int(seed), cfg)
+        events, switches, targets = run.sim_inputs()
+        out.append((f'kind sweep {seed}', (events, switches, targets, run.duration)))
     return out
 
 
@@ -93,6 +100,9 @@ def main(argv=None) -> int:
                    help='theta of the phi sweeps [rad] (default 0.79,-0.79; empty: none)')
     p.add_argument('--noise', action='store_true',
                    help='also each sweep with +-0.01 rad of noise on phi and theta')
+    p.add_argument('--sweep-seeds', default='0,1,2,3,4',
+                   help='seeds of the built-in sweep commands (--kind sweep; default '
+                        '0,1,2,3,4; empty: none)')
     p.add_argument('--ref', default='pf', help='reference controller of the ratios')
     p.add_argument('--timestep', type=float, default=0.001, help='physics step [s]')
     p.add_argument('--json', help='write the figures to this file')
@@ -108,7 +118,8 @@ def main(argv=None) -> int:
     seeds = [s for s in args.seeds.split(',') if s.strip()]
     thetas = [float(t) for t in args.thetas.split(',') if t.strip()]
     doc = {'machine': machine(), 'timestep': args.timestep, 'scenarios': {}}
-    for label, case in cases(cfg, seeds, thetas, args.noise):
+    sweep_seeds = [s for s in args.sweep_seeds.split(',') if s.strip()]
+    for label, case in cases(cfg, seeds, thetas, args.noise, sweep_seeds):
         res = {c: run(cfg, case, c, args.timestep) for c in names}
         doc['scenarios'][label] = res
         ref = res.get(args.ref)
