@@ -401,3 +401,56 @@ def check_joint_commands(msgs, steer_rate=STEER_RATE, drive_rate=DRIVE_RATE,
         jump = np.abs(moved - expected).max()
         assert jump < STEER_JUMP_TOL, f'steer target jumped by {jump:.3f} rad beyond its rate'
     return t, steer, rates
+
+
+# ====================================================================== faults
+class StallPlan:
+    """
+    Hold a process up (SIGSTOP, then SIGCONT) at given times, as a busy machine does.
+
+    Call it often (e.g. as the ``on_tick`` of ``RosTest.stream``): at each start time (s
+    after the first call) it stops the process, ``duration`` s later it lets it go on.
+    ``stalls`` holds the (stop, continue) monotonic times that really happened;
+    ``resume()`` lets the process go on in any case (call it in a ``finally``).
+    """
+
+    def __init__(self, proc: Proc, starts, duration: float):
+        self.proc, self.starts, self.duration = proc, sorted(starts), float(duration)
+        self.t0, self.stopped_at, self.stalls = None, None, []
+
+    def __call__(self):
+        now = time.monotonic()
+        if self.t0 is None:
+            self.t0 = now
+        if self.stopped_at is not None:
+            if now - self.stopped_at >= self.duration:
+                os.kill(self.proc.pid, signal.SIGCONT)
+                self.stalls.append((self.stopped_at, time.monotonic()))
+                self.stopped_at = None
+        elif self.starts and now - self.t0 >= self.starts[0]:
+            self.starts.pop(0)
+            os.kill(self.proc.pid, signal.SIGSTOP)
+            self.stopped_at = time.monotonic()
+
+    def resume(self):
+        """Let the process go on if it is held (idempotent)."""
+        if self.stopped_at is not None and self.proc.alive():
+            os.kill(self.proc.pid, signal.SIGCONT)
+            self.stalls.append((self.stopped_at, time.monotonic()))
+            self.stopped_at = None
+
+
+def steer_jumps(msgs):
+    """
+    Return how far steer targets moved beyond their rates, per pair of joint_commands.
+
+    For each consecutive pair: the largest (over wheels) difference [rad] between the move
+    of the steer target and the trapezoid of its rates over the time between the stamps;
+    and that time [s].
+    """
+    t = np.array([stamp_s(m) for m in msgs])
+    steer = np.array([m.position[:4] for m in msgs])
+    rates = np.array([m.velocity[:4] for m in msgs])
+    dt = np.diff(t)[:, None]
+    expected = 0.5 * (rates[1:] + rates[:-1]) * dt
+    return np.abs(np.diff(steer, axis=0) - expected).max(axis=1), np.diff(t)

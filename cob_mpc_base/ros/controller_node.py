@@ -46,6 +46,7 @@ from ..config import config_from_dict, PARAM_BY_NAME, ParamError, PARAMS, ParamS
 from ..icm.registry import make_icm_controller
 from ..model.odometry import Odometry
 from ..pipeline.controller import BaseController
+from ..pipeline.timeline import advance, Timeline
 
 NODE_NAME = 'mpc_controller'
 QOS_DEPTH = 10
@@ -110,6 +111,7 @@ class ControllerNode(Node):
         except Exception as e:
             raise common.StartupError(f'controller {self.cfg.controller!r} cannot be built: '
                                       f'{e}') from None
+        self.timeline = Timeline(self.cfg.period)
         g = self.cfg.geometry
         self.n, self.joints = g.n, g.joint_names
         self.odometry = Odometry(g)
@@ -228,7 +230,8 @@ class ControllerNode(Node):
             log.warning('waiting for the first valid joint_states: no joint_command until then',
                         throttle_duration_sec=WARN_PERIOD)
             return
-        fb_age = _age(now, self.fb_time)
+        tick = self.timeline.tick(now.nanoseconds * 1e-9)
+        fb_age = tick.input_age(_age(now, self.fb_time))
         fb_ok = -self.cfg.period <= fb_age <= self.own['joint_state_timeout']
         if not fb_ok:
             if not self.fb_lost:
@@ -244,11 +247,12 @@ class ControllerNode(Node):
             self.need_reset = False
             if self.ctrl.at_rest:
                 self.ctrl.reset(self.fb_steer)
-        fresh = -self.cfg.period <= _age(now, self.cmd_time) <= self.cfg.cmd_vel_timeout
+        fresh = -self.cfg.period <= tick.input_age(_age(now, self.cmd_time)) \
+            <= self.cfg.cmd_vel_timeout
         if self.cmd_fresh and not fresh:
             log.info(f'cmd_vel timed out ({self.cfg.cmd_vel_timeout} s): stopping')
         self.cmd_fresh = fresh
-        out = self.ctrl.update(self.cmd if fresh else None, fb_ok)
+        out = advance(self.ctrl, self.cmd if fresh else None, fb_ok, tick.periods)
         if out.limited:
             self.stats['limited'] += 1
             log.warning(f'cmd_vel {tuple(round(x, 3) for x in self.cmd)} is beyond the limits: '

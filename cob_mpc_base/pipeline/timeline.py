@@ -1,0 +1,99 @@
+"""
+The setpoint timeline: how many control periods a tick stands for.
+
+A node's control timer runs on a fixed grid, but its process can be held up now and then (a
+busy PC or a virtual machine stalls a process for 0.1-0.2 s): the timer then fires once,
+late, and the grid points in between are skipped. Advancing the controller by one period on
+such a tick makes the setpoint timeline fall behind the clock: the drivers have carried the
+last setpoint on at its rates meanwhile, and the next setpoint, one period further only,
+pulls the wheels back (a jump of the setpoints against their own rates).
+
+``Timeline.tick`` counts the grid points that really elapsed since the last tick (at least
+one, at most ``max_catch_up`` seconds' worth), and ``advance`` runs the controller that
+many periods, so that the setpoint published stands for the time it is sent at. Ticks up
+to a period late (ordinary jitter) stand for their own grid point; only a tick a whole
+period or more behind its grid counts the skipped ones.
+
+A tick that comes late also says nothing about the inputs: the node did not run, so the
+messages sent meanwhile still wait in its queues (the executor takes them after the tick).
+``Tick.stall`` is how long the node was held up beyond its grid point; ``Tick.input_age``
+does not count it in an input's age, so a stall is not taken for lost feedback or a
+timed-out command. The next tick, after the queued messages are taken, judges the real ages.
+"""
+
+from dataclasses import dataclass
+import math
+from typing import Optional, Sequence
+
+MAX_CATCH_UP = 0.3          # [s]: a tick stands for at most this much time (then resync)
+
+
+@dataclass(frozen=True)
+class Tick:
+    """What one timer call stands for."""
+
+    periods: int = 1          # control periods to advance (>= 1)
+    stall: float = 0.0        # [s] behind the grid (0 unless at least one period)
+    dropped: int = 0          # periods beyond the catch-up bound, not caught up
+
+    @property
+    def late(self) -> bool:
+        """Tell whether at least one grid point was skipped."""
+        return self.periods > 1 or self.dropped > 0
+
+    def input_age(self, age: float) -> float:
+        """Return an input's age [s] as judged on this tick: the stall not counted."""
+        return age if not self.stall else max(0.0, age - self.stall)
+
+
+class Timeline:
+    """The grid of a periodic timer, estimated from the times its calls come at."""
+
+    def __init__(self, period: float, max_catch_up: float = MAX_CATCH_UP):
+        if not (period > 0.0 and math.isfinite(period)):
+            raise ValueError(f'period must be a positive number, got {period!r}')
+        self.period = float(period)
+        self.max_periods = max(1, int(math.floor(max_catch_up / self.period + 1e-9)))
+        self.grid: Optional[float] = None      # the grid time the last tick stood for
+
+    def reset(self) -> None:
+        """Forget the grid (the next tick starts it again)."""
+        self.grid = None
+
+    def tick(self, now: float) -> Tick:
+        """
+        Return what a timer call at ``now`` [s] stands for, and move the grid on.
+
+        The grid is anchored at the earliest call seen: a call that comes before its
+        expected grid time moves the anchor there (the timer's latency was smaller), so the
+        grid never runs ahead of the calls. A clock that jumps back starts the grid again.
+        """
+        now = float(now)
+        p = self.period
+        if self.grid is None or not math.isfinite(now) or now < self.grid:
+            self.grid = now
+            return Tick()
+        lateness = now - (self.grid + p)        # behind the next grid point
+        if lateness < 0.0:                      # earlier than expected: re-anchor
+            self.grid = now
+            return Tick()
+        skipped = int(math.floor(lateness / p + 1e-9))
+        due = 1 + skipped
+        self.grid += due * p
+        periods = min(due, self.max_periods)
+        return Tick(periods=periods, stall=lateness if skipped else 0.0,
+                    dropped=due - periods)
+
+
+def advance(ctrl, twist: Optional[Sequence[float]], feedback_ok: bool, periods: int):
+    """
+    Run ``ctrl.update(twist, feedback_ok)`` ``periods`` (>= 1) times; return the last output.
+
+    The controller is a ``BaseController`` (or anything with its ``update``); every period
+    keeps the limits on its own, so the last setpoint is what that many on-time periods
+    with these inputs would have given.
+    """
+    out = ctrl.update(twist, feedback_ok)
+    for _ in range(int(periods) - 1):
+        out = ctrl.update(twist, feedback_ok)
+    return out

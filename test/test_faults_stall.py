@@ -1,0 +1,72 @@
+"""
+mpc_controller held up by the machine (SIGSTOP, then SIGCONT) while the base moves.
+
+A busy PC or a virtual machine stalls a process for 0.1-0.2 s now and then. The controller's
+timer then fires once, late. Oracles: the steer targets published across the stall move as
+their rates say over the time that really passed (the setpoint timeline keeps to the clock:
+no jump against the driver, which carried the last setpoint on meanwhile), the stall is not
+taken for lost feedback or a timed-out command (the messages sent meanwhile wait in the
+queue), and the drives do not dip.
+"""
+
+import math
+
+from geometry_msgs.msg import Twist
+import numpy as np
+import pytest
+from ros_helpers import (check_joint_commands, joint_arrays, PERIOD, RosTest, StallPlan,
+                         STEER_JUMP_TOL, steer_jumps, TEST_CONTROLLER, twist)
+from sensor_msgs.msg import JointState
+
+SPEED, TURN = 0.25, 0.8        # m/s; rad/s the direction of travel turns (steering moves)
+STALL = 0.15                   # s
+
+
+@pytest.fixture
+def ros(tmp_path):
+    with RosTest(tmp_path) as r:
+        yield r
+
+
+@pytest.mark.timeout(60)
+def test_a_stalled_controller_keeps_its_setpoints_on_the_clock(ros):
+    jc = ros.record('joint_command', JointState)
+    ros.plant()
+    ctrl = ros.controller(controller=TEST_CONTROLLER)
+    pub = ros.publisher('cmd_vel', Twist)
+    ros.wait_for_subscriber(pub)
+    ros.wait_for_messages(jc, 5, what='joint_command')
+    k = [0]
+
+    def sweep():                          # a direction of travel that keeps turning
+        k[0] += 1
+        a = TURN * k[0] / 50.0
+        return twist(SPEED * math.cos(a), SPEED * math.sin(a), 0.0)
+    ros.stream(pub, sweep, 2.0)           # up to speed, steering under way
+    plan = StallPlan(ctrl, starts=[0.3, 1.3, 2.3], duration=STALL)
+    try:
+        t0 = jc[-1][0]
+        t1 = ros.stream(pub, sweep, 3.2, on_tick=plan)
+    finally:
+        plan.resume()
+    assert len(plan.stalls) == 3 and min(b - a for a, b in plan.stalls) >= 0.9 * STALL
+    msgs = jc.msgs(t0, t1)
+    check_joint_commands(msgs)
+    jumps, gaps = steer_jumps(msgs)
+    stalled = gaps > 0.1
+    assert stalled.sum() >= 3, f'the stalls do not show in the stamps: {np.sort(gaps)[-5:]}'
+    # the steering was moving across the stalls (else there is nothing to see)
+    _, _, vel = joint_arrays(msgs)
+    rate = np.abs(vel[:-1][stalled, :4]).max()
+    assert rate > 0.5 * TURN
+    # a stamp is the send time, the setpoint stands for the timer's grid point: they differ
+    # by less than a period (a stall of 0.15 s left uncaught would show rate x 0.13 s)
+    assert jumps[stalled].max() < rate * PERIOD + 0.005, \
+        f'steer targets jumped {jumps[stalled]} rad across the stalls (rate {rate:.2f})'
+    assert jumps.max() < STEER_JUMP_TOL
+    # no false alarm: neither the feedback nor the command was taken for lost
+    out = ctrl.output()
+    assert 'joint_states lost' not in out, out[-2000:]
+    assert 'cmd_vel timed out' not in out, out[-2000:]
+    drive = np.abs(vel[:, 4:]).max(axis=1)
+    assert drive.min() > 0.9 * drive.max(), (drive.min(), drive.max())
