@@ -454,3 +454,24 @@ def steer_jumps(msgs):
     dt = np.diff(t)[:, None]
     expected = 0.5 * (rates[1:] + rates[:-1]) * dt
     return np.abs(np.diff(steer, axis=0) - expected).max(axis=1), np.diff(t)
+
+
+def fault_source(ros: 'RosTest', *args, name='fault_source') -> Proc:
+    """Start test/fault_source.py (a separate publisher process) with these arguments."""
+    cmd = [sys.executable, str(Path(__file__).with_name('fault_source.py'))] + \
+        [str(a) for a in args]
+    proc = Proc(name, cmd, ros.env, ros.dir / f'{name}.{len(ros.procs)}.log')
+    ros.procs.append(proc)
+    return proc
+
+
+def cpu_seconds(pid: int) -> float:
+    """Return the CPU time (user + system) a process has used so far [s] (Linux /proc)."""
+    fields = Path(f'/proc/{pid}/stat').read_text().rsplit(')', 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
+
+
+def periods_of(rec: 'Recording', since: float, until: float) -> np.ndarray:
+    """Return the intervals between the receive times in [since, until] [s]."""
+    t = rec.times()
+    return np.diff(t[(t >= since) & (t <= until)])

@@ -1,0 +1,179 @@
+"""
+mpc_controller against bad command and feedback sources, each a separate process over DDS.
+
+A second, conflicting cmd_vel publisher; a 2 kHz cmd_vel burst; a joint_states flood of
+another driver's joints beside the good feedback; out-of-order and duplicate stamps in
+stamped mode. Oracles: the limits and the joint_command convention (check_joint_commands),
+all wheels on one ICM in every setpoint, the control loop's period (50 Hz, none missed
+beyond a loaded machine's hiccups), a CPU share that stays bounded, nothing queued up (the
+command stops within cmd_vel_timeout of the last message), and the commanded twist itself.
+(Long versions, 30 s and more, are in bench/faults.py.)
+"""
+
+import time
+
+from cob_mpc_base.config import default_config
+from cob_mpc_base.model.kinematics import forward
+from geometry_msgs.msg import Twist
+from nav_msgs.msg import Odometry
+import numpy as np
+import pytest
+from ros_helpers import (check_joint_commands, cpu_seconds, D_MAX, fault_source, joint_arrays,
+                         odom_arrays, pause, periods_of, RosTest, TEST_CONTROLLER, twist,
+                         wait_until)
+from sensor_msgs.msg import JointState
+
+G = default_config().geometry
+W = np.array([1.0, 1.0, D_MAX])
+BURST_S = 3.0
+# joint_states of another driver: 5x the plant's rate. At 2 kHz (bench/faults.py) a
+# depth-10 queue holds 5 ms of the flood: on a loaded machine the good messages can be
+# pushed out before they are taken, and the controller then stops the base (lost feedback).
+FLOOD_HZ = 500
+
+
+@pytest.fixture
+def ros(tmp_path):
+    with RosTest(tmp_path) as r:
+        yield r
+
+
+def start(ros, **ctrl):
+    """Plant and controller, recordings flowing."""
+    jc, gt = ros.record('joint_command', JointState), ros.record('ground_truth/odom', Odometry)
+    ros.plant()
+    proc = ros.controller(**{'controller': TEST_CONTROLLER, **ctrl})
+    ros.wait_flowing(jc, gt)
+    return proc, jc, gt
+
+
+def one_icm(msgs):
+    """Return the largest rigid-fit residual of the commanded wheels [m/s]."""
+    _, pos, vel = joint_arrays(msgs)
+    return max(forward(G, p[:4], v[:4], v[4:])[1] for p, v in zip(pos, vel))
+
+
+def loop_ok(jc, t0, t1):
+    """
+    Assert the control loop kept its 50 Hz between t0 and t1.
+
+    A loaded machine's hiccups aside: the median period on time, 90 % of the cycles there.
+    """
+    per = periods_of(jc, t0, t1)
+    assert abs(np.median(per) - 0.02) < 0.002, np.median(per)
+    assert len(per) + 1 >= 0.9 * (t1 - t0) / 0.02, (len(per), t1 - t0)
+
+
+def mean_twist(gt, window=0.5):
+    """Return the mean true body twist over the last ``window`` s of ground truth."""
+    t = gt.times()
+    _, _, tw = odom_arrays(gt.msgs(t[-1] - window))
+    return tw.mean(axis=0)
+
+
+def settle(gt, cmd, timeout=10.0, tol=0.03):
+    """Wait until the base moves with ``cmd`` (mean true twist of 0.5 s within ``tol``)."""
+    cmd = np.asarray(cmd, float)
+    try:
+        wait_until(lambda: np.linalg.norm((mean_twist(gt) - cmd) * W) < tol, timeout,
+                   f'the base to move with {tuple(cmd)}')
+    except AssertionError as e:
+        raise AssertionError(f'{e}: it moves with {mean_twist(gt)}') from None
+
+
+def wait_moving(jc, timeout=10.0):
+    """Wait until the drives are commanded to turn."""
+    wait_until(lambda: np.abs(jc[-1][1].velocity[4:]).max() > 1.0, timeout, 'drive motion')
+
+
+@pytest.mark.timeout(60)
+def test_a_second_conflicting_cmd_vel_publisher(ros):
+    ctrl, jc, gt = start(ros)
+    src = fault_source(ros, 'twist', '--rate', 100, '--twist', 0.25, 0, 0,
+                       '--alternate', 0, 0.25, 0)         # two sources, interleaved
+    wait_moving(jc)
+    t0 = jc[-1][0]
+    pause(BURST_S)
+    t1 = jc[-1][0]
+    msgs = jc.msgs(t0, t1)
+    check_joint_commands(msgs)
+    assert one_icm(msgs) < 1e-6, 'commands fight each other'
+    loop_ok(jc, t0, t1)
+    ros.stop(src)
+    _, _, tw = odom_arrays(gt.msgs(t1 - 1.0, t1))
+    assert np.linalg.norm(tw.mean(axis=0) * W) < 0.3      # no runaway, whatever it settles on
+    assert ctrl.alive()
+
+
+@pytest.mark.timeout(60)
+def test_a_2khz_cmd_vel_burst_keeps_the_loop_and_queues_nothing(ros):
+    ctrl, jc, gt = start(ros)
+    src = fault_source(ros, 'twist', '--rate', 2000, '--twist', 0.2, 0.0, 0.1)
+    settle(gt, (0.2, 0.0, 0.1))
+    t0, c0 = jc[-1][0], cpu_seconds(ctrl.pid)
+    pause(BURST_S)
+    t1, c1 = jc[-1][0], cpu_seconds(ctrl.pid)
+    ros.stop(src)
+    t_last = time.monotonic()
+    msgs = jc.msgs(t0, t1)
+    check_joint_commands(msgs)
+    loop_ok(jc, t0, t1)
+    share = (c1 - c0) / (t1 - t0)
+    assert share < 0.9, f'the controller used {share:.0%} of a core during the burst'
+    # nothing queued: the stop comes cmd_vel_timeout after the burst ends, not later
+    wait_until(lambda: np.abs(jc[-1][1].velocity[4:]).max() < 0.05, 5.0, 'the stop')
+    t_stop = jc.times()[np.flatnonzero([np.abs(m.velocity[4:]).max() >= 0.05
+                                        for m in jc.msgs(t_last - 0.5)])[-1]]
+    assert t_stop - t_last < 0.2 + 0.5, t_stop - t_last  # timeout + braking from 0.22 m/s
+
+
+@pytest.mark.timeout(60)
+def test_a_joint_states_flood_of_other_joints_beside_the_good_feedback(ros):
+    ctrl, jc, gt = start(ros)
+    cmd = fault_source(ros, 'twist', '--rate', 50, '--twist', 0.2, 0.0, 0.0, name='cmd_vel')
+    settle(gt, (0.2, 0.0, 0.0))
+    src = fault_source(ros, 'joint_states', '--rate', FLOOD_HZ)
+    wait_until(lambda: 'dropping malformed joint_states' in ctrl.output(), 15.0,
+               'the flood to arrive')
+    t0, c0 = jc[-1][0], cpu_seconds(ctrl.pid)
+    pause(BURST_S)
+    t1, c1 = jc[-1][0], cpu_seconds(ctrl.pid)
+    ros.stop(src)
+    ros.stop(cmd)
+    msgs = jc.msgs(t0, t1)
+    check_joint_commands(msgs)
+    loop_ok(jc, t0, t1)
+    assert (c1 - c0) / (t1 - t0) < 0.9
+    # the good feedback was never taken for lost: the base kept following the command
+    assert 'joint_states lost' not in ctrl.output()
+    _, _, tw = odom_arrays(gt.msgs(t1 - 0.5, t1))
+    assert np.linalg.norm((tw.mean(axis=0) - (0.2, 0.0, 0.0)) * W) < 0.03
+
+
+@pytest.mark.timeout(60)
+def test_stamped_duplicates_are_harmless(ros):
+    ctrl, jc, gt = start(ros, use_stamped_cmd_vel=True)
+    fault_source(ros, 'stamped', '--rate', 50, '--twist', 0.2, 0.0, 0.0, '--duplicate')
+    settle(gt, (0.2, 0.0, 0.0))
+    t0 = jc[-1][0]
+    pause(1.0)
+    check_joint_commands(jc.msgs(t0))
+    settle(gt, (0.2, 0.0, 0.0), timeout=0.0)       # and still does
+
+
+@pytest.mark.timeout(60)
+def test_stamped_out_of_order_messages_do_not_take_over(ros):
+    """
+    A message stamped older than the command already taken is out of date: not followed.
+
+    The source sends every command twice: the current one, then one stamped 0.5 s earlier
+    with another twist (a delayed message from the past). Followed, the older ones make
+    the base switch between the two commands at 50 Hz (and, last in each pair, win).
+    """
+    ctrl, jc, gt = start(ros, use_stamped_cmd_vel=True)
+    fault_source(ros, 'stamped', '--rate', 50, '--twist', 0.2, 0.0, 0.0,
+                 '--stale', 0.0, -0.2, 0.0, '--stale-age', 0.5)
+    wait_moving(jc)
+    t0 = jc[-1][0]
+    settle(gt, (0.2, 0.0, 0.0))
+    check_joint_commands(jc.msgs(t0))
