@@ -14,12 +14,11 @@ import time
 
 from cob_mpc_base.config import default_config
 from cob_mpc_base.model.kinematics import forward
-from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
 import numpy as np
 import pytest
 from ros_helpers import (check_joint_commands, cpu_seconds, D_MAX, fault_source, joint_arrays,
-                         odom_arrays, pause, periods_of, RosTest, TEST_CONTROLLER, twist,
+                         odom_arrays, pause, periods_of, RosTest, TEST_CONTROLLER,
                          wait_until)
 from sensor_msgs.msg import JointState
 
