@@ -1,6 +1,8 @@
 """
-Processes that die: mock_plant killed and restarted, the cmd_vel publisher killed, the
-controller killed (SIGKILL) and restarted while the plant runs. Separate processes over DDS.
+Processes that die, each a separate process over DDS.
+
+mock_plant killed and restarted, the cmd_vel publisher killed, the controller killed
+(SIGKILL) and restarted while the plant runs.
 
 Oracles: the timeouts and limits the controller is configured with (joint_state_timeout
 0.1 s, cmd_vel_timeout 0.2 s, stop_deceleration 1.5 m/s^2, the joint limits), the measured
