@@ -5,7 +5,8 @@ Run as ``python fault_source.py KIND --rate HZ ...`` with the test's ROS environ
 publishes until it is ended (SIGINT, or SIGKILL to play a publisher that dies). KIND:
 
 - ``twist``: geometry_msgs/Twist ``--twist VX VY W`` (``--alternate VX VY W``: every
-  other message that one instead: a second, conflicting command source in one process);
+  other message that one instead: a second, conflicting command source in one process;
+  ``--sweep RATE``: its direction of travel turning at RATE rad/s);
 - ``stamped``: geometry_msgs/TwistStamped, stamped with the send time; ``--stale TWIST``
   adds after every message one with a stamp ``--stale-age`` s older and the other twist
   (a delayed, out-of-order message), ``--duplicate`` repeats every message with the same
@@ -15,6 +16,7 @@ publishes until it is ended (SIGINT, or SIGKILL to play a publisher that dies). 
 """
 
 import argparse
+import math
 import signal
 import sys
 import time
@@ -40,6 +42,8 @@ def main(argv=None):
     ap.add_argument('--topic', default=None)
     ap.add_argument('--twist', type=float, nargs=3, default=(0.2, 0.0, 0.0))
     ap.add_argument('--alternate', type=float, nargs=3, default=None)
+    ap.add_argument('--sweep', type=float, default=0.0,
+                    help='turn the direction of travel of --twist at this rate [rad/s]')
     ap.add_argument('--stale', type=float, nargs=3, default=None)
     ap.add_argument('--stale-age', type=float, default=0.5)
     ap.add_argument('--duplicate', action='store_true')
@@ -69,6 +73,9 @@ def main(argv=None):
                 pub.publish(m)
                 continue
             v = a.alternate if (a.alternate is not None and k % 2) else a.twist
+            if a.sweep:
+                c, s = math.cos(a.sweep * k / a.rate), math.sin(a.sweep * k / a.rate)
+                v = (c * v[0] - s * v[1], s * v[0] + c * v[1], v[2])
             if a.kind == 'twist':
                 pub.publish(twist(v))
                 continue

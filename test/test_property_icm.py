@@ -24,6 +24,7 @@ EXAMPLES = int(os.environ.get('COB_MPC_PROPERTY_EXAMPLES', '25'))
 BASE = default_config()
 G = BASE.geometry
 TOL = 1e-9                     # m/s
+SETTLE = 1e-4                  # m/s: rho below this snaps to rest (BaseController._settle)
 _CTRL = {}
 
 plain = st.floats(-1.0, 1.0)
@@ -74,7 +75,9 @@ def check_cycle(out):
     assert res <= TOL, f'residual {res:.3g} m/s'
     vx, vy, w = (float(x) for x in tw)
     rho = math.sqrt(vx * vx + vy * vy + (w * G.d_max) ** 2)
-    assert math.isclose(rho, abs(out.rho), abs_tol=1e-6), (rho, out.rho)
+    # (a speed below 1e-4 m/s is reported as 0 once the base settles: the command still
+    # carries the last step of it)
+    assert math.isclose(rho, abs(out.rho), abs_tol=SETTLE + 1e-6), (rho, out.rho)
     if rho > 1e-3 and not out.aligning:
         # the fitted twist is rho (cos th cos ph, cos th sin ph, sin th / d) of the state
         want = out.rho * np.array([math.cos(out.theta) * math.cos(out.phi),
