@@ -347,7 +347,7 @@ def odom_arrays(msgs):
 
 
 def on_time(t_samples, t_setpoints, period: float = PERIOD, settle: float = 0.25,
-            sample_period: float = 0.01) -> np.ndarray:
+            sample_period: float = 0.01, late: float = 2.5, gap: float = 3.0) -> np.ndarray:
     """
     Mask the samples (receive times) taken while setpoints arrived on time.
 
@@ -356,14 +356,15 @@ def on_time(t_samples, t_setpoints, period: float = PERIOD, settle: float = 0.25
     themselves (the plant stalled), makes the plant extrapolate its setpoint or jump; the
     samples within ``settle`` s after such a gap are left out of checks of the plant's own
     motion. Shorter gaps the plant rides out within the tolerances of those checks.
+    ``late`` and ``gap`` (periods, sample periods) set the two thresholds: a check that a
+    catch-up of the controller after a stall of one period would disturb needs 1.5.
     """
     t_samples, t_set = np.asarray(t_samples, float), np.asarray(t_setpoints, float)
     ok = np.ones(len(t_samples), dtype=bool)
-    for times, gap in ((t_set, 2.5 * period), (t_samples, 3.0 * sample_period)):
+    for times, limit in ((t_set, late * period), (t_samples, gap * sample_period)):
         if len(times) < 2:
             continue
-        late = np.flatnonzero(np.diff(times) > gap)
-        for k in late:
+        for k in np.flatnonzero(np.diff(times) > limit):
             ok &= ~((t_samples >= times[k]) & (t_samples <= times[k + 1] + settle))
     return ok
 

@@ -18,6 +18,11 @@ from sensor_msgs.msg import JointState
 
 W = np.array([1.0, 1.0, D_MAX])      # (vx, vy, w) weights: commensurable in m/s
 STOP_WITHIN = 2.5      # [s] after the timeout: drives below 0.05 rad/s
+# The tests that are not about the timeouts give the command and the feedback more time to
+# age out: a loaded machine stalls the test's own publisher or the plant now and then (seen
+# up to 0.2 s, beyond both default timeouts), and a stop for want of a command or of
+# feedback is not what they check.
+PATIENT = 0.6          # [s] cmd_vel_timeout and joint_state_timeout of those tests
 
 
 @pytest.fixture
@@ -51,7 +56,7 @@ def gt_twist_between(rec, t0, t1):
 
 @pytest.mark.timeout(60)
 def test_follows_cmd_vel_sequence(ros):
-    pub, rec = start_pair(ros)
+    pub, rec = start_pair(ros, cmd_vel_timeout=PATIENT, joint_state_timeout=PATIENT)
     segments = [(0.3, 0.0, 0.0), (0.0, 0.2, 0.0), (0.2, 0.05, 0.15), (0.0, 0.0, -0.6),
                 (0.0, 0.0, 0.0)]
     t_start = rec['jc'][-1][0]
@@ -112,7 +117,7 @@ def test_cmd_vel_timeout_stops_within_limits_steering_held(ros):
 
 @pytest.mark.timeout(40)
 def test_nonfinite_commands_are_ignored(ros):
-    pub, rec = start_pair(ros)
+    pub, rec = start_pair(ros, cmd_vel_timeout=PATIENT, joint_state_timeout=PATIENT)
     bad = [twist(math.nan, 0, 0), twist(0, math.inf, 0), twist(0, 0, -math.inf),
            twist(math.nan, math.nan, math.nan)]
     k = [0]
@@ -125,12 +130,12 @@ def test_nonfinite_commands_are_ignored(ros):
     _, steer, rates = check_joint_commands(rec['jc'].msgs(t0, t1 + 0.1))
     assert np.all(rates == 0.0) and np.all(steer == steer[0])
     t2 = ros.stream(pub, twist(0.2, 0.0, 0.0), 1.5)
-    t3 = ros.stream(pub, next_bad, 3.0)            # the good one ages out: stops
+    t3 = ros.stream(pub, next_bad, 3.5)            # the good one ages out: stops
     _, _, rates = check_joint_commands(rec['jc'].msgs(t0, t3))
     t = rec['jc'].times()
     t = t[(t >= t0) & (t <= t3)]
     assert np.abs(rates[(t > t2 - 0.3) & (t < t2), 4:]).min() > 2.0
-    assert np.abs(rates[t > t2 + 0.2 + STOP_WITHIN]).max() < 0.05
+    assert np.abs(rates[t > t2 + PATIENT + STOP_WITHIN]).max() < 0.05
     assert 'non-finite cmd_vel' in ros.procs[1].output()
 
 
