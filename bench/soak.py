@@ -81,7 +81,7 @@ def run(cycles, controller, seed, odom_window, noise=(0.002, 0.02)):
     last = np.zeros(2 * g.n)
     violations = nonfinite = 0
     worst_res = 0.0
-    times, rss = [], []
+    times, rss = np.empty(cycles), []          # preallocated: the bench's own memory flat
     odo_err, travelled = [], 0.0
     win_start = None
     gen = segments(rng)
@@ -112,7 +112,7 @@ def run(cycles, controller, seed, odom_window, noise=(0.002, 0.02)):
         k_seg += 1
         t0 = time.perf_counter()
         out = ctrl.update(tw, fb)
-        times.append(time.perf_counter() - t0)
+        times[k] = time.perf_counter() - t0
         c = out.command
         rates = np.r_[c.steer_rate, c.drive_rate]
         if not (np.all(np.isfinite(rates)) and np.all(np.isfinite(c.steer))):
@@ -144,7 +144,7 @@ def run(cycles, controller, seed, odom_window, noise=(0.002, 0.02)):
             win_start = (plant.t, plant.pose.copy(), odo.pose.copy(), travelled)
         if k % WINDOW == 0 or k == cycles - 1:
             rss.append(rss_mb())
-    first, lastw = times[:WINDOW], times[-WINDOW:]
+    first, lastw = times[:WINDOW].tolist(), times[-WINDOW:].tolist()
     return {
         'cycles': cycles, 'simulated_s': cycles * dt, 'controller': controller, 'seed': seed,
         'limit_violations': violations, 'nonfinite': nonfinite,
