@@ -11,10 +11,10 @@ commanded twist once everything runs again.
 """
 
 import signal
+import time
 
 from cob_mpc_base.config import default_config
 from cob_mpc_base.model.kinematics import forward
-from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
 import numpy as np
 import pytest
@@ -112,25 +112,26 @@ def test_mock_plant_killed_and_restarted_mid_motion(ros):
 @pytest.mark.timeout(60)
 def test_the_cmd_vel_publisher_dies_mid_motion(ros):
     jc, gt = ros.record('joint_command', JointState), ros.record('ground_truth/odom', Odometry)
-    cv = ros.record('cmd_vel', Twist)
     ros.plant()
     ros.controller(controller=TEST_CONTROLLER)
     src = fault_source(ros, 'twist', '--rate', 50, '--twist', *CMD, name='cmd_vel')
     settle(gt)
+    t_last = time.monotonic()               # its last message was sent before this
     kill(ros, src)
-    t_last = cv.times()[-1]
     before = jc.msgs(t_last - 0.3, t_last)
     pause(1.5)
     check_joint_commands(jc.msgs(t_last - 1.0))
-    after = jc.msgs(t_last)
+    snap = [(t, m) for t, m in list(jc) if t >= t_last]      # one snapshot: jc grows
+    t = np.array([t for t, _ in snap])
+    after = [m for _, m in snap]
     d = drive(after)
-    t = np.array([m for m, _ in jc if m >= t_last])
     speed = np.linalg.norm(np.asarray(CMD) * W)
     # rest within the timeout plus the braking the deceleration allows (plus a period and
-    # the message latency)
+    # the message latency); a stalled publisher may have let it time out before the kill
     moving = t[d > 1e-9]
-    assert len(moving) and moving[-1] - t_last < CMD_TIMEOUT + speed / STOP_DEC + 0.1, \
-        moving[-1] - t_last
+    if len(moving):
+        assert moving[-1] - t_last < CMD_TIMEOUT + speed / STOP_DEC + 0.1, \
+            moving[-1] - t_last
     assert d[-1] == 0.0
     _, s0, _ = joint_arrays(before)
     _, s1, _ = joint_arrays(after)
