@@ -2,7 +2,8 @@
 # Run `make test` N times, each from a fresh clone of this checkout's HEAD, with one core
 # kept busy by another process meanwhile, and print the tally (runs passed, and per failing
 # test how often it failed). The clones use this checkout's .venv as it is (run `make venv`
-# here first); it is not set up again from a clone.
+# here first; VENV=<dir> for another): it is not set up again from a clone, and the tests
+# run with its interpreter by its real path.
 #
 #   bash scripts/load_suite.sh [N]        # N runs (default 5)
 #   LOAD=0 bash scripts/load_suite.sh 3   # without the busy core
@@ -32,13 +33,13 @@ for i in $(seq 1 "$N"); do
   clone="$WORK/run$i"
   git clone -q "$ROOT" "$clone"
   git -C "$clone" checkout -q "$(git -C "$ROOT" rev-parse HEAD)"
-  ln -s "$VENV" "$clone/.venv"
   start=$(date +%s)
   # PYTHONPATH: the venv's console scripts import the clone's code (not the editable
   # install). `-o venv`: the venv is used as it is; set up again from the clone it would
   # be re-pointed (editable install) at a clone that is gone afterwards.
-  if (cd "$clone" && PYTHONPATH="$clone" make -o venv test PYTEST_ARGS="$PYTEST_ARGS" \
-        > "$WORK/run$i.log" 2>&1); then
+  if (cd "$clone" && PYTHONPATH="$clone" \
+        make -o venv test VENV="$VENV" PYTEST_ARGS="$PYTEST_ARGS" > "$WORK/run$i.log" 2>&1)
+  then
     passed=$((passed + 1)); verdict=passed
   else
     verdict=FAILED

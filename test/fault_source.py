@@ -95,6 +95,9 @@ def main(argv=None):
                 pub.publish(old)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except Exception:               # a publish racing the shutdown a signal started
+        if rclpy.ok():
+            raise
     finally:
         node.destroy_node()
         rclpy.try_shutdown()
