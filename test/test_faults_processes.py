@@ -118,8 +118,10 @@ def test_the_cmd_vel_publisher_dies_mid_motion(ros):
     settle(gt)
     t_last = time.monotonic()               # its last message was sent before this
     kill(ros, src)
-    before = jc.msgs(t_last - 0.3, t_last)
     pause(1.5)
+    # (receive times are the client's callback times: read once everything has arrived)
+    before = jc.msgs(t_last - 0.5, t_last)
+    assert before, 'no joint_command before the kill'
     check_joint_commands(jc.msgs(t_last - 1.0))
     snap = [(t, m) for t, m in list(jc) if t >= t_last]      # one snapshot: jc grows
     t = np.array([t for t, _ in snap])
