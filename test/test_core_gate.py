@@ -155,3 +155,44 @@ def test_brake_step_closed_form():
     assert brake_step(S, np.zeros(4), np.zeros(4)) == 1.0
     assert brake_step(S, np.array([0.0, 2.0]), np.array([5.0, -10.0])) == pytest.approx(
         min(0.98 * 120 * 0.02 / 2.0, 0.98 * 25 * 0.02 / 10.0))
+
+
+def test_grace_does_not_count_a_stall_in_the_input_ages():
+    """A tick 0.25 s late judges both ages without the stall; the next one judges them fully."""
+    g = running_gate()
+    g.command((0.2, 0.0, 0.0), 1.0)
+    g.feedback(1.0)
+    assert g.step(1.0, False).twist == (0.2, 0.0, 0.0)
+    # the node stalled 0.25 s: without grace both inputs are out of date ...
+    assert not g.feedback_ok(1.27)
+    assert not g.feedback_ok(1.27, grace=0.15)               # (0.27 - 0.15 > 0.1)
+    assert g.feedback_ok(1.27, grace=0.25)                   # 0.02 s old as judged
+    d = g.step(1.27, False, grace=0.25)
+    assert d.action == RUN and d.feedback_ok and d.twist == (0.2, 0.0, 0.0)
+    assert not d.events and not d.reset                      # no loss, no timeout said
+    # ... and the next tick, without a stall, judges the real ages: nothing came meanwhile
+    d = g.step(1.29, False)
+    assert not d.feedback_ok and d.twist is None
+    assert any('lost' in text for _, text in d.events)
+    # grace only shortens an age down to 0, never into the future's tolerance beyond it
+    assert g.feedback_ok(1.0 + 0.3, grace=10.0)
+    assert not g.step(1.31, False, grace=math.nan).feedback_ok    # a bad grace: none
+
+
+def test_grace_keeps_the_estop_and_exit_paths():
+    g = running_gate()
+    g.command((0.2, 0.0, 0.0), 1.0)
+    g.feedback(1.0)
+    g.set_estop(True, 1.0)
+    d = g.step(1.25, True, grace=0.25)
+    assert d.action == HOLD and d.feedback_ok
+    g.set_estop(False, 1.26)
+    g.feedback(1.3)
+    g.command((0.2, 0.0, 0.0), 1.3)
+    d = g.step(1.55, True, grace=0.25)
+    assert d.action == RUN and d.reset and d.twist == (0.2, 0.0, 0.0)
+    g.request_exit(1.6)
+    d = g.step(1.6, False, np.full(4, 1.0), np.full(4, 2.0), grace=0.3)
+    assert d.action == BRAKE
+    # the exit timeout is the node's own clock: grace does not stretch it
+    assert g.step(1.6 + S.exit_timeout, False, grace=1.0).action == FINAL

@@ -97,6 +97,11 @@ def _age(now: float, then: Optional[float]) -> float:
     return math.inf if then is None else now - then
 
 
+def _graced(age: float, grace: float) -> float:
+    """Return an age with a stall of ``grace`` [s] not counted (never below 0)."""
+    return max(0.0, age - grace) if grace > 0.0 else age
+
+
 class CommandGate:
     """Timeouts, feedback loss, e-stop and exit: one decision per control period."""
 
@@ -158,24 +163,32 @@ class CommandGate:
         """Return the age of the last valid joint states [s] (inf if none)."""
         return _age(now, self.fb_time)
 
-    def feedback_ok(self, now: float) -> bool:
-        """Tell whether the joint states are fresh (a little from the future is fine)."""
-        age = self.feedback_age(now)
+    def feedback_ok(self, now: float, grace: float = 0.0) -> bool:
+        """
+        Tell whether the joint states are fresh (a little from the future is fine).
+
+        ``grace`` [s]: a stall of the node not to count in the age (see ``step``).
+        """
+        age = _graced(self.feedback_age(now), grace)
         return -self.settings.period <= age <= self.settings.joint_state_timeout
 
     # ------------------------------------------------------------ one period
     def step(self, now: float, at_rest: bool, steer_rate: Optional[Sequence[float]] = None,
-             drive_rate: Optional[Sequence[float]] = None) -> Decision:
+             drive_rate: Optional[Sequence[float]] = None, grace: float = 0.0) -> Decision:
         """
         Decide this period's action.
 
         ``at_rest``: the controller's setpoints are all zero rates; ``steer_rate`` and
         ``drive_rate``: the rates sent last period (where a braking starts from).
+        ``grace`` [s]: how long the node itself was held up before this call (a late tick);
+        the inputs sent meanwhile still wait in its queues, so that much of their age is not
+        counted (the next call judges the real ages).
         """
         if self.fb_time is None:
             return Decision(FINAL if self.exiting else WAIT)
+        grace = float(grace) if grace > 0.0 and math.isfinite(grace) else 0.0
         events: List[Tuple[str, str]] = []
-        fb_ok = self.feedback_ok(now)
+        fb_ok = self.feedback_ok(now, grace)
         if not fb_ok:
             if not self._fb_lost:
                 events.append(('warning', f'joint_states lost (last valid one '
@@ -191,16 +204,18 @@ class CommandGate:
             if self.estop or not fb_ok:
                 return Decision(HOLD, feedback_ok=fb_ok, events=events)
             self.holding, self._need_reset = False, False
-            return Decision(RUN, self._command(now, events), True, reset=True, events=events)
+            return Decision(RUN, self._command(now, grace, events), True, reset=True,
+                            events=events)
         reset = False
         if fb_ok and self._need_reset:
             self._need_reset = False
             reset = at_rest
-        return Decision(RUN, self._command(now, events), fb_ok, reset=reset, events=events)
+        return Decision(RUN, self._command(now, grace, events), fb_ok, reset=reset,
+                        events=events)
 
-    def _command(self, now: float, events) -> Optional[Twist]:
+    def _command(self, now: float, grace: float, events) -> Optional[Twist]:
         s = self.settings
-        fresh = -s.period <= self.cmd_age(now) <= s.cmd_vel_timeout
+        fresh = -s.period <= _graced(self.cmd_age(now), grace) <= s.cmd_vel_timeout
         if self._cmd_fresh and not fresh:
             events.append(('info', f'cmd_vel timed out ({s.cmd_vel_timeout} s): stopping'))
         self._cmd_fresh = fresh

@@ -62,6 +62,7 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.time import Time
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool, Float64MultiArray
 from std_srvs.srv import Empty
@@ -74,6 +75,7 @@ from ..pipeline import gate as gt
 from ..pipeline.factory import check_controller, make_pipeline, reconfigure, same_kind
 from ..pipeline.steer_loop import (angle_error, close_steer_loop, planned_now,
                                    SteerLoopLimits)
+from ..pipeline.timeline import advance, Timeline
 
 try:
     from tf2_msgs.msg import TFMessage
@@ -194,6 +196,7 @@ class ControllerNode(Node):
             raise common.StartupError(f'controller {self.cfg.controller!r} cannot be built: '
                                       f'{e}') from None
         self._warm_up()
+        self.timeline = Timeline(self.cfg.period)
         g = self.cfg.geometry
         self.n, self.joints = g.n, g.joint_names
         self.mode = self.own['output_mode']
@@ -213,6 +216,7 @@ class ControllerNode(Node):
         self.hold_steer: Optional[np.ndarray] = None   # e-stop: where the steering is held
         self.last_out = None
         self.finished = False
+        self.grid_time: Optional[float] = None   # grid time of the tick being sent [s]
         self._reset_stats()
 
         if self.own['use_stamped_cmd_vel']:
@@ -417,10 +421,14 @@ class ControllerNode(Node):
         if self.finished:
             return
         now = self._now()
-        d = self.gate.step(now, self.ctrl.at_rest, self.last_sr, self.last_dr)
+        tick = self.timeline.tick(now)
+        self.grid_time = self.timeline.grid
+        d = self.gate.step(now, self.ctrl.at_rest, self.last_sr, self.last_dr,
+                           grace=tick.stall)
         for level, text in d.events:
             self._log(level, text)
         if d.action == gt.WAIT:
+            self.grid_time = None
             self.get_logger().warning('waiting for the first valid joint_states: no '
                                       'joint_command until then',
                                       throttle_duration_sec=WARN_PERIOD)
@@ -447,7 +455,7 @@ class ControllerNode(Node):
             if d.reset:
                 self.ctrl.reset(self.fb_steer)
                 self.plan_steer = None
-            out = self.ctrl.update(d.twist, d.feedback_ok)
+            out = advance(self.ctrl, d.twist, d.feedback_ok, tick.periods)
             if out.limited:
                 self.stats['limited'] += 1
                 self.get_logger().warning(
@@ -501,7 +509,7 @@ class ControllerNode(Node):
 
     def _send(self, steer: np.ndarray, sr: np.ndarray, dr: np.ndarray) -> None:
         """Publish setpoints in the output mode (velocity modes send no positions)."""
-        stamp = self.get_clock().now().to_msg()
+        stamp = self._stamp()
         self.last_steer, self.last_sr, self.last_dr = steer, sr, dr
         n = self.n
         if self.mode == 'forward_controllers':
@@ -515,6 +523,14 @@ class ControllerNode(Node):
             position = np.r_[steer, np.full(n, np.nan)]
         self.cmd_pub.publish(common.joint_state_msg(stamp, self.joints, position,
                                                     np.r_[sr, dr]))
+
+    def _stamp(self):
+        """Return the stamp of this period's setpoints: the grid time of the tick."""
+        grid, self.grid_time = self.grid_time, None
+        if grid is None:                  # not from a tick (the final hold): the clock
+            return self.get_clock().now().to_msg()
+        return Time(nanoseconds=int(round(grid * 1e9)),
+                    clock_type=self.get_clock().clock_type).to_msg()
 
     def _publish_odom(self) -> None:
         """Publish odom (and the odom -> base_link transform), stamped with the joint states."""
