@@ -5,8 +5,14 @@ At start the measured steer angles may point every which way. If they are furthe
 ``ALIGN_TOL`` from the best common ICM, each wheel is turned, at rest (no drive motion),
 to the heading of that ICM before the base moves; if the best fit lies near a singular
 point, an ICM clear of it is taken instead.
+
+A controller started (or restarted) while the base still moves takes the measured motion
+instead (``measured_motion``): the rigid fit of the measured wheel velocities gives the
+twist, hence rho, phi and theta, and the measured joint rates are the last setpoints, so it
+continues from the real motion and then brakes or follows within the limits.
 """
 
+import math
 from typing import NamedTuple, Optional
 
 import numpy as np
@@ -16,6 +22,7 @@ from ..config import Config
 from ..icm.base import IcmController
 from ..icm.potentials import clearance
 from ..model import kinematics as kin
+from ..model.twist_space import to_sph
 
 ALIGN_TOL = 0.05          # rad: wheels further than this from one ICM are aligned first
 ALIGN_CLEARANCE = 1.0     # normalised distance from a singular point an aligned ICM keeps
@@ -47,6 +54,41 @@ def start_pose(cfg: Config, icm: IcmController, steer: np.ndarray) -> StartPose:
             phi, theta = alignment_icm(cfg, icm, steer)
     goal = kin.steer_angles(g, phi, theta, steer)
     return StartPose(phi, theta, goal if mis > ALIGN_TOL else None)
+
+
+class MeasuredMotion(NamedTuple):
+    """The motion of measured joints: the fitted twist, its (rho, phi, theta), the rates."""
+
+    twist: tuple
+    rho: float
+    phi: float
+    theta: float
+    command: kin.WheelCommand       # the measured angles and rates, within the rate limits
+
+
+def measured_motion(cfg: Config, steer, steer_rate, drive_rate) -> Optional[MeasuredMotion]:
+    """
+    Return the motion measured joints show, or None if the base is at rest (or unknown).
+
+    The twist is the least-squares rigid fit of the measured wheel velocities; a motion
+    slower than ``rho_epsilon`` counts as rest (the start-up alignment applies then). The
+    rates are kept within the joint rate limits, so that the setpoints built from them do.
+    """
+    g, lim = cfg.geometry, cfg.limits
+    if steer_rate is None or drive_rate is None:
+        return None
+    steer = np.asarray(steer, float)
+    sr, dr = np.asarray(steer_rate, float), np.asarray(drive_rate, float)
+    if not (np.isfinite(steer).all() and np.isfinite(sr).all() and np.isfinite(dr).all()):
+        return None
+    tw, _ = kin.forward(g, steer, sr, dr)
+    vx, vy, w = (float(v) for v in tw)
+    rho, phi, theta = to_sph(vx, vy, w, g.d_max)
+    if not (math.isfinite(rho) and rho > cfg.rho_epsilon):
+        return None
+    cmd = kin.WheelCommand(steer.copy(), np.clip(sr, -lim.steer_rate, lim.steer_rate),
+                           np.clip(dr, -lim.drive_rate, lim.drive_rate))
+    return MeasuredMotion((vx, vy, w), rho, phi, theta, cmd)
 
 
 def alignment_icm(cfg: Config, icm: IcmController, steer: np.ndarray):

@@ -21,7 +21,7 @@ from typing import Dict, Optional, Sequence
 
 import numpy as np
 
-from .alignment import align_step, start_pose
+from .alignment import align_step, measured_motion, start_pose
 from .base_limits import BaseLimits, limit_base_twist
 from .conditioning import CommandConditioner
 from .desaturation import Desaturation
@@ -68,20 +68,34 @@ class BaseController:
         self.reset(steer)
 
     # ------------------------------------------------------------ state
-    def reset(self, steer: Optional[Sequence[float]] = None) -> None:
-        """Start at rest from measured steer angles (default: all zero)."""
+    def reset(self, steer: Optional[Sequence[float]] = None,
+              steer_rate: Optional[Sequence[float]] = None,
+              drive_rate: Optional[Sequence[float]] = None) -> None:
+        """
+        Start from measured joints: steer angles (default: all zero) and, if given, rates.
+
+        Without rates, or with rates of a base at rest, the controller starts at rest (with
+        the start-up alignment if the wheels disagree). Rates of a moving base: it starts
+        from that motion (``alignment.measured_motion``), the measured rates as the last
+        setpoints, so the next setpoints continue from the real motion within the limits.
+        """
         g = self.cfg.geometry
         steer = np.zeros(g.n) if steer is None else np.asarray(steer, float)
-        phi, theta, self.align_goal = start_pose(self.cfg, self.icm, steer)
+        moving = measured_motion(self.cfg, steer, steer_rate, drive_rate)
+        if moving is None:
+            phi, theta, self.align_goal = start_pose(self.cfg, self.icm, steer)
+            rho, self.last = 0.0, kin.WheelCommand(steer.copy(), np.zeros(g.n), np.zeros(g.n))
+            self._base_prev = (0.0, 0.0, 0.0)   # base limits: the last limited command
+        else:
+            phi, theta, rho, self.align_goal = moving.phi, moving.theta, moving.rho, None
+            self.last, self._base_prev = moving.command, moving.twist
         self.x = np.array([phi, theta, 0.0, 0.0])
-        self.rho, self.rho_dot = 0.0, 0.0
-        self.target = np.array([phi, theta, 0.0])
+        self.rho, self.rho_dot = rho, 0.0
+        self.target = np.array([phi, theta, rho])
         self._choice.forget()
         self._conditioner.reset()
         self._stopping = False
-        self.last = kin.WheelCommand(steer.copy(), np.zeros(g.n), np.zeros(g.n))
         self.icm.reset()
-        self._base_prev = (0.0, 0.0, 0.0)       # base limits: the last limited command
 
     def place(self, phi: float, theta: float, rho: float) -> None:
         """

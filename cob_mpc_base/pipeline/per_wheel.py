@@ -29,6 +29,7 @@ from typing import Optional, Sequence
 
 import numpy as np
 
+from .alignment import measured_motion
 from .base_limits import BaseLimits, limit_base_twist
 from .controller import limit_twist, Output
 from ..config import Config
@@ -54,19 +55,31 @@ class PerWheelController:
         self.reset(steer)
 
     # ------------------------------------------------------------ state
-    def reset(self, steer: Optional[Sequence[float]] = None) -> None:
-        """Start at rest from measured steer angles (default: all zero)."""
+    def reset(self, steer: Optional[Sequence[float]] = None,
+              steer_rate: Optional[Sequence[float]] = None,
+              drive_rate: Optional[Sequence[float]] = None) -> None:
+        """
+        Start from measured joints: steer angles (default: all zero) and, if given, rates.
+
+        Rates of a moving base are taken as the last setpoints (within the rate limits),
+        so the wheels go on from the real motion; otherwise the base starts at rest.
+        """
         g = self.cfg.geometry
         steer = np.zeros(g.n) if steer is None else np.asarray(steer, float).copy()
         steer = np.where(np.isfinite(steer), steer, 0.0)       # never start from NaN
-        self.last = kin.WheelCommand(steer, np.zeros(g.n), np.zeros(g.n))
-        phi, theta, _ = kin.icm_from_steer(g, steer)
-        self.x = np.array([phi, theta, 0.0, 0.0])
-        self.rho, self.rho_dot = 0.0, 0.0
-        self.target = np.array([phi, theta, 0.0])
+        moving = measured_motion(self.cfg, steer, steer_rate, drive_rate)
         self._limit_key = None
         self._limited = ((0.0, 0.0, 0.0), False)
-        self._base_prev = (0.0, 0.0, 0.0)       # base limits: the last limited command
+        if moving is None:
+            self.last = kin.WheelCommand(steer, np.zeros(g.n), np.zeros(g.n))
+            phi, theta, _ = kin.icm_from_steer(g, steer)
+            rho, self._base_prev = 0.0, (0.0, 0.0, 0.0)   # base limits: the last command
+        else:
+            self.last, self._base_prev = moving.command, moving.twist
+            phi, theta, rho = moving.phi, moving.theta, moving.rho
+        self.x = np.array([phi, theta, 0.0, 0.0])
+        self.rho, self.rho_dot = rho, 0.0
+        self.target = np.array([phi, theta, rho])
 
     def set_config(self, cfg: Config) -> None:
         """Change tuning at run time; the state is kept."""
