@@ -196,3 +196,18 @@ def test_grace_keeps_the_estop_and_exit_paths():
     assert d.action == BRAKE
     # the exit timeout is the node's own clock: grace does not stretch it
     assert g.step(1.6 + S.exit_timeout, False, grace=1.0).action == FINAL
+
+
+def test_stamped_commands_out_of_order_or_duplicate_are_refused():
+    g = running_gate()
+    assert g.in_order(10.0, 1.0)
+    g.command((0.2, 0.0, 0.0), 1.0, stamp=10.0)
+    assert not g.in_order(10.0, 1.01)                        # a duplicate
+    assert not g.in_order(9.5, 1.01)                         # from the past
+    assert g.in_order(10.02, 1.02)
+    assert g.in_order(0.0, 1.02)                             # unstamped: taken
+    assert not g.command((math.nan, 0.0, 0.0), 1.02, stamp=11.0)
+    assert not g.in_order(10.0, 1.03)                        # a refused one sets no stamp
+    assert g.cmd_stamp == 10.0
+    # once the command has timed out, a source restarted with an older clock is taken again
+    assert g.in_order(5.0, 1.0 + S.cmd_vel_timeout + 0.01)

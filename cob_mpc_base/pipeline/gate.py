@@ -24,7 +24,9 @@ node's, so simulated time works), and asks it once per period what to do:
 
 Commands: a non-finite twist is refused (the last good one ages out after
 ``cmd_vel_timeout``); a huge one is scaled down first, keeping its direction, so that no
-later arithmetic overflows.
+later arithmetic overflows. A stamped command (``command(..., stamp=...)``) stamped no later
+than the last one taken is out of date (delayed, or a duplicate) and refused, unless the
+last one has timed out meanwhile (a source restarted with another clock is followed again).
 """
 
 from dataclasses import dataclass, field
@@ -109,6 +111,7 @@ class CommandGate:
         self.settings = settings
         self.cmd: Twist = (0.0, 0.0, 0.0)
         self.cmd_time: Optional[float] = None
+        self.cmd_stamp: Optional[float] = None   # header stamp of the last stamped command
         self.fb_time: Optional[float] = None
         self.estop = False               # the e-stop input
         self.holding = False             # held since an e-stop, until the restart
@@ -120,13 +123,34 @@ class CommandGate:
         self._brake = None               # (steer_rate0, drive_rate0, step, scale)
 
     # ------------------------------------------------------------ inputs
-    def command(self, twist: Sequence[float], now: float) -> bool:
-        """Take a cmd_vel; return False (and keep the last one) if it is not finite."""
+    def command(self, twist: Sequence[float], now: float,
+                stamp: Optional[float] = None) -> bool:
+        """
+        Take a cmd_vel; return False (and keep the last one) if it is not finite.
+
+        ``stamp`` [s]: the header stamp of a stamped command (None or <= 0: unstamped);
+        check ``in_order`` first, a stamp taken here is what later ones are judged by.
+        """
         v = scale_twist(twist)
         if v is None:
             return False
         self.cmd, self.cmd_time = v, now
+        if stamp is not None and stamp > 0.0:
+            self.cmd_stamp = float(stamp)
         return True
+
+    def in_order(self, stamp: float, now: float) -> bool:
+        """
+        Tell whether a stamped command is newer than the last one taken.
+
+        An unstamped one (stamp <= 0) always is; one stamped at or before the last taken
+        stamp is not (out of order, or a duplicate), unless that command has timed out.
+        """
+        if not stamp > 0.0 or self.cmd_stamp is None:
+            return True
+        if stamp > self.cmd_stamp:
+            return True
+        return not -self.settings.period <= self.cmd_age(now) <= self.settings.cmd_vel_timeout
 
     def feedback(self, now: float) -> None:
         """Note that valid joint states arrived."""
