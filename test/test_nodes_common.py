@@ -79,3 +79,16 @@ def test_odometry_message():
     assert (m.pose.pose.position.x, m.twist.twist.angular.z) == (1.0, 0.3)
     assert [m.pose.covariance[7 * i] for i in (0, 1, 5)] == [1.0, 2.0, 3.0]
     assert m.pose.covariance[14] == common.UNOBSERVED_VARIANCE
+
+
+def test_measured_steer_angles_outside_the_joint_range_are_malformed():
+    lower, upper = np.full(4, -1e9), np.array([1e9, 1e9, 1e9, 3.0])
+    common.check_steer_range(np.array([0.0, -1e9, 1e9 + 1.0, 3.0 + 6.0]), lower, upper)
+    for bad in (1e308, -1e308, 1e9 + 7.0):
+        with pytest.raises(common.JointStateError, match='outside its joint range'):
+            common.check_steer_range(np.array([0.0, bad, 0.0, 0.0]), lower, upper)
+    with pytest.raises(common.JointStateError, match='wheel 3'):
+        common.check_steer_range(np.array([0.0, 0.0, 0.0, 3.0 + 2 * math.pi + 0.01]),
+                                 lower, upper)
+    with pytest.raises(common.JointStateError):
+        common.check_steer_range(np.array([0.0, math.nan, 0.0, 0.0]), lower, upper)

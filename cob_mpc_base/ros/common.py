@@ -8,6 +8,7 @@ carry other joints too) and validated; anything malformed raises ``JointStateErr
 the reason, so a node can drop that one message and say why.
 """
 
+import math
 import os
 import sys
 import time
@@ -147,6 +148,24 @@ def read_joint_state(msg: JointState, joints: Sequence[str],
     else:
         pos = np.full(len(joints), np.nan)
     return pos, vel
+
+
+STEER_RANGE_MARGIN = 2.0 * math.pi   # [rad] beyond the steer range a measurement is absurd
+
+
+def check_steer_range(steer: np.ndarray, lower: np.ndarray, upper: np.ndarray,
+                      margin: float = STEER_RANGE_MARGIN) -> None:
+    """
+    Raise JointStateError if a measured steer angle lies outside its joint range.
+
+    A little beyond the range (``margin``) is a measurement (an encoder may overshoot a
+    soft limit); further is a broken or foreign message, whatever else it holds.
+    """
+    bad = ~((steer >= lower - margin) & (steer <= upper + margin))
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        raise JointStateError(f'steer angle {float(steer[i]):.6g} rad of wheel {i} outside '
+                              f'its joint range [{float(lower[i]):.6g}, {float(upper[i]):.6g}]')
 
 
 def joint_state_msg(stamp, names: Sequence[str], position: Sequence[float],
