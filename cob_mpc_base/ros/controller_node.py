@@ -206,6 +206,7 @@ class ControllerNode(Node):
         self.odometry = Odometry(g)
         # feedback
         self.fb_steer = np.zeros(self.n)
+        self.fb_rates = np.zeros(self.n), np.zeros(self.n)   # measured steer, drive rates
         self.fb_stamp: Optional[float] = None    # header stamp [s] of the last joint_states
         self.fb_stamp_msg = None                 # the same stamp as a message (exact)
         self.odom_due = False                    # joint_states integrated, odom not yet sent
@@ -220,8 +221,8 @@ class ControllerNode(Node):
         self._reset_stats()
 
         if self.own['use_stamped_cmd_vel']:
-            self.create_subscription(TwistStamped, 'cmd_vel',
-                                     lambda m: self._on_command(m.twist), QOS_DEPTH)
+            self.create_subscription(TwistStamped, 'cmd_vel', self._on_stamped_command,
+                                     QOS_DEPTH)
         else:
             self.create_subscription(Twist, 'cmd_vel', self._on_command, QOS_DEPTH)
         best_effort = QoSProfile(depth=QOS_DEPTH, reliability=ReliabilityPolicy.BEST_EFFORT)
@@ -336,9 +337,20 @@ class ControllerNode(Node):
     def _now(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9
 
-    def _on_command(self, t: Twist) -> None:
+    def _on_stamped_command(self, m: TwistStamped) -> None:
+        stamp = m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec
+        if not self.gate.in_order(stamp, self._now()):
+            self.stats['stale_cmd'] += 1
+            self.get_logger().warning(
+                f'ignoring cmd_vel stamped {stamp:.3f} s: not newer than the command taken '
+                f'({self.gate.cmd_stamp:.3f} s; out of order or a duplicate)',
+                throttle_duration_sec=WARN_PERIOD)
+            return
+        self._on_command(m.twist, stamp)
+
+    def _on_command(self, t: Twist, stamp: Optional[float] = None) -> None:
         v = (t.linear.x, t.linear.y, t.angular.z)
-        if not self.gate.command(v, self._now()):
+        if not self.gate.command(v, self._now(), stamp):
             self.stats['nonfinite_cmd'] += 1
             self.get_logger().warning(
                 f'ignoring non-finite cmd_vel {v}; the last good command times out after '
@@ -351,6 +363,8 @@ class ControllerNode(Node):
             pos, vel = common.read_joint_state(msg, self.joints)
             if not (np.all(np.isfinite(pos)) and np.all(np.isfinite(vel))):
                 raise common.JointStateError('non-finite values')
+            g = self.cfg.geometry
+            common.check_steer_range(pos[:self.n], g.steer_lower, g.steer_upper)
         except common.JointStateError as e:
             self.stats['malformed_js'] += 1
             self.get_logger().warning(f'dropping malformed joint_states: {e}',
@@ -360,6 +374,7 @@ class ControllerNode(Node):
         now = self._now()
         self.gate.feedback(now)
         self.fb_steer = pos[:n]
+        self.fb_rates = vel[:n], vel[n:]
         stamp_msg = msg.header.stamp
         stamp = stamp_msg.sec + 1e-9 * stamp_msg.nanosec
         if stamp <= 0.0:                  # unstamped: the receive time
@@ -453,7 +468,11 @@ class ControllerNode(Node):
         else:
             self.hold_steer = None
             if d.reset:
-                self.ctrl.reset(self.fb_steer)
+                # a fresh node (nothing sent yet, e.g. restarted while the base still rolls
+                # on the last setpoints) starts from the measured motion; later restarts
+                # follow a stop or a hold this node sent, and go on from its zero rates
+                rates = self.fb_rates if self.last_steer is None else (None, None)
+                self.ctrl.reset(self.fb_steer, *rates)
                 self.plan_steer = None
             out = advance(self.ctrl, d.twist, d.feedback_ok, tick.periods)
             if out.limited:
@@ -562,6 +581,7 @@ class ControllerNode(Node):
     # ------------------------------------------------------------ diagnostics
     def _reset_stats(self) -> None:
         self.stats = {'solve_ms': [], 'limited': 0, 'nonfinite_cmd': 0, 'malformed_js': 0,
+                      'stale_cmd': 0,
                       'min_clearance': math.inf, 'min_scale': 1.0,
                       'steer_error': getattr(self, 'stats', {}).get('steer_error', math.nan),
                       'steer_error_max': 0.0}
