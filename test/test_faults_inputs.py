@@ -18,7 +18,7 @@ from nav_msgs.msg import Odometry
 import numpy as np
 import pytest
 from ros_helpers import (check_joint_commands, cpu_seconds, D_MAX, fault_source, joint_arrays,
-                         odom_arrays, pause, periods_of, RosTest, TEST_CONTROLLER,
+                         JOINTS, odom_arrays, pause, RosTest, stamp_s, TEST_CONTROLLER,
                          wait_until)
 from sensor_msgs.msg import JointState
 
@@ -54,13 +54,20 @@ def one_icm(msgs):
 
 def loop_ok(jc, t0, t1):
     """
-    Assert the control loop kept its 50 Hz between t0 and t1.
+    Assert the control loop kept its 50 Hz between t0 and t1 (receive times).
 
-    A loaded machine's hiccups aside: the median period on time, 90 % of the cycles there.
+    Judged on the node's own stamps (the grid time of each tick), not on when the recording
+    took the messages (the test process and DDS are held up on a loaded machine as well):
+    every setpoint once and in order, the median period on time, and 90 % of the periods
+    in the span ticked on their own (a stalled node's catch-up tick stands for the others).
     """
-    per = periods_of(jc, t0, t1)
+    t = np.array([stamp_s(m) for m in jc.msgs(t0, t1)])
+    per = np.diff(t)
+    assert per.min() > 0.0, 'a setpoint stamped twice or out of order'
     assert abs(np.median(per) - 0.02) < 0.002, np.median(per)
-    assert len(per) + 1 >= 0.9 * (t1 - t0) / 0.02, (len(per), t1 - t0)
+    span = (t[-1] - t[0]) / 0.02
+    assert len(per) >= 0.9 * span, (len(per), span)
+    assert t[-1] - t[0] >= 0.9 * (t1 - t0), 'setpoints missing at the end of the span'
 
 
 def mean_twist(gt, window=0.5):
@@ -78,6 +85,27 @@ def settle(gt, cmd, timeout=10.0, tol=0.03):
                    f'the base to move with {tuple(cmd)}')
     except AssertionError as e:
         raise AssertionError(f'{e}: it moves with {mean_twist(gt)}') from None
+
+
+def commanded_twist(jc, n=25):
+    """Return the mean twist of the last ``n`` joint_commands (rigid fit of the wheels)."""
+    _, pos, vel = joint_arrays(jc.msgs()[-n:])
+    return np.mean([forward(G, p[:4], v[:4], v[4:])[0] for p, v in zip(pos, vel)], axis=0)
+
+
+def commanding(jc, cmd, timeout=30.0, tol=0.01):
+    """
+    Wait until the controller commands ``cmd`` (mean commanded twist of 0.5 s within ``tol``).
+
+    What the controller commands, not what the plant does: how long the plant process, the
+    recording and DDS take on a loaded machine is not what a burst test is about.
+    """
+    cmd = np.asarray(cmd, float)
+    try:
+        wait_until(lambda: np.linalg.norm((commanded_twist(jc) - cmd) * W) < tol, timeout,
+                   f'the controller to command {tuple(cmd)}')
+    except AssertionError as e:
+        raise AssertionError(f'{e}: it commands {commanded_twist(jc)}') from None
 
 
 def wait_moving(jc, timeout=10.0):
@@ -107,32 +135,44 @@ def test_a_second_conflicting_cmd_vel_publisher(ros):
 @pytest.mark.timeout(60)
 def test_a_2khz_cmd_vel_burst_keeps_the_loop_and_queues_nothing(ros):
     ctrl, jc, gt = start(ros)
-    src = fault_source(ros, 'twist', '--rate', 2000, '--twist', 0.2, 0.0, 0.1)
-    settle(gt, (0.2, 0.0, 0.1))
+    cmd = (0.2, 0.0, 0.1)
+    src = fault_source(ros, 'twist', '--rate', 2000, '--twist', *cmd)
+    # the burst's command is taken: the controller commands it (the base's own tracking, a
+    # matter of the plant process on a loaded machine, is the closed-loop tests' subject)
+    commanding(jc, cmd)
     t0, c0 = jc[-1][0], cpu_seconds(ctrl.pid)
     pause(BURST_S)
     t1, c1 = jc[-1][0], cpu_seconds(ctrl.pid)
     ros.stop(src)
-    t_last = time.monotonic()
+    t_last = time.time()                    # the system clock, as the controller's stamps
     msgs = jc.msgs(t0, t1)
     check_joint_commands(msgs)
     loop_ok(jc, t0, t1)
+    # ... and kept all along: the commanded wheels moved with it through the burst
+    _, pos, vel = joint_arrays(msgs)
+    tw = np.array([forward(G, p[:4], v[:4], v[4:])[0] for p, v in zip(pos, vel)])
+    # (the median: a stalled plant, lost feedback for a moment, brakes the base on purpose)
+    off = float(np.median(np.linalg.norm((tw - cmd) * W, axis=1)))
+    assert off < 0.01, f'the commanded twist is {off:.3f} off the command of the burst'
     share = (c1 - c0) / (t1 - t0)
     assert share < 0.9, f'the controller used {share:.0%} of a core during the burst'
     # nothing queued: the stop comes cmd_vel_timeout after the burst ends, not later
     wait_until(lambda: np.abs(jc[-1][1].velocity[4:]).max() < 0.05, 5.0, 'the stop')
-    t_stop = jc.times()[np.flatnonzero([np.abs(m.velocity[4:]).max() >= 0.05
-                                        for m in jc.msgs(t_last - 0.5)])[-1]]
+    # (on the controller's stamps: the recording's receive times lag on a loaded machine)
+    t_stop = max(stamp_s(m) for _, m in list(jc) if np.abs(m.velocity[4:]).max() >= 0.05)
     assert t_stop - t_last < 0.2 + 0.5, t_stop - t_last  # timeout + braking from 0.22 m/s
 
 
 @pytest.mark.timeout(60)
 def test_a_joint_states_flood_of_other_joints_beside_the_good_feedback(ros):
+    js = ros.record('joint_states', JointState)
     ctrl, jc, gt = start(ros)
     cmd = fault_source(ros, 'twist', '--rate', 50, '--twist', 0.2, 0.0, 0.0, name='cmd_vel')
     settle(gt, (0.2, 0.0, 0.0))
     src = fault_source(ros, 'joint_states', '--rate', FLOOD_HZ)
-    wait_until(lambda: 'dropping malformed joint_states' in ctrl.output(), 15.0,
+    # (the controller ignores joint states of other joints without a word: another part
+    # of the robot may share the topic; the flood is seen on the topic itself)
+    wait_until(lambda: any(JOINTS[0] not in m.name for _, m in list(js)[-50:]), 15.0,
                'the flood to arrive')
     t0, c0 = jc[-1][0], cpu_seconds(ctrl.pid)
     pause(BURST_S)

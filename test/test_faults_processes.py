@@ -19,7 +19,8 @@ from nav_msgs.msg import Odometry
 import numpy as np
 import pytest
 from ros_helpers import (check_joint_commands, D_MAX, DRIVE_ACC, fault_source, joint_arrays,
-                         odom_arrays, pause, RosTest, TEST_CONTROLLER, wait_until)
+                         odom_arrays, pause, RosTest, stamp_s, TEST_CONTROLLER,
+                         wait_until)
 from sensor_msgs.msg import JointState
 
 CFG = default_config()
@@ -116,16 +117,18 @@ def test_the_cmd_vel_publisher_dies_mid_motion(ros):
     ros.controller(controller=TEST_CONTROLLER)
     src = fault_source(ros, 'twist', '--rate', 50, '--twist', *CMD, name='cmd_vel')
     settle(gt)
-    t_last = time.monotonic()               # its last message was sent before this
+    t_last = time.time()                    # its last message was sent before this
     kill(ros, src)
     pause(1.5)
-    # (receive times are the client's callback times: read once everything has arrived)
-    before = jc.msgs(t_last - 0.5, t_last)
+    # judged on the controller's own stamps (the system clock, as time.time()): when the
+    # recording took a message depends on the test process, held up on a loaded machine
+    msgs = [m for _, m in list(jc)]                          # one snapshot: jc grows
+    t = np.array([stamp_s(m) for m in msgs])
+    before = [m for ts, m in zip(t, msgs) if t_last - 0.5 <= ts <= t_last]
     assert before, 'no joint_command before the kill'
-    check_joint_commands(jc.msgs(t_last - 1.0))
-    snap = [(t, m) for t, m in list(jc) if t >= t_last]      # one snapshot: jc grows
-    t = np.array([t for t, _ in snap])
-    after = [m for _, m in snap]
+    check_joint_commands([m for ts, m in zip(t, msgs) if ts >= t_last - 1.0])
+    after = [m for ts, m in zip(t, msgs) if ts >= t_last]
+    t = t[t >= t_last]
     d = drive(after)
     speed = np.linalg.norm(np.asarray(CMD) * W)
     # rest within the timeout plus the braking the deceleration allows (plus a period and
