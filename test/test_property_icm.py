@@ -16,6 +16,7 @@ import os
 from cob_mpc_base.config import CONTROLLERS, default_config
 from cob_mpc_base.model import kinematics as kin
 from cob_mpc_base.pipeline.controller import BaseController
+from cob_mpc_base.pipeline.factory import PER_WHEEL
 from hypothesis import given, HealthCheck, settings, strategies as st
 import numpy as np
 import pytest
@@ -101,7 +102,11 @@ def run_sequence(name, seq, seed=0):
     return worst
 
 
-@pytest.mark.parametrize('name', CONTROLLERS)
+# per_wheel has no ICM: its wheels fight when one is clamped, by design (the baseline)
+ICM_CONTROLLERS = tuple(c for c in CONTROLLERS if c != PER_WHEEL)
+
+
+@pytest.mark.parametrize('name', ICM_CONTROLLERS)
 def test_commanded_wheels_agree_with_one_icm(name):
     @given(sequences, st.integers(0, 2 ** 16))
     @settings(max_examples=EXAMPLES, deadline=None, database=None,
