@@ -474,7 +474,11 @@ class ControllerNode(Node):
                 rates = self.fb_rates if self.last_steer is None else (None, None)
                 self.ctrl.reset(self.fb_steer, *rates)
                 self.plan_steer = None
-            out = advance(self.ctrl, d.twist, d.feedback_ok, tick.periods)
+            if tick.periods > 1:        # a late tick: catch up the periods that elapsed;
+                # the angles planned for now are those of the period before the last
+                prev = advance(self.ctrl, d.twist, d.feedback_ok, tick.periods - 1)
+                self.plan_steer = np.array(prev.command.steer, dtype=float)
+            out = self.ctrl.update(d.twist, d.feedback_ok)
             if out.limited:
                 self.stats['limited'] += 1
                 self.get_logger().warning(
