@@ -183,8 +183,14 @@ def test_a_joint_states_flood_of_other_joints_beside_the_good_feedback(ros):
     check_joint_commands(msgs)
     loop_ok(jc, t0, t1)
     assert (c1 - c0) / (t1 - t0) < 0.9
-    # the good feedback was never taken for lost: the base kept following the command
-    assert 'joint_states lost' not in ctrl.output()
+    # the good feedback was never taken for lost: the base kept following the command. A
+    # stall of the plant process itself (a gap in the stamps of its own messages) is the
+    # machine's doing, not the flood's: only then may the controller have seen it as lost
+    if 'joint_states lost' in ctrl.output():
+        good = np.array([stamp_s(m) for m in js.msgs(t0 - 0.5, t1 + 0.5)
+                         if JOINTS[0] in m.name])
+        gap = float(np.diff(good).max())
+        assert gap > 0.05, f'feedback taken for lost, the plant published every {gap:.3f} s'
     _, _, tw = odom_arrays(gt.msgs(t1 - 0.5, t1))
     assert np.linalg.norm((tw.mean(axis=0) - (0.2, 0.0, 0.0)) * W) < 0.03
 

@@ -77,6 +77,7 @@ def test_mock_plant_killed_and_restarted_mid_motion(ros):
     gt = ros.record('ground_truth/odom', Odometry)
     plant = ros.plant(name='plant_a')
     ctrl = ros.controller(controller=TEST_CONTROLLER)
+    ros.wait_flowing(jc, gt)                # (the controller may take seconds to start)
     fault_source(ros, 'twist', '--rate', 50, '--twist', *CMD, name='cmd_vel')
     settle(gt)
     kill(ros, plant)
@@ -115,6 +116,7 @@ def test_the_cmd_vel_publisher_dies_mid_motion(ros):
     jc, gt = ros.record('joint_command', JointState), ros.record('ground_truth/odom', Odometry)
     ros.plant()
     ros.controller(controller=TEST_CONTROLLER)
+    ros.wait_flowing(jc, gt)                # (the controller may take seconds to start)
     src = fault_source(ros, 'twist', '--rate', 50, '--twist', *CMD, name='cmd_vel')
     settle(gt)
     t_last = time.time()                    # its last message was sent before this
@@ -149,6 +151,7 @@ def test_controller_killed_and_restarted_while_the_plant_runs(ros):
     gt = ros.record('ground_truth/odom', Odometry)
     ros.plant()
     ctrl = ros.controller(controller=TEST_CONTROLLER)
+    ros.wait_flowing(jc, gt)                # (the controller may take seconds to start)
     fault_source(ros, 'twist', '--rate', 50, '--twist', *CMD, name='cmd_vel')
     settle(gt)
     kill(ros, ctrl)
