@@ -84,10 +84,6 @@ except ImportError:         # not on PyPI: the venv may lack it; the node runs w
 
 NODE_NAME = 'mpc_controller'
 QOS_DEPTH = 10
-# joint_states may be shared with other drivers (arm, torso) at high rates: a deeper queue
-# keeps the base's own messages from being pushed out before they are taken (each one is
-# cheap to drop or take; only the newest counts)
-JOINT_STATES_DEPTH = 100
 WARN_PERIOD = 2.0         # [s] between repeats of a throttled warning
 ODOM_MAX_GAP = 0.5        # [s] joint_states further apart are not integrated across
 OUTPUT_MODES = ('joint_state', 'joint_state_velocity', 'forward_controllers')
@@ -229,8 +225,7 @@ class ControllerNode(Node):
                                      QOS_DEPTH)
         else:
             self.create_subscription(Twist, 'cmd_vel', self._on_command, QOS_DEPTH)
-        best_effort = QoSProfile(depth=JOINT_STATES_DEPTH,
-                                 reliability=ReliabilityPolicy.BEST_EFFORT)
+        best_effort = QoSProfile(depth=QOS_DEPTH, reliability=ReliabilityPolicy.BEST_EFFORT)
         self.create_subscription(JointState, 'joint_states', self._on_joint_states,
                                  best_effort)
         latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
