@@ -348,7 +348,7 @@ def odom_arrays(msgs):
 
 
 def on_time(t_samples, t_setpoints, period: float = PERIOD, settle: float = 0.25,
-            sample_period: float = 0.01) -> np.ndarray:
+            sample_period: float = 0.01, late: float = 2.5, gap: float = 3.0) -> np.ndarray:
     """
     Mask the samples (receive times) taken while setpoints arrived on time.
 
@@ -357,14 +357,15 @@ def on_time(t_samples, t_setpoints, period: float = PERIOD, settle: float = 0.25
     themselves (the plant stalled), makes the plant extrapolate its setpoint or jump; the
     samples within ``settle`` s after such a gap are left out of checks of the plant's own
     motion. Shorter gaps the plant rides out within the tolerances of those checks.
+    ``late`` and ``gap`` (periods, sample periods) set the two thresholds: a check that a
+    catch-up of the controller after a stall of one period would disturb needs 1.5.
     """
     t_samples, t_set = np.asarray(t_samples, float), np.asarray(t_setpoints, float)
     ok = np.ones(len(t_samples), dtype=bool)
-    for times, gap in ((t_set, 2.5 * period), (t_samples, 3.0 * sample_period)):
+    for times, limit in ((t_set, late * period), (t_samples, gap * sample_period)):
         if len(times) < 2:
             continue
-        late = np.flatnonzero(np.diff(times) > gap)
-        for k in late:
+        for k in np.flatnonzero(np.diff(times) > limit):
             ok &= ~((t_samples >= times[k]) & (t_samples <= times[k + 1] + settle))
     return ok
 
@@ -402,3 +403,77 @@ def check_joint_commands(msgs, steer_rate=STEER_RATE, drive_rate=DRIVE_RATE,
         jump = np.abs(moved - expected).max()
         assert jump < STEER_JUMP_TOL, f'steer target jumped by {jump:.3f} rad beyond its rate'
     return t, steer, rates
+
+
+# ====================================================================== faults
+class StallPlan:
+    """
+    Hold a process up (SIGSTOP, then SIGCONT) at given times, as a busy machine does.
+
+    Call it often (e.g. as the ``on_tick`` of ``RosTest.stream``): at each start time (s
+    after the first call) it stops the process, ``duration`` s later it lets it go on.
+    ``stalls`` holds the (stop, continue) monotonic times that really happened;
+    ``resume()`` lets the process go on in any case (call it in a ``finally``).
+    """
+
+    def __init__(self, proc: Proc, starts, duration: float):
+        self.proc, self.starts, self.duration = proc, sorted(starts), float(duration)
+        self.t0, self.stopped_at, self.stalls = None, None, []
+
+    def __call__(self):
+        now = time.monotonic()
+        if self.t0 is None:
+            self.t0 = now
+        if self.stopped_at is not None:
+            if now - self.stopped_at >= self.duration:
+                os.kill(self.proc.pid, signal.SIGCONT)
+                self.stalls.append((self.stopped_at, time.monotonic()))
+                self.stopped_at = None
+        elif self.starts and now - self.t0 >= self.starts[0]:
+            self.starts.pop(0)
+            os.kill(self.proc.pid, signal.SIGSTOP)
+            self.stopped_at = time.monotonic()
+
+    def resume(self):
+        """Let the process go on if it is held (idempotent)."""
+        if self.stopped_at is not None and self.proc.alive():
+            os.kill(self.proc.pid, signal.SIGCONT)
+            self.stalls.append((self.stopped_at, time.monotonic()))
+            self.stopped_at = None
+
+
+def steer_jumps(msgs):
+    """
+    Return how far steer targets moved beyond their rates, per pair of joint_commands.
+
+    For each consecutive pair: the largest (over wheels) difference [rad] between the move
+    of the steer target and the trapezoid of its rates over the time between the stamps;
+    and that time [s].
+    """
+    t = np.array([stamp_s(m) for m in msgs])
+    steer = np.array([m.position[:4] for m in msgs])
+    rates = np.array([m.velocity[:4] for m in msgs])
+    dt = np.diff(t)[:, None]
+    expected = 0.5 * (rates[1:] + rates[:-1]) * dt
+    return np.abs(np.diff(steer, axis=0) - expected).max(axis=1), np.diff(t)
+
+
+def fault_source(ros: 'RosTest', *args, name='fault_source') -> Proc:
+    """Start test/fault_source.py (a separate publisher process) with these arguments."""
+    cmd = [sys.executable, str(Path(__file__).with_name('fault_source.py'))] + \
+        [str(a) for a in args]
+    proc = Proc(name, cmd, ros.env, ros.dir / f'{name}.{len(ros.procs)}.log')
+    ros.procs.append(proc)
+    return proc
+
+
+def cpu_seconds(pid: int) -> float:
+    """Return the CPU time (user + system) a process has used so far [s] (Linux /proc)."""
+    fields = Path(f'/proc/{pid}/stat').read_text().rsplit(')', 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
+
+
+def periods_of(rec: 'Recording', since: float, until: float) -> np.ndarray:
+    """Return the intervals between the receive times in [since, until] [s]."""
+    t = rec.times()
+    return np.diff(t[(t >= since) & (t <= until)])

@@ -24,7 +24,9 @@ node's, so simulated time works), and asks it once per period what to do:
 
 Commands: a non-finite twist is refused (the last good one ages out after
 ``cmd_vel_timeout``); a huge one is scaled down first, keeping its direction, so that no
-later arithmetic overflows.
+later arithmetic overflows. A stamped command (``command(..., stamp=...)``) stamped no later
+than the last one taken is out of date (delayed, or a duplicate) and refused, unless the
+last one has timed out meanwhile (a source restarted with another clock is followed again).
 """
 
 from dataclasses import dataclass, field
@@ -97,6 +99,11 @@ def _age(now: float, then: Optional[float]) -> float:
     return math.inf if then is None else now - then
 
 
+def _graced(age: float, grace: float) -> float:
+    """Return an age with a stall of ``grace`` [s] not counted (never below 0)."""
+    return max(0.0, age - grace) if grace > 0.0 else age
+
+
 class CommandGate:
     """Timeouts, feedback loss, e-stop and exit: one decision per control period."""
 
@@ -104,6 +111,7 @@ class CommandGate:
         self.settings = settings
         self.cmd: Twist = (0.0, 0.0, 0.0)
         self.cmd_time: Optional[float] = None
+        self.cmd_stamp: Optional[float] = None   # header stamp of the last stamped command
         self.fb_time: Optional[float] = None
         self.estop = False               # the e-stop input
         self.holding = False             # held since an e-stop, until the restart
@@ -115,13 +123,34 @@ class CommandGate:
         self._brake = None               # (steer_rate0, drive_rate0, step, scale)
 
     # ------------------------------------------------------------ inputs
-    def command(self, twist: Sequence[float], now: float) -> bool:
-        """Take a cmd_vel; return False (and keep the last one) if it is not finite."""
+    def command(self, twist: Sequence[float], now: float,
+                stamp: Optional[float] = None) -> bool:
+        """
+        Take a cmd_vel; return False (and keep the last one) if it is not finite.
+
+        ``stamp`` [s]: the header stamp of a stamped command (None or <= 0: unstamped);
+        check ``in_order`` first, a stamp taken here is what later ones are judged by.
+        """
         v = scale_twist(twist)
         if v is None:
             return False
         self.cmd, self.cmd_time = v, now
+        if stamp is not None and stamp > 0.0:
+            self.cmd_stamp = float(stamp)
         return True
+
+    def in_order(self, stamp: float, now: float) -> bool:
+        """
+        Tell whether a stamped command is newer than the last one taken.
+
+        An unstamped one (stamp <= 0) always is; one stamped at or before the last taken
+        stamp is not (out of order, or a duplicate), unless that command has timed out.
+        """
+        if not stamp > 0.0 or self.cmd_stamp is None:
+            return True
+        if stamp > self.cmd_stamp:
+            return True
+        return not -self.settings.period <= self.cmd_age(now) <= self.settings.cmd_vel_timeout
 
     def feedback(self, now: float) -> None:
         """Note that valid joint states arrived."""
@@ -158,24 +187,32 @@ class CommandGate:
         """Return the age of the last valid joint states [s] (inf if none)."""
         return _age(now, self.fb_time)
 
-    def feedback_ok(self, now: float) -> bool:
-        """Tell whether the joint states are fresh (a little from the future is fine)."""
-        age = self.feedback_age(now)
+    def feedback_ok(self, now: float, grace: float = 0.0) -> bool:
+        """
+        Tell whether the joint states are fresh (a little from the future is fine).
+
+        ``grace`` [s]: a stall of the node not to count in the age (see ``step``).
+        """
+        age = _graced(self.feedback_age(now), grace)
         return -self.settings.period <= age <= self.settings.joint_state_timeout
 
     # ------------------------------------------------------------ one period
     def step(self, now: float, at_rest: bool, steer_rate: Optional[Sequence[float]] = None,
-             drive_rate: Optional[Sequence[float]] = None) -> Decision:
+             drive_rate: Optional[Sequence[float]] = None, grace: float = 0.0) -> Decision:
         """
         Decide this period's action.
 
         ``at_rest``: the controller's setpoints are all zero rates; ``steer_rate`` and
         ``drive_rate``: the rates sent last period (where a braking starts from).
+        ``grace`` [s]: how long the node itself was held up before this call (a late tick);
+        the inputs sent meanwhile still wait in its queues, so that much of their age is not
+        counted (the next call judges the real ages).
         """
         if self.fb_time is None:
             return Decision(FINAL if self.exiting else WAIT)
+        grace = float(grace) if grace > 0.0 and math.isfinite(grace) else 0.0
         events: List[Tuple[str, str]] = []
-        fb_ok = self.feedback_ok(now)
+        fb_ok = self.feedback_ok(now, grace)
         if not fb_ok:
             if not self._fb_lost:
                 events.append(('warning', f'joint_states lost (last valid one '
@@ -191,16 +228,18 @@ class CommandGate:
             if self.estop or not fb_ok:
                 return Decision(HOLD, feedback_ok=fb_ok, events=events)
             self.holding, self._need_reset = False, False
-            return Decision(RUN, self._command(now, events), True, reset=True, events=events)
+            return Decision(RUN, self._command(now, grace, events), True, reset=True,
+                            events=events)
         reset = False
         if fb_ok and self._need_reset:
             self._need_reset = False
             reset = at_rest
-        return Decision(RUN, self._command(now, events), fb_ok, reset=reset, events=events)
+        return Decision(RUN, self._command(now, grace, events), fb_ok, reset=reset,
+                        events=events)
 
-    def _command(self, now: float, events) -> Optional[Twist]:
+    def _command(self, now: float, grace: float, events) -> Optional[Twist]:
         s = self.settings
-        fresh = -s.period <= self.cmd_age(now) <= s.cmd_vel_timeout
+        fresh = -s.period <= _graced(self.cmd_age(now), grace) <= s.cmd_vel_timeout
         if self._cmd_fresh and not fresh:
             events.append(('info', f'cmd_vel timed out ({s.cmd_vel_timeout} s): stopping'))
         self._cmd_fresh = fresh

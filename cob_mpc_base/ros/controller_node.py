@@ -62,6 +62,7 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.time import Time
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool, Float64MultiArray
 from std_srvs.srv import Empty
@@ -74,6 +75,7 @@ from ..pipeline import gate as gt
 from ..pipeline.factory import check_controller, make_pipeline, reconfigure, same_kind
 from ..pipeline.steer_loop import (angle_error, close_steer_loop, planned_now,
                                    SteerLoopLimits)
+from ..pipeline.timeline import advance, Timeline
 
 try:
     from tf2_msgs.msg import TFMessage
@@ -194,6 +196,7 @@ class ControllerNode(Node):
             raise common.StartupError(f'controller {self.cfg.controller!r} cannot be built: '
                                       f'{e}') from None
         self._warm_up()
+        self.timeline = Timeline(self.cfg.period)
         g = self.cfg.geometry
         self.n, self.joints = g.n, g.joint_names
         self.mode = self.own['output_mode']
@@ -203,6 +206,7 @@ class ControllerNode(Node):
         self.odometry = Odometry(g)
         # feedback
         self.fb_steer = np.zeros(self.n)
+        self.fb_rates = np.zeros(self.n), np.zeros(self.n)   # measured steer, drive rates
         self.fb_stamp: Optional[float] = None    # header stamp [s] of the last joint_states
         self.fb_stamp_msg = None                 # the same stamp as a message (exact)
         self.odom_due = False                    # joint_states integrated, odom not yet sent
@@ -213,11 +217,12 @@ class ControllerNode(Node):
         self.hold_steer: Optional[np.ndarray] = None   # e-stop: where the steering is held
         self.last_out = None
         self.finished = False
+        self.grid_time: Optional[float] = None   # grid time of the tick being sent [s]
         self._reset_stats()
 
         if self.own['use_stamped_cmd_vel']:
-            self.create_subscription(TwistStamped, 'cmd_vel',
-                                     lambda m: self._on_command(m.twist), QOS_DEPTH)
+            self.create_subscription(TwistStamped, 'cmd_vel', self._on_stamped_command,
+                                     QOS_DEPTH)
         else:
             self.create_subscription(Twist, 'cmd_vel', self._on_command, QOS_DEPTH)
         best_effort = QoSProfile(depth=QOS_DEPTH, reliability=ReliabilityPolicy.BEST_EFFORT)
@@ -332,9 +337,20 @@ class ControllerNode(Node):
     def _now(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9
 
-    def _on_command(self, t: Twist) -> None:
+    def _on_stamped_command(self, m: TwistStamped) -> None:
+        stamp = m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec
+        if not self.gate.in_order(stamp, self._now()):
+            self.stats['stale_cmd'] += 1
+            self.get_logger().warning(
+                f'ignoring cmd_vel stamped {stamp:.3f} s: not newer than the command taken '
+                f'({self.gate.cmd_stamp:.3f} s; out of order or a duplicate)',
+                throttle_duration_sec=WARN_PERIOD)
+            return
+        self._on_command(m.twist, stamp)
+
+    def _on_command(self, t: Twist, stamp: Optional[float] = None) -> None:
         v = (t.linear.x, t.linear.y, t.angular.z)
-        if not self.gate.command(v, self._now()):
+        if not self.gate.command(v, self._now(), stamp):
             self.stats['nonfinite_cmd'] += 1
             self.get_logger().warning(
                 f'ignoring non-finite cmd_vel {v}; the last good command times out after '
@@ -347,6 +363,8 @@ class ControllerNode(Node):
             pos, vel = common.read_joint_state(msg, self.joints)
             if not (np.all(np.isfinite(pos)) and np.all(np.isfinite(vel))):
                 raise common.JointStateError('non-finite values')
+            g = self.cfg.geometry
+            common.check_steer_range(pos[:self.n], g.steer_lower, g.steer_upper)
         except common.JointStateError as e:
             self.stats['malformed_js'] += 1
             self.get_logger().warning(f'dropping malformed joint_states: {e}',
@@ -356,6 +374,7 @@ class ControllerNode(Node):
         now = self._now()
         self.gate.feedback(now)
         self.fb_steer = pos[:n]
+        self.fb_rates = vel[:n], vel[n:]
         stamp_msg = msg.header.stamp
         stamp = stamp_msg.sec + 1e-9 * stamp_msg.nanosec
         if stamp <= 0.0:                  # unstamped: the receive time
@@ -417,10 +436,14 @@ class ControllerNode(Node):
         if self.finished:
             return
         now = self._now()
-        d = self.gate.step(now, self.ctrl.at_rest, self.last_sr, self.last_dr)
+        tick = self.timeline.tick(now)
+        self.grid_time = self.timeline.grid
+        d = self.gate.step(now, self.ctrl.at_rest, self.last_sr, self.last_dr,
+                           grace=tick.stall)
         for level, text in d.events:
             self._log(level, text)
         if d.action == gt.WAIT:
+            self.grid_time = None
             self.get_logger().warning('waiting for the first valid joint_states: no '
                                       'joint_command until then',
                                       throttle_duration_sec=WARN_PERIOD)
@@ -445,8 +468,16 @@ class ControllerNode(Node):
         else:
             self.hold_steer = None
             if d.reset:
-                self.ctrl.reset(self.fb_steer)
+                # a fresh node (nothing sent yet, e.g. restarted while the base still rolls
+                # on the last setpoints) starts from the measured motion; later restarts
+                # follow a stop or a hold this node sent, and go on from its zero rates
+                rates = self.fb_rates if self.last_steer is None else (None, None)
+                self.ctrl.reset(self.fb_steer, *rates)
                 self.plan_steer = None
+            if tick.periods > 1:        # a late tick: catch up the periods that elapsed;
+                # the angles planned for now are those of the period before the last
+                prev = advance(self.ctrl, d.twist, d.feedback_ok, tick.periods - 1)
+                self.plan_steer = np.array(prev.command.steer, dtype=float)
             out = self.ctrl.update(d.twist, d.feedback_ok)
             if out.limited:
                 self.stats['limited'] += 1
@@ -501,7 +532,7 @@ class ControllerNode(Node):
 
     def _send(self, steer: np.ndarray, sr: np.ndarray, dr: np.ndarray) -> None:
         """Publish setpoints in the output mode (velocity modes send no positions)."""
-        stamp = self.get_clock().now().to_msg()
+        stamp = self._stamp()
         self.last_steer, self.last_sr, self.last_dr = steer, sr, dr
         n = self.n
         if self.mode == 'forward_controllers':
@@ -515,6 +546,14 @@ class ControllerNode(Node):
             position = np.r_[steer, np.full(n, np.nan)]
         self.cmd_pub.publish(common.joint_state_msg(stamp, self.joints, position,
                                                     np.r_[sr, dr]))
+
+    def _stamp(self):
+        """Return the stamp of this period's setpoints: the grid time of the tick."""
+        grid, self.grid_time = self.grid_time, None
+        if grid is None:                  # not from a tick (the final hold): the clock
+            return self.get_clock().now().to_msg()
+        return Time(nanoseconds=int(round(grid * 1e9)),
+                    clock_type=self.get_clock().clock_type).to_msg()
 
     def _publish_odom(self) -> None:
         """Publish odom (and the odom -> base_link transform), stamped with the joint states."""
@@ -546,6 +585,7 @@ class ControllerNode(Node):
     # ------------------------------------------------------------ diagnostics
     def _reset_stats(self) -> None:
         self.stats = {'solve_ms': [], 'limited': 0, 'nonfinite_cmd': 0, 'malformed_js': 0,
+                      'stale_cmd': 0,
                       'min_clearance': math.inf, 'min_scale': 1.0,
                       'steer_error': getattr(self, 'stats', {}).get('steer_error', math.nan),
                       'steer_error_max': 0.0}

@@ -1,0 +1,224 @@
+"""
+mpc_controller against bad command and feedback sources, each a separate process over DDS.
+
+A second, conflicting cmd_vel publisher; a 2 kHz cmd_vel burst; a joint_states flood of
+another driver's joints beside the good feedback; out-of-order and duplicate stamps in
+stamped mode. Oracles: the limits and the joint_command convention (check_joint_commands),
+all wheels on one ICM in every setpoint, the control loop's period (50 Hz, none missed
+beyond a loaded machine's hiccups), a CPU share that stays bounded, nothing queued up (the
+command stops within cmd_vel_timeout of the last message), and the commanded twist itself.
+(Long versions, 30 s and more, are in bench/faults.py.)
+"""
+
+import time
+
+from cob_mpc_base.config import default_config
+from cob_mpc_base.model.kinematics import forward
+from nav_msgs.msg import Odometry
+import numpy as np
+import pytest
+from ros_helpers import (check_joint_commands, cpu_seconds, D_MAX, fault_source, joint_arrays,
+                         JOINTS, odom_arrays, pause, RosTest, stamp_s, TEST_CONTROLLER,
+                         wait_until)
+from sensor_msgs.msg import JointState
+
+G = default_config().geometry
+W = np.array([1.0, 1.0, D_MAX])
+BURST_S = 3.0
+# joint_states of another driver: 5x the plant's rate. At 2 kHz (bench/faults.py) a
+# depth-10 queue holds 5 ms of the flood: on a loaded machine the good messages can be
+# pushed out before they are taken, and the controller then stops the base (lost feedback).
+FLOOD_HZ = 500
+
+
+@pytest.fixture
+def ros(tmp_path):
+    with RosTest(tmp_path) as r:
+        yield r
+
+
+def start(ros, **ctrl):
+    """Plant and controller, recordings flowing."""
+    jc, gt = ros.record('joint_command', JointState), ros.record('ground_truth/odom', Odometry)
+    ros.plant()
+    proc = ros.controller(**{'controller': TEST_CONTROLLER, **ctrl})
+    ros.wait_flowing(jc, gt)
+    return proc, jc, gt
+
+
+def one_icm(msgs):
+    """Return the largest rigid-fit residual of the commanded wheels [m/s]."""
+    _, pos, vel = joint_arrays(msgs)
+    return max(forward(G, p[:4], v[:4], v[4:])[1] for p, v in zip(pos, vel))
+
+
+def loop_ok(jc, t0, t1):
+    """
+    Assert the control loop kept its 50 Hz between t0 and t1 (receive times).
+
+    Judged on the node's own stamps (the grid time of each tick), not on when the recording
+    took the messages (the test process and DDS are held up on a loaded machine as well):
+    every setpoint once and in order, the median period on time, and 90 % of the periods
+    in the span ticked on their own (a stalled node's catch-up tick stands for the others).
+    """
+    t = np.array([stamp_s(m) for m in jc.msgs(t0, t1)])
+    per = np.diff(t)
+    assert per.min() > 0.0, 'a setpoint stamped twice or out of order'
+    assert abs(np.median(per) - 0.02) < 0.002, np.median(per)
+    span = (t[-1] - t[0]) / 0.02
+    assert len(per) >= 0.9 * span, (len(per), span)
+    assert t[-1] - t[0] >= 0.9 * (t1 - t0), 'setpoints missing at the end of the span'
+
+
+def mean_twist(gt, window=0.5):
+    """Return the mean true body twist over the last ``window`` s of ground truth."""
+    t = gt.times()
+    _, _, tw = odom_arrays(gt.msgs(t[-1] - window))
+    return tw.mean(axis=0)
+
+
+def settle(gt, cmd, timeout=10.0, tol=0.03):
+    """Wait until the base moves with ``cmd`` (mean true twist of 0.5 s within ``tol``)."""
+    cmd = np.asarray(cmd, float)
+    try:
+        wait_until(lambda: np.linalg.norm((mean_twist(gt) - cmd) * W) < tol, timeout,
+                   f'the base to move with {tuple(cmd)}')
+    except AssertionError as e:
+        raise AssertionError(f'{e}: it moves with {mean_twist(gt)}') from None
+
+
+def commanded_twist(jc, n=25):
+    """Return the mean twist of the last ``n`` joint_commands (rigid fit of the wheels)."""
+    _, pos, vel = joint_arrays(jc.msgs()[-n:])
+    return np.mean([forward(G, p[:4], v[:4], v[4:])[0] for p, v in zip(pos, vel)], axis=0)
+
+
+def commanding(jc, cmd, timeout=30.0, tol=0.01):
+    """
+    Wait until the controller commands ``cmd`` (mean commanded twist of 0.5 s within ``tol``).
+
+    What the controller commands, not what the plant does: how long the plant process, the
+    recording and DDS take on a loaded machine is not what a burst test is about.
+    """
+    cmd = np.asarray(cmd, float)
+    try:
+        wait_until(lambda: np.linalg.norm((commanded_twist(jc) - cmd) * W) < tol, timeout,
+                   f'the controller to command {tuple(cmd)}')
+    except AssertionError as e:
+        raise AssertionError(f'{e}: it commands {commanded_twist(jc)}') from None
+
+
+def wait_moving(jc, timeout=10.0):
+    """Wait until the drives are commanded to turn."""
+    wait_until(lambda: np.abs(jc[-1][1].velocity[4:]).max() > 1.0, timeout, 'drive motion')
+
+
+@pytest.mark.timeout(60)
+def test_a_second_conflicting_cmd_vel_publisher(ros):
+    ctrl, jc, gt = start(ros)
+    src = fault_source(ros, 'twist', '--rate', 100, '--twist', 0.25, 0, 0,
+                       '--alternate', 0, 0.25, 0)         # two sources, interleaved
+    wait_moving(jc)
+    t0 = jc[-1][0]
+    pause(BURST_S)
+    t1 = jc[-1][0]
+    msgs = jc.msgs(t0, t1)
+    check_joint_commands(msgs)
+    assert one_icm(msgs) < 1e-6, 'commands fight each other'
+    loop_ok(jc, t0, t1)
+    ros.stop(src)
+    _, _, tw = odom_arrays(gt.msgs(t1 - 1.0, t1))
+    assert np.linalg.norm(tw.mean(axis=0) * W) < 0.3      # no runaway, whatever it settles on
+    assert ctrl.alive()
+
+
+@pytest.mark.timeout(60)
+def test_a_2khz_cmd_vel_burst_keeps_the_loop_and_queues_nothing(ros):
+    ctrl, jc, gt = start(ros)
+    cmd = (0.2, 0.0, 0.1)
+    src = fault_source(ros, 'twist', '--rate', 2000, '--twist', *cmd)
+    # the burst's command is taken: the controller commands it (the base's own tracking, a
+    # matter of the plant process on a loaded machine, is the closed-loop tests' subject)
+    commanding(jc, cmd)
+    t0, c0 = jc[-1][0], cpu_seconds(ctrl.pid)
+    pause(BURST_S)
+    t1, c1 = jc[-1][0], cpu_seconds(ctrl.pid)
+    ros.stop(src)
+    t_last = time.time()                    # the system clock, as the controller's stamps
+    msgs = jc.msgs(t0, t1)
+    check_joint_commands(msgs)
+    loop_ok(jc, t0, t1)
+    # ... and kept all along: the commanded wheels moved with it through the burst
+    _, pos, vel = joint_arrays(msgs)
+    tw = np.array([forward(G, p[:4], v[:4], v[4:])[0] for p, v in zip(pos, vel)])
+    # (the median: a stalled plant, lost feedback for a moment, brakes the base on purpose)
+    off = float(np.median(np.linalg.norm((tw - cmd) * W, axis=1)))
+    assert off < 0.01, f'the commanded twist is {off:.3f} off the command of the burst'
+    share = (c1 - c0) / (t1 - t0)
+    assert share < 0.9, f'the controller used {share:.0%} of a core during the burst'
+    # nothing queued: the stop comes cmd_vel_timeout after the burst ends, not later
+    wait_until(lambda: np.abs(jc[-1][1].velocity[4:]).max() < 0.05, 5.0, 'the stop')
+    # (on the controller's stamps: the recording's receive times lag on a loaded machine)
+    t_stop = max(stamp_s(m) for _, m in list(jc) if np.abs(m.velocity[4:]).max() >= 0.05)
+    assert t_stop - t_last < 0.2 + 0.5, t_stop - t_last  # timeout + braking from 0.22 m/s
+
+
+@pytest.mark.timeout(60)
+def test_a_joint_states_flood_of_other_joints_beside_the_good_feedback(ros):
+    js = ros.record('joint_states', JointState)
+    ctrl, jc, gt = start(ros)
+    cmd = fault_source(ros, 'twist', '--rate', 50, '--twist', 0.2, 0.0, 0.0, name='cmd_vel')
+    settle(gt, (0.2, 0.0, 0.0))
+    src = fault_source(ros, 'joint_states', '--rate', FLOOD_HZ)
+    # (the controller ignores joint states of other joints without a word: another part
+    # of the robot may share the topic; the flood is seen on the topic itself)
+    wait_until(lambda: any(JOINTS[0] not in m.name for _, m in list(js)[-50:]), 15.0,
+               'the flood to arrive')
+    t0, c0 = jc[-1][0], cpu_seconds(ctrl.pid)
+    pause(BURST_S)
+    t1, c1 = jc[-1][0], cpu_seconds(ctrl.pid)
+    ros.stop(src)
+    ros.stop(cmd)
+    msgs = jc.msgs(t0, t1)
+    check_joint_commands(msgs)
+    loop_ok(jc, t0, t1)
+    assert (c1 - c0) / (t1 - t0) < 0.9
+    # the good feedback was never taken for lost: the base kept following the command. A
+    # stall of the plant process itself (a gap in the stamps of its own messages) is the
+    # machine's doing, not the flood's: only then may the controller have seen it as lost
+    if 'joint_states lost' in ctrl.output():
+        good = np.array([stamp_s(m) for m in js.msgs(t0 - 0.5, t1 + 0.5)
+                         if JOINTS[0] in m.name])
+        gap = float(np.diff(good).max())
+        assert gap > 0.05, f'feedback taken for lost, the plant published every {gap:.3f} s'
+    _, _, tw = odom_arrays(gt.msgs(t1 - 0.5, t1))
+    assert np.linalg.norm((tw.mean(axis=0) - (0.2, 0.0, 0.0)) * W) < 0.03
+
+
+@pytest.mark.timeout(60)
+def test_stamped_duplicates_are_harmless(ros):
+    ctrl, jc, gt = start(ros, use_stamped_cmd_vel=True)
+    fault_source(ros, 'stamped', '--rate', 50, '--twist', 0.2, 0.0, 0.0, '--duplicate')
+    settle(gt, (0.2, 0.0, 0.0))
+    t0 = jc[-1][0]
+    pause(1.0)
+    check_joint_commands(jc.msgs(t0))
+    settle(gt, (0.2, 0.0, 0.0), timeout=0.0)       # and still does
+
+
+@pytest.mark.timeout(60)
+def test_stamped_out_of_order_messages_do_not_take_over(ros):
+    """
+    A message stamped older than the command already taken is out of date: not followed.
+
+    The source sends every command twice: the current one, then one stamped 0.5 s earlier
+    with another twist (a delayed message from the past). Followed, the older ones make
+    the base switch between the two commands at 50 Hz (and, last in each pair, win).
+    """
+    ctrl, jc, gt = start(ros, use_stamped_cmd_vel=True)
+    fault_source(ros, 'stamped', '--rate', 50, '--twist', 0.2, 0.0, 0.0,
+                 '--stale', 0.0, -0.2, 0.0, '--stale-age', 0.5)
+    wait_moving(jc)
+    t0 = jc[-1][0]
+    settle(gt, (0.2, 0.0, 0.0))
+    check_joint_commands(jc.msgs(t0))
