@@ -168,7 +168,7 @@ class RosTest:
 
     def __init__(self, tmp_path, domain=None):
         self.dir = Path(tmp_path)
-        self.domain = domain or random.SystemRandom().randint(1, 100)
+        self.domain = domain or random.SystemRandom().randint(1, 200)
         self.env = dict(os.environ, ROS_DOMAIN_ID=str(self.domain),
                         ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', PYTHONUNBUFFERED='1',
                         RCUTILS_COLORIZED_OUTPUT='0')
