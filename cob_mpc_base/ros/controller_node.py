@@ -54,7 +54,7 @@ Behaviour at the edges (each one tested in test/test_nodes_*.py):
 import math
 from typing import Optional
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import TransformStamped, Twist, TwistStamped
 from nav_msgs.msg import Odometry as OdometryMsg
 import numpy as np
@@ -68,8 +68,10 @@ from std_msgs.msg import Bool, Float64MultiArray
 from std_srvs.srv import Empty
 
 from . import common
-from ..config import (config_from_dict, CONTROLLERS, PARAM_BY_NAME, ParamError, PARAMS,
-                      ParamSpec)
+from .controller_diagnostics import diagnostics_message
+from .controller_params import (NODE_NAME, OUTPUT_MODES, OWN_BY_NAME, OWN_PARAMS,  # noqa: F401
+                                USAGE)
+from ..config import config_from_dict, CONTROLLERS, PARAM_BY_NAME, ParamError, PARAMS
 from ..model.odometry import Odometry
 from ..pipeline import gate as gt
 from ..pipeline.factory import check_controller, make_pipeline, reconfigure, same_kind
@@ -82,95 +84,11 @@ try:
 except ImportError:         # not on PyPI: the venv may lack it; the node runs without TF
     TFMessage = None
 
-NODE_NAME = 'mpc_controller'
 QOS_DEPTH = 10
 WARN_PERIOD = 2.0         # [s] between repeats of a throttled warning
 ODOM_MAX_GAP = 0.5        # [s] joint_states further apart are not integrated across
-OUTPUT_MODES = ('joint_state', 'joint_state_velocity', 'forward_controllers')
 RATE_MARGIN = 0.995       # fraction of each rate limit the closed steering loop may use
 ACC_MARGIN = 0.98         # fraction of each acceleration limit per period
-UNOBSERVED = 1e6          # variance of what a planar base does not observe (z, roll, pitch)
-
-OWN_PARAMS = (
-    ParamSpec('use_stamped_cmd_vel', False,
-              'Subscribe cmd_vel as geometry_msgs/TwistStamped instead of Twist.',
-              read_only=True),
-    ParamSpec('output_mode', 'joint_state',
-              'What the driver is sent: joint_state (steer positions and rates), '
-              'joint_state_velocity (rates only, steering loop closed on the measured '
-              'angles) or forward_controllers (two Float64MultiArray topics).',
-              choices=OUTPUT_MODES, read_only=True),
-    ParamSpec('steer_interface', 'position',
-              'forward_controllers: the steer values are positions or (velocity) the '
-              'closed-loop steer rates.', choices=('position', 'velocity'), read_only=True),
-    ParamSpec('steer_command_topic', 'steer_controller/commands',
-              'forward_controllers: topic of the steer values (std_msgs/Float64MultiArray).',
-              read_only=True),
-    ParamSpec('drive_command_topic', 'drive_controller/commands',
-              'forward_controllers: topic of the drive rates (std_msgs/Float64MultiArray).',
-              read_only=True),
-    ParamSpec('steer_position_gain', 10.0,
-              'Closed steering loop: steer rate added per rad of angle error [1/s] (output '
-              'modes that send steer rates only).', 0.0, 1000.0),
-    ParamSpec('steer_error_warning', 0.2,
-              'Steer tracking error (measured vs planned angle, max over the wheels) above '
-              'which /diagnostics warns [rad].', 0.0, 10.0, lo_open=True),
-    ParamSpec('hold_on_exit', True,
-              'On SIGINT, SIGTERM or an error: brake within the limits and publish a final '
-              'hold (drive rates 0, steering at the measured angles) before exiting.'),
-    ParamSpec('odom_frame', 'odom', 'Frame id of odom (header.frame_id).'),
-    ParamSpec('base_frame', 'base_link', 'Frame id of the base (odom child_frame_id).'),
-    ParamSpec('publish_odom', True, 'Publish odom from the measured joint states.'),
-    ParamSpec('publish_tf', True, 'Broadcast odom -> base_link on /tf.'),
-    ParamSpec('pose_covariance_diagonal', [1e-3, 1e-3, UNOBSERVED, UNOBSERVED, UNOBSERVED,
-                                           1e-3],
-              'odom pose covariance diagonal (x, y, z, roll, pitch, yaw).', 0.0, 1e9),
-    ParamSpec('twist_covariance_diagonal', [1e-4, 1e-4, UNOBSERVED, UNOBSERVED, UNOBSERVED,
-                                            1e-3],
-              'odom twist covariance diagonal (vx, vy, vz, wx, wy, wz) when the wheels agree; '
-              'the rigid-body fit residual r [m/s] adds r^2 to vx, vy and (r / d_max)^2 to '
-              'wz.', 0.0, 1e9),
-    ParamSpec('joint_state_timeout', 0.1,
-              'joint_states older than this [s] count as lost: the base is stopped.',
-              0.0, 10.0, lo_open=True),
-    ParamSpec('diagnostics_period', 1.0, 'Period of /diagnostics [s].', 0.05, 60.0,
-              read_only=True),
-)
-OWN_BY_NAME = {p.name: p for p in OWN_PARAMS}
-
-USAGE = f"""usage: mpc_controller [--help] [--ros-args ...]
-
-ROS 2 node {NODE_NAME!r}: the ICM-space base controller of cob_mpc_base.
-
-Subscribes  cmd_vel        geometry_msgs/Twist (TwistStamped if use_stamped_cmd_vel)
-            joint_states   sensor_msgs/JointState, measured (other joints are ignored;
-                           best-effort publishers are accepted)
-            emergency_stop std_msgs/Bool, transient local: true = drive rates 0, steering
-                           held; on release the controller restarts from the wheels
-Publishes   joint_command  sensor_msgs/JointState every `period` (output_mode joint_state
-                           and joint_state_velocity): steer joints then drive joints;
-                           position = steer targets (NaN for drive joints; all NaN in
-                           joint_state_velocity), velocity = steer rates then drive rates
-            steer_controller/commands, drive_controller/commands
-                           std_msgs/Float64MultiArray (output_mode forward_controllers)
-            odom           nav_msgs/Odometry from the measured joint states
-            /tf            odom -> base_link (tf2_msgs/TFMessage) if publish_tf
-            /diagnostics   diagnostic_msgs/DiagnosticArray every diagnostics_period
-Services    reset_odometry std_srvs/Empty: odom back to the origin
-
-SIGINT/SIGTERM: the base brakes within the limits and a final hold is published
-(hold_on_exit); a second signal holds at once.
-
-Examples:
-  mpc_controller --ros-args --params-file config/cob3.yaml -p controller:=pf
-  mpc_controller --ros-args -r __ns:=/base -r cmd_vel:=/nav/cmd_vel
-  mpc_controller --ros-args -p output_mode:=forward_controllers -p steer_interface:=velocity
-
-Node parameters:
-""" + '\n'.join(f'  {p.name} (default {p.default!r}): {p.description}' for p in OWN_PARAMS) + """
-
-Core parameters (geometry read-only; the rest can change at run time, validated first):
-""" + '\n'.join(f'  {p.name} (default {p.default!r}): {p.description}' for p in PARAMS)
 
 
 def _icm_key(cfg):
@@ -591,71 +509,7 @@ class ControllerNode(Node):
                       'steer_error_max': 0.0}
 
     def _diagnostics(self) -> None:
-        now_t = self.get_clock().now()
-        now = now_t.nanoseconds * 1e-9
-        st, out = self.stats, self.last_out
-        fb_age, cmd_age = self.gate.feedback_age(now), self.gate.cmd_age(now)
-        problems = []                 # (level, text)
-        if self.gate.fb_time is None:
-            problems.append((DiagnosticStatus.ERROR, 'no valid joint_states received'))
-        elif fb_age > self.own['joint_state_timeout']:
-            problems.append((DiagnosticStatus.ERROR, f'joint_states stale ({fb_age:.2f} s)'))
-        if self.gate.estop:
-            problems.append((DiagnosticStatus.WARN, 'emergency stop'))
-        if st['malformed_js']:
-            problems.append((DiagnosticStatus.WARN,
-                             f'{st["malformed_js"]} malformed joint_states dropped'))
-        if st['nonfinite_cmd']:
-            problems.append((DiagnosticStatus.WARN,
-                             f'{st["nonfinite_cmd"]} non-finite cmd_vel ignored'))
-        if cmd_age > self.cfg.cmd_vel_timeout:
-            problems.append((DiagnosticStatus.WARN, 'no cmd_vel' if self.gate.cmd_time is None
-                             else f'cmd_vel stale ({cmd_age:.2f} s): holding at rest'))
-        if st['limited']:
-            problems.append((DiagnosticStatus.WARN, 'cmd_vel beyond the limits: scaled down'))
-        if st['steer_error_max'] > self.own['steer_error_warning']:
-            problems.append((DiagnosticStatus.WARN, f'steer tracking error '
-                                                    f'{st["steer_error_max"]:.3f} rad'))
-        aligning = bool(out is not None and out.aligning)
-        level = max((lv for lv, _ in problems), default=DiagnosticStatus.OK)
-        message = '; '.join(t for _, t in problems) or ('aligning wheels' if aligning
-                                                        else 'running')
-        solve = np.asarray(st['solve_ms'])
-
-        def num(x, fmt='.4g'):
-            if math.isnan(x):
-                return 'n/a'
-            return 'inf' if not math.isfinite(x) else format(x, fmt)
-        kv = {
-            'controller': self.ctrl.cfg.controller,
-            'output_mode': self.mode,
-            'cycles': str(len(solve)),
-            'solve_time_median_ms': num(float(np.median(solve))) if len(solve) else 'n/a',
-            'solve_time_max_ms': num(float(solve.max())) if len(solve) else 'n/a',
-            'singularity_clearance_min': num(st['min_clearance']),
-            'singularity_clearance': num(out.clearance) if out else 'n/a',
-            'desaturation_scale_min': num(st['min_scale']),
-            'desaturation_scale': num(out.scale) if out else 'n/a',
-            'limited': str(bool(out is not None and out.limited)),
-            'limited_cycles': str(st['limited']),
-            'cmd_age_s': num(cmd_age),
-            'feedback_age_s': num(fb_age),
-            'aligning': str(aligning),
-            'emergency_stop': str(self.gate.estop),
-            'steer_tracking_error_rad': num(st['steer_error']),
-            'steer_tracking_error_max_rad': num(st['steer_error_max']),
-            'malformed_joint_states': str(st['malformed_js']),
-            'nonfinite_cmd_vel': str(st['nonfinite_cmd']),
-            'odom_residual_mps': num(self.odometry.residual),
-        }
-        status = DiagnosticStatus(level=level,
-                                  name=f'{self.get_fully_qualified_name()}: base controller',
-                                  message=message, hardware_id='cob_mpc_base',
-                                  values=[KeyValue(key=k, value=v) for k, v in kv.items()])
-        arr = DiagnosticArray()
-        arr.header.stamp = now_t.to_msg()
-        arr.status = [status]
-        self.diag_pub.publish(arr)
+        self.diag_pub.publish(diagnostics_message(self))
         self._reset_stats()
 
 
