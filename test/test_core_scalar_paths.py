@@ -79,3 +79,44 @@ def test_command_lists_queues_what_command_queues():
     for x, y in zip(qa, qb):
         assert x[0] == y[0] and x[2:] == y[2:]
         assert np.array_equal(x[1], y[1], equal_nan=True)
+
+
+def _command_streams(rng):
+    """Yield command sequences: held with jitter, sweeps, steps, stops, pure rotations."""
+    for _ in range(40):
+        n = int(rng.integers(20, 120))
+        base = rng.normal(0.0, 0.4, 3)
+        sweep = rng.normal(0.0, 0.02, 3) * rng.choice([0.0, 1.0])
+        noise = rng.choice([0.0, 1e-3, 0.01, 0.05])
+        k = np.arange(n)[:, None]
+        cmds = base + sweep * k + rng.normal(0.0, noise, (n, 3))
+        steps = rng.random(n) < 0.05
+        cmds[steps] += rng.normal(0.0, 0.5, (int(steps.sum()), 3))
+        cmds[rng.random(n) < 0.03] = 0.0                  # stops
+        rot = rng.random(n) < 0.03
+        cmds[rot, :2] = 0.0                               # pure rotations
+        repeat = np.repeat(np.arange(n), rng.integers(1, 4, n))[:n]
+        yield [tuple(c) for c in cmds[repeat].tolist()]
+
+
+def test_conditioner_call_is_its_reference():
+    from cob_mpc_base.pipeline.conditioning import CommandConditioner
+    d = CFG.geometry.d_max
+    fast, slow = CommandConditioner(d, CFG.rho_epsilon), CommandConditioner(d, CFG.rho_epsilon)
+    rng = np.random.default_rng(11)
+    changed = held = 0
+    for stream in _command_streams(rng):
+        for twist in stream:
+            a, b = fast(twist), slow.reference(twist)
+            assert a == b and all(type(v) is float for v in a)
+            assert (fast.held, fast.source, fast.prev, fast.prev2) == \
+                (slow.held, slow.source, slow.prev, slow.prev2)
+            assert list(fast.jitter) == list(slow.jitter)
+            assert list(fast.recent) == list(slow.recent)
+            changed += a != tuple(twist)
+            held += fast.held is not None
+    assert changed > 100 and held > 1000
+    # bad input: NaN and infinite commands pass as they are and forget the held direction
+    for bad in [(math.nan, 0.0, 0.0), (math.inf, 1.0, 0.0)]:
+        a, b = fast(bad), slow.reference(bad)
+        assert str(a) == str(b) and fast.held is None and slow.held is None

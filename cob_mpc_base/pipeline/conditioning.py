@@ -31,6 +31,16 @@ FIT_MIN = 4               # commands needed before a trend is followed
 
 SQRT3 = math.sqrt(3.0)
 
+
+def _fit_constants(n: int) -> Tuple[float, float, Tuple[float, ...]]:
+    """Return (kc, skk, the weights k - kc) of the line fit through n directions."""
+    kc = 0.5 * (n - 1)
+    return kc, sum((k - kc) ** 2 for k in range(n)), tuple(k - kc for k in range(n))
+
+
+# the fit's constants per window length (the fast path's table; the same numbers)
+_FIT = {n: _fit_constants(n) for n in range(FIT_MIN, MEAN_WINDOW + 1)}
+
 Twist = Tuple[float, float, float]
 
 
@@ -76,7 +86,68 @@ class CommandConditioner:
         return min(BAND_MAX, max(BAND_MIN, BAND_GAIN * med))
 
     def __call__(self, twist: Sequence[float]) -> Twist:
-        """Return the conditioned command of this period."""
+        """
+        Return the conditioned command of this period.
+
+        ``reference`` with the helpers inlined as plain floats, the fit's constants from a
+        table and the window's means taken once: the same operations on the same numbers,
+        in the same order (every period, so the call overhead counts; a test holds the two
+        to each other bit for bit).
+        """
+        vx, vy, w = twist
+        twist = (float(vx), float(vy), float(w))
+        vx, vy, w = twist
+        d = self.d
+        wd = w * d
+        rho = math.sqrt(vx * vx + vy * vy + wd * wd)
+        if rho < self.eps or not math.isfinite(rho):
+            self.reset()                    # a stop: the next command starts afresh
+            return twist
+        u = (0.0, 0.0, 0.0) if rho == 0.0 else (vx / rho, vy / rho, wd / rho)
+        u0, u1, u2 = u
+        p, q = self.prev, self.prev2
+        jitter = self.jitter
+        if p is not None and q is not None:
+            e0 = u0 - 2.0 * p[0] + q[0]
+            e1 = u1 - 2.0 * p[1] + q[1]
+            e2 = u2 - 2.0 * p[2] + q[2]
+            jitter.append(math.sqrt(e0 * e0 + e1 * e1 + e2 * e2) / SQRT3)
+        self.prev2, self.prev = p, u
+        nj = len(jitter)
+        if nj < 5:
+            band = BAND_MIN
+        else:
+            band = min(BAND_MAX, max(BAND_MIN, BAND_GAIN * sorted(jitter)[nj // 2]))
+        h = self.held
+        if h is None:
+            return self._take(twist, u)
+        dx, dy, dz = u0 - h[0], u1 - h[1], u2 - h[2]
+        if 2.0 * math.asin(min(1.0, 0.5 * math.sqrt(dx * dx + dy * dy + dz * dz))) > band:
+            return self._take(twist, u)     # a step: at once
+        recent = self.recent
+        recent.append(u)
+        n = len(recent)
+        if n >= FIT_MIN:
+            kc, skk, weights = _FIT[n]
+            fit, means, motion = [], [], 0.0
+            for c in zip(*recent):
+                mean = sum(c) / n
+                slope = sum([k * v for k, v in zip(weights, c)]) / skk
+                means.append(mean)
+                fit.append(mean + slope * kc)
+                motion += (slope * (n - 1)) ** 2
+            if math.sqrt(motion) > band:
+                self._set(fit)
+            elif n == MEAN_WINDOW:
+                if self._set(means, MEAN_STEP * band):
+                    recent.clear()
+        if self.source == twist:
+            return twist
+        h = self.held
+        return (rho * h[0], rho * h[1], rho * h[2] / d)
+
+    def reference(self, twist: Sequence[float]) -> Twist:
+        """Return the conditioned command of this period (the readable formula)."""
         twist = tuple(float(v) for v in twist)
         rho, u = _unit(twist, self.d)
         if rho < self.eps or not math.isfinite(rho):
