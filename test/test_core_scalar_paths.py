@@ -120,3 +120,43 @@ def test_conditioner_call_is_its_reference():
     for bad in [(math.nan, 0.0, 0.0), (math.inf, 1.0, 0.0)]:
         a, b = fast(bad), slow.reference(bad)
         assert str(a) == str(b) and fast.held is None and slow.held is None
+
+
+def test_protect_fast_path_is_the_faded_radii():
+    from cob_mpc_base.icm.mpc.controller import Mpc
+    from cob_mpc_base.icm.potentials import faded_radii
+    mpc = Mpc(CFG)
+    m = mpc.settings
+    rng = np.random.default_rng(5)
+    far = near = 0
+    pts = None
+    for i in range(3000):
+        if pts is None or i % 7 == 0:              # the same point array for a while
+            pts = rng.uniform([-4.0, -1.6], [4.0, 1.6], (int(rng.integers(1, 9)), 2))
+            r0 = np.full(len(pts), m.r0)
+        x = rng.uniform(-4.0, 4.0, 4)
+        target = x[:2] + rng.normal(0.0, rng.choice([0.05, 0.5, 2.0]), 2)
+        if i % 3 == 0:                             # the target close to a point
+            target = pts[i % len(pts)] + rng.normal(0.0, rng.choice([0.02, 0.2, 0.7]), 2)
+        mpc.hold.update(100.0 + i, 0.0)            # a target that keeps moving: not held
+        mpc.hold.update(200.0 + i, 0.0)
+        assert not mpc.hold.held
+        rt = np.hypot((target[0] - pts[:, 0]) / m.a, (target[1] - pts[:, 1]) / m.b)
+        rx = np.hypot((x[0] - pts[:, 0]) / m.a, (x[1] - pts[:, 1]) / m.b)
+        want = faded_radii(m.r0, rt, m.fade, rx)
+        before_pts, _, before = mpc._protected_of
+        got = mpc.protect(x, target, pts, r0)
+        assert got.dtype == want.dtype and got.shape == want.shape
+        assert np.array_equal(got, want)
+        # the same object comes back exactly when the answer is the last one's
+        same = before is not None and len(before) == len(want) and np.array_equal(before, want)
+        assert (got is before) == bool(same and before_pts is pts)
+        if mpc._beyond_every_fade(x, target, pts):
+            far += 1
+            assert (rt / (1.0 + m.fade) >= m.r0).all()
+        else:
+            near += 1
+    assert far > 300 and near > 300
+    # a non-finite state never takes the fast path
+    assert not mpc._beyond_every_fade(np.array([math.nan, 0.0, 0.0, 0.0]),
+                                      np.array([50.0, 0.0]), pts)

@@ -108,6 +108,8 @@ class Mpc(IcmController):
         self._points_of = (None, None)     # (key, (points, r0)) of ``potential_points``
         self.hold = TargetHold()
         self._protected_of = (None, None, None)     # (points, r0 in, r0 out) of ``protect``
+        self._protected_full = False                # that r0 out is r0 everywhere
+        self._pts_floats = (None, [])               # (points, as float pairs) of ``protect``
         self.solution: Optional[Solution] = None      # the last solve's
         self.last_costs = []          # cost after each iteration of the last solve
         self._recorder = None         # ``convergence.Recorder`` while recording
@@ -190,15 +192,49 @@ class Mpc(IcmController):
         if self.hold.held or not len(pts):
             return r0
         m = self.settings
+        last_pts, last_in, last_out = self._protected_of
+        if self._beyond_every_fade(x, target, pts):
+            # fast path: every radius is r0 (below), without the dozen numpy calls
+            if last_pts is pts and last_in is r0 and self._protected_full:
+                return last_out
+            out = np.full(len(pts), float(m.r0))
+            self._protected_of, self._protected_full = (pts, r0, out), True
+            return out
         ia, ib = 1.0 / m.a, 1.0 / m.b
         rt = np.hypot((target[0] - pts[:, 0]) * ia, (target[1] - pts[:, 1]) * ib)
         rx = np.hypot((x[0] - pts[:, 0]) * ia, (x[1] - pts[:, 1]) * ib)
         out = faded_radii(m.r0, rt, m.fade, rx)
-        last_pts, last_in, last_out = self._protected_of
         if last_pts is pts and last_in is r0 and np.array_equal(out, last_out):
             return last_out
         self._protected_of = (pts, r0, out)
+        self._protected_full = bool((out == m.r0).all())
         return out
+
+    def _beyond_every_fade(self, x: np.ndarray, target: np.ndarray, pts: np.ndarray) -> bool:
+        """
+        Tell whether ``protect``'s radii are all r0: the target beyond every point's fade.
+
+        With the target's normalised distance r_t,i / (1 + fade) above r0 for every point,
+        ``faded_radii`` gives min(r0, max(r0, (1 + fade) r_x,i)) = r0 whatever the (finite)
+        state. Scalar math on the same operands; a relative margin of 1e-9 covers any last
+        bit by which math's and numpy's hypot may differ, so the test only errs towards
+        the full formula. The points as floats are kept while the same array comes back.
+        """
+        x0, x1 = float(x[0]), float(x[1])
+        if not (math.isfinite(x0) and math.isfinite(x1)) or not 1.0 + self.settings.fade > 0.0:
+            return False
+        key, fl = self._pts_floats
+        if key is not pts:
+            fl = [tuple(p) for p in pts[:, :2].tolist()]
+            self._pts_floats = (pts, fl)
+        m = self.settings
+        t0, t1 = float(target[0]), float(target[1])
+        ia, ib = 1.0 / m.a, 1.0 / m.b
+        bound = m.r0 * (1.0 + m.fade) * (1.0 + 1e-9)
+        for p, t in fl:
+            if not math.hypot((t0 - p) * ia, (t1 - t) * ib) > bound:
+                return False
+        return True
 
     def prepare(self, x: np.ndarray, target: np.ndarray) -> None:
         """Set up the problem of one cycle: free response, points, references."""
