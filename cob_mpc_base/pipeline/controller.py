@@ -169,8 +169,9 @@ class BaseController:
                           rho_goal=float(self.target[2]), rho_filter=RhoDynamics.of(cfg))
         res = self.icm.step(self.x, self.target[:2], context=ctx)
         x1 = np.array(res.x_next, dtype=float)          # a copy: desaturation may blend it
-        self._guarded = not math.isfinite(x1.sum()) and not settled
-        if not math.isfinite(x1.sum()) or settled:
+        finite = math.isfinite(x1.sum())
+        self._guarded = not finite and not settled
+        if not finite or settled:
             # a controller must never break the loop; and once the base has stopped and is
             # told to stay, moving the ICM only turns wheels: it is braked to a hold, so
             # the steering comes to rest and is kept exactly (an ICM controller may still
