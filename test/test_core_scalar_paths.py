@@ -141,8 +141,9 @@ def test_protect_fast_path_is_the_faded_radii():
         mpc.hold.update(100.0 + i, 0.0)            # a target that keeps moving: not held
         mpc.hold.update(200.0 + i, 0.0)
         assert not mpc.hold.held
-        rt = np.hypot((target[0] - pts[:, 0]) / m.a, (target[1] - pts[:, 1]) / m.b)
-        rx = np.hypot((x[0] - pts[:, 0]) / m.a, (x[1] - pts[:, 1]) / m.b)
+        ia, ib = 1.0 / m.a, 1.0 / m.b                # the readable formula of ``protect``
+        rt = np.hypot((target[0] - pts[:, 0]) * ia, (target[1] - pts[:, 1]) * ib)
+        rx = np.hypot((x[0] - pts[:, 0]) * ia, (x[1] - pts[:, 1]) * ib)
         want = faded_radii(m.r0, rt, m.fade, rx)
         before_pts, _, before = mpc._protected_of
         got = mpc.protect(x, target, pts, r0)
