@@ -19,6 +19,7 @@ held; a small step inside the band is taken once the mean of the window has move
 
 from collections import deque
 import math
+from operator import mul
 from typing import Optional, Sequence, Tuple
 
 BAND_MIN = 0.003          # rad: the smallest band (a clean command: steps above this pass)
@@ -132,7 +133,7 @@ class CommandConditioner:
             fit, means, motion = [], [], 0.0
             for c in zip(*recent):
                 mean = sum(c) / n
-                slope = sum([k * v for k, v in zip(weights, c)]) / skk
+                slope = sum(map(mul, weights, c)) / skk
                 means.append(mean)
                 fit.append(mean + slope * kc)
                 motion += (slope * (n - 1)) ** 2
