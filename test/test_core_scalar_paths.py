@@ -79,3 +79,85 @@ def test_command_lists_queues_what_command_queues():
     for x, y in zip(qa, qb):
         assert x[0] == y[0] and x[2:] == y[2:]
         assert np.array_equal(x[1], y[1], equal_nan=True)
+
+
+def _command_streams(rng):
+    """Yield command sequences: held with jitter, sweeps, steps, stops, pure rotations."""
+    for _ in range(40):
+        n = int(rng.integers(20, 120))
+        base = rng.normal(0.0, 0.4, 3)
+        sweep = rng.normal(0.0, 0.02, 3) * rng.choice([0.0, 1.0])
+        noise = rng.choice([0.0, 1e-3, 0.01, 0.05])
+        k = np.arange(n)[:, None]
+        cmds = base + sweep * k + rng.normal(0.0, noise, (n, 3))
+        steps = rng.random(n) < 0.05
+        cmds[steps] += rng.normal(0.0, 0.5, (int(steps.sum()), 3))
+        cmds[rng.random(n) < 0.03] = 0.0                  # stops
+        rot = rng.random(n) < 0.03
+        cmds[rot, :2] = 0.0                               # pure rotations
+        repeat = np.repeat(np.arange(n), rng.integers(1, 4, n))[:n]
+        yield [tuple(c) for c in cmds[repeat].tolist()]
+
+
+def test_conditioner_call_is_its_reference():
+    from cob_mpc_base.pipeline.conditioning import CommandConditioner
+    d = CFG.geometry.d_max
+    fast, slow = CommandConditioner(d, CFG.rho_epsilon), CommandConditioner(d, CFG.rho_epsilon)
+    rng = np.random.default_rng(11)
+    changed = held = 0
+    for stream in _command_streams(rng):
+        for twist in stream:
+            a, b = fast(twist), slow.reference(twist)
+            assert a == b and all(type(v) is float for v in a)
+            assert (fast.held, fast.source, fast.prev, fast.prev2) == \
+                (slow.held, slow.source, slow.prev, slow.prev2)
+            assert list(fast.jitter) == list(slow.jitter)
+            assert list(fast.recent) == list(slow.recent)
+            changed += a != tuple(twist)
+            held += fast.held is not None
+    assert changed > 100 and held > 1000
+    # bad input: NaN and infinite commands pass as they are and forget the held direction
+    for bad in [(math.nan, 0.0, 0.0), (math.inf, 1.0, 0.0)]:
+        a, b = fast(bad), slow.reference(bad)
+        assert str(a) == str(b) and fast.held is None and slow.held is None
+
+
+def test_protect_fast_path_is_the_faded_radii():
+    from cob_mpc_base.icm.mpc.controller import Mpc
+    from cob_mpc_base.icm.potentials import faded_radii
+    mpc = Mpc(CFG)
+    m = mpc.settings
+    rng = np.random.default_rng(5)
+    far = near = 0
+    pts = None
+    for i in range(3000):
+        if pts is None or i % 7 == 0:              # the same point array for a while
+            pts = rng.uniform([-4.0, -1.6], [4.0, 1.6], (int(rng.integers(1, 9)), 2))
+            r0 = np.full(len(pts), m.r0)
+        x = rng.uniform(-4.0, 4.0, 4)
+        target = x[:2] + rng.normal(0.0, rng.choice([0.05, 0.5, 2.0]), 2)
+        if i % 3 == 0:                             # the target close to a point
+            target = pts[i % len(pts)] + rng.normal(0.0, rng.choice([0.02, 0.2, 0.7]), 2)
+        mpc.hold.update(100.0 + i, 0.0)            # a target that keeps moving: not held
+        mpc.hold.update(200.0 + i, 0.0)
+        assert not mpc.hold.held
+        ia, ib = 1.0 / m.a, 1.0 / m.b                # the readable formula of ``protect``
+        rt = np.hypot((target[0] - pts[:, 0]) * ia, (target[1] - pts[:, 1]) * ib)
+        rx = np.hypot((x[0] - pts[:, 0]) * ia, (x[1] - pts[:, 1]) * ib)
+        want = faded_radii(m.r0, rt, m.fade, rx)
+        before_pts, _, before = mpc._protected_of
+        got = mpc.protect(x, target, pts, r0)
+        assert got.dtype == want.dtype and got.shape == want.shape
+        assert np.array_equal(got, want)
+        # the same object comes back exactly when the answer is the last one's
+        same = before is not None and len(before) == len(want) and np.array_equal(before, want)
+        assert (got is before) == bool(same and before_pts is pts)
+        if mpc._beyond_every_fade(x, target, pts):
+            far += 1
+            assert (rt / (1.0 + m.fade) >= m.r0).all()
+        else:
+            near += 1
+    assert far > 300 and near > 300
+    # a non-finite state never takes the fast path
+    assert not mpc._beyond_every_fade(np.array([math.nan, 0.0, 0.0, 0.0]),
+                                      np.array([50.0, 0.0]), pts)
