@@ -38,6 +38,8 @@ from sensor_msgs.msg import JointState
 BAGS = Path(__file__).resolve().parent / 'data' / 'bags'
 PLAY_JITTER = 0.020
 HICCUP = 0.5                 # a process stalled by the VM, now and then (seen: 0.2 s)
+SEND_TOL = 0.005             # stamp to DDS write in the player (measured: ~0.1 ms)
+CLOCK_TOL = 1e-4             # two reads of one system clock in two processes
 TYPES = {'cmd_vel': bags.TWIST, 'joint_command': bags.JOINT_STATE,
          'joint_states': bags.JOINT_STATE, 'ground_truth/odom': bags.ODOMETRY}
 
@@ -172,15 +174,34 @@ def test_record_cli_discovers_types_and_stops_on_sigint(tmp_path):
 
 
 def test_play_cli_stamped_and_rate(tmp_path):
+    """
+    cob_mpc_play --stamped --rate 5: the commands in order, stamped when sent, on schedule.
+
+    The schedule is checked on the stamps against the due times (``assert_schedule``).
+    "Stamped when sent" is checked against what the player's middleware wrote down when it
+    sent each message (its DDS source timestamp, same system clock): the stamp is taken just
+    before the write, so the source timestamp is never before the stamp and within
+    SEND_TOL after it (a stall of the player between the two is rare, so the 95th
+    percentile). That holds whatever the load; the receive times are not used for it, since
+    a stalled receiver (seen: 0.19 s at the 95th percentile at load 8-10, with the whole
+    play only 1.5 s long) delays them. The receive times are bounded only by causality
+    (never before the send) and loosely (median within HICCUP).
+    """
     d = domain()
     vb = bags.read_velocity(BAGS / 'rotate')
     with LiveNode('sink', d) as b:
         rec = Recorder(b.node, {'cmd_vel': bags.TWIST_STAMPED})
+        sent_at = []        # (header stamp, DDS source timestamp, DDS receive time) [s]
+        b.node.create_subscription(
+            TwistStamped, 'cmd_vel', lambda m, info: sent_at.append(
+                (m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec,
+                 1e-9 * info['source_timestamp'], 1e-9 * info['received_timestamp'])), 1000)
         p = subprocess.run([script('cob_mpc_play'), str(BAGS / 'rotate'), '--stamped',
                             '--rate', '5', '--wait', '20'], env=env_for(d),
                            capture_output=True, text=True, timeout=60)
         assert p.returncode == 0, p.stderr
-        wait_until(lambda: rec.count('cmd_vel') >= len(vb.stamps_ns), 5.0)
+        wait_until(lambda: rec.count('cmd_vel') >= len(vb.stamps_ns)
+                   and len(sent_at) >= len(vb.stamps_ns), 5.0)
         rec.stop()
     got = [(t, deserialize_message(raw, TwistStamped)) for t, raw in rec.messages['/cmd_vel']]
     assert [(m.twist.linear.x, m.twist.linear.y, m.twist.angular.z) for _, m in got] == \
@@ -190,7 +211,14 @@ def test_play_cli_stamped_and_rate(tmp_path):
     due = np.array([t for t, _ in vb.events]) / 5.0           # rate 5
     stamps = np.array([m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec for _, m in got])
     assert_schedule(stamps - due)                   # stamped (sent) at the due times, rate 5
-    assert_delivery(t_got - stamps)                 # received when sent (both system clock)
+    stamp, source, _ = np.array(sent_at).T
+    assert np.array_equal(stamp, stamps)            # the same messages, in the same order
+    write = source - stamp                          # stamp -> DDS write, in the player
+    assert write.min() >= -CLOCK_TOL, write         # stamped before it was sent ...
+    assert np.percentile(write, 95) < SEND_TOL, write    # ... just before
+    delivery = t_got - source                       # the recorder's receive times
+    assert delivery.min() >= -CLOCK_TOL, delivery   # never before the send
+    assert np.median(delivery) < HICCUP, delivery
 
 
 def test_play_cli_errors():
@@ -255,7 +283,9 @@ def test_live_replay_through_the_nodes_agrees_with_offline(tmp_path):
     (the plant's position loop) and TWIST_EPS = 10 mm/s (the base accelerates at most
     ~1.9 m/s^2, times ~5 ms of sampling mismatch). A different decision (another equivalent
     target, a missed timeout) would leave the tube by far more. A live run that the machine
-    held up (a player or controller stalled beyond STALL_S, see ``_live_run``) is a different
+    held up (a player or controller stalled beyond STALL_S, see ``_live_run``), or one whose
+    random domain another test on the machine used at the same time (a foreign publisher on
+    a recorded topic: its commands are recorded and reach the controller), is a different
     experiment: it is run again, up to LIVE_ATTEMPTS times, and the test fails if none ran
     undisturbed.
     """
@@ -316,10 +346,21 @@ def _live_run(out, vb):
     ``stall`` says why the run cannot stand for the live loop (None if it can): the VM
     stalls a process for 0.1-0.2 s now and then; a player held up for longer than
     STALL_S changes the commands the controller sees (0.2 s is the cmd_vel timeout), a
-    gap of more than STALL_S in joint_command is the controller held up. Either is a
-    different experiment, not a disagreement between live and offline.
+    gap of more than STALL_S in joint_command is the controller held up. Other tests on
+    the machine draw their domains at random too: a second publisher on a recorded topic,
+    seen in the graph at any time of the run, is another test's node in this domain.
+    Any of these is a different experiment, not a disagreement between live and offline.
     """
     out.mkdir(parents=True, exist_ok=True)
+    foreign = set()
+
+    def look(*_):
+        """Note publishers on the recorded topics beyond the one each run has."""
+        for topic in TYPES:
+            infos = ros.node.get_publishers_info_by_topic('/' + topic)
+            if len(infos) > 1:
+                foreign.add(f'{len(infos)} publishers on /{topic}')
+        return False
     with RosTest(out) as ros:
         rec = Recorder(ros.node, TYPES, out / 'live', 'mcap')
         ros.plant()
@@ -327,12 +368,15 @@ def _live_run(out, vb):
         player = Player(ros.node)
         player.wait_for_subscribers(1, 20.0)
         rec.wait_for_publishers(1, 20.0)
-        wait_until(lambda: rec.count('joint_command') >= 10 and rec.count('joint_states') >= 10
+        wait_until(lambda: look() or rec.count('joint_command') >= 10
+                   and rec.count('joint_states') >= 10
                    and rec.count('ground_truth/odom') >= 10, 20.0)
-        start = player.play(vb.events)
+        start = player.play(vb.events, on_publish=look)
         t_end = time.time_ns() + int(R.TAIL_S * 1e9)       # the offline replay's tail
-        wait_until(lambda: rec.messages['/ground_truth/odom'][-1][0] >= t_end, R.TAIL_S + 5.0)
+        wait_until(lambda: look() or rec.messages['/ground_truth/odom'][-1][0] >= t_end,
+                   R.TAIL_S + 5.0)
         rec.stop()
+        look()
     path = out / 'live'
     raw = bags.read_raw(path)
     due = start + np.array([t for t, _ in vb.events]) - vb.events[0][0]
@@ -340,7 +384,9 @@ def _live_run(out, vb):
     gaps = np.diff([_stamp_ns(deserialize_message(r, JointState))
                     for _, r in raw['/joint_command']]) * 1e-9
     stall = None
-    if late.max() > STALL_S:
+    if foreign:
+        stall = f'domain {ros.domain} shared: ' + ', '.join(sorted(foreign))
+    elif late.max() > STALL_S:
         stall = f'player {late.max():.3f} s late'
     elif gaps.size and gaps.max() > STALL_S:
         stall = f'joint_command gap {gaps.max():.3f} s'
