@@ -299,7 +299,7 @@ def test_live_replay_through_the_nodes_agrees_with_offline(tmp_path):
             break
         stalls.append(stall)
     else:
-        pytest.fail(f'every live run was stalled by the machine: {stalls}')
+        pytest.fail(f'every live run was disturbed by the machine: {stalls}')
     info = {t.topic: t.msgtype for t in bags.list_topics(path)}
     assert info == {'/' + k: v for k, v in TYPES.items()}
     assert [r for _, r in raw['/cmd_vel']] == \
@@ -380,7 +380,8 @@ def _live_run(out, vb):
     path = out / 'live'
     raw = bags.read_raw(path)
     due = start + np.array([t for t, _ in vb.events]) - vb.events[0][0]
-    late = np.array([t for t, _ in player.sent]) - due
+    n = min(len(player.sent), len(due))     # (a count that differs fails in the test)
+    late = np.array([t for t, _ in player.sent[:n]]) - due[:n]
     gaps = np.diff([_stamp_ns(deserialize_message(r, JointState))
                     for _, r in raw['/joint_command']]) * 1e-9
     stall = None
