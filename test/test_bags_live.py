@@ -298,6 +298,7 @@ def test_live_replay_through_the_nodes_agrees_with_offline(tmp_path):
         if stall is None:
             break
         stalls.append(stall)
+        print(f'live run {attempt + 1} of {LIVE_ATTEMPTS} disturbed ({stall}): run again')
     else:
         pytest.fail(f'every live run was disturbed by the machine: {stalls}')
     info = {t.topic: t.msgtype for t in bags.list_topics(path)}
