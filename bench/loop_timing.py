@@ -4,10 +4,11 @@ Control-loop timing of mpc_controller: period error and missed cycles, with and 
 
 mock_plant, mpc_controller and a cmd_vel publisher at 50 Hz (direction of travel turning)
 run for ``--duration`` s unloaded, then as long with one core kept busy by a spinning
-process. From the header stamps of joint_command (the node's clock when each tick ran):
-the period error |stamp gap - period| (median, p99, max) and the missed cycles (grid points
-with no joint_command: a gap of k periods misses k - 1). The receive-time gaps at this
-client are reported beside (they add the DDS delivery).
+process. The header stamps of joint_command lie on the control grid (a tick that ran late
+catches up the periods that passed and is stamped with its grid time), so they give the
+missed cycles (grid points with no joint_command: a stamp gap of k periods misses k - 1);
+the period error |gap - period| (median, p99, max) is taken from the receive times at this
+client, what a driver sees (it includes the DDS delivery).
 
     python bench/loop_timing.py [--duration 600] [--controller mpc_route] [--json FILE]
 """
@@ -35,14 +36,12 @@ PERIOD = 0.02
 def figures(stamps, receive):
     """Return the timing figures of one phase."""
     gaps = np.diff(np.asarray(stamps))
-    err = 1e3 * np.abs(gaps - PERIOD)
     missed = int(np.maximum(np.round(gaps / PERIOD) - 1, 0).sum())
-    rgaps = 1e3 * np.abs(np.diff(np.asarray(receive)) - PERIOD)
+    err = 1e3 * np.abs(np.diff(np.asarray(receive)) - PERIOD)
     return {'cycles': len(stamps), 'period_error_median_ms': float(np.median(err)),
             'period_error_p99_ms': float(np.percentile(err, 99)),
             'period_error_max_ms': float(err.max()), 'missed_cycles': missed,
-            'receive_gap_error_p99_ms': float(np.percentile(rgaps, 99)),
-            'receive_gap_error_max_ms': float(rgaps.max()), 'load_average': load_average()}
+            'load_average': load_average()}
 
 
 def run(duration, controller, tmp):
