@@ -14,7 +14,7 @@
        description="ROS parameter file: a /** section (geometry, limits) and /**/mpc_controller, /**/mock_plant"/>
   <arg name="namespace" default="" description="Namespace of the nodes (e.g. base)"/>
   <arg name="controller" default="mpc_route"
-       description="ICM controller: mpc_route, mpc, mpc_paper or pf (overrides the parameter file)"/>
+       description="Controller: mpc_route, mpc, mpc_paper, pf or per_wheel (overrides the parameter file)"/>
   <arg name="use_mock_plant" default="false"
        description="Also start mock_plant, a simulated base that takes the controller's commands"/>
   <arg name="cmd_vel_topic" default="cmd_vel" description="Velocity command input (Twist)"/>
