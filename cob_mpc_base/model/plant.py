@@ -66,7 +66,53 @@ def _list_property(name: str, doc: str) -> property:
     return property(get, put, doc=doc)
 
 
-class Plant:
+class SetpointInput:
+    """
+    The command side of a plant model: setpoints queued for the transport delay.
+
+    Shared by ``Plant`` and the physics plant; the class using it sets ``g`` (geometry),
+    ``t`` (now), ``delay``, ``command_interface``, ``_bias`` (the velocity loops' steer rate
+    bias) and ``_queue`` (a deque of (time it takes effect, steer, steer_rate, drive_rate)).
+    """
+
+    def command(self, steer, steer_rate, drive_rate, t: Optional[float] = None) -> bool:
+        """Queue a setpoint (sent at time t, default now). Malformed input is refused."""
+        n = self.g.n
+        try:
+            s, sr, dr = (np.asarray(v, dtype=float).reshape(n)
+                         for v in (steer, steer_rate, drive_rate))
+        except (ValueError, TypeError):
+            return False
+        return self.command_lists(s.tolist(), sr.tolist(), dr.tolist(), t)
+
+    def command_lists(self, steer: list, steer_rate: list, drive_rate: list,
+                      t: Optional[float] = None) -> bool:
+        """
+        Queue a setpoint given as lists of n floats each (what ``command`` makes of it).
+
+        For callers that hold the setpoint as lists already (the simulation loop, which
+        logs them too): no conversion. The lists are kept (not copied) until the setpoint
+        is replaced, so they must not be changed afterwards. Non-finite rates are refused.
+        A ``velocity`` plant ignores ``steer`` and realises ``steer_rate`` plus its bias.
+        """
+        if not (all(map(math.isfinite, steer_rate)) and all(map(math.isfinite, drive_rate))):
+            return False
+        if self.command_interface == 'velocity':
+            steer = [math.nan] * len(steer_rate)
+            steer_rate = [v + b for v, b in zip(steer_rate, self._bias)]
+        nan = math.nan                                # NaN position: follow the rate only
+        s = [v if math.isfinite(v) else nan for v in steer]
+        self._queue.append(((self.t if t is None else t) + self.delay - 1e-9, s, steer_rate,
+                            drive_rate))
+        return True
+
+    @property
+    def steer_rate_bias(self) -> np.ndarray:
+        """Steer rate bias of the velocity loops [rad/s] (a copy; ``velocity`` plants only)."""
+        return np.array(self._bias)
+
+
+class Plant(SetpointInput):
     """The wheel modules and the base they carry."""
 
     def __init__(self, geometry: Geometry, limits: Limits, dt: float = 0.01, delay: float = 0.01,
@@ -113,42 +159,6 @@ class Plant:
     drive_rate = _list_property('drive_rate', 'Drive rates [rad/s] (a copy).')
     pose = _list_property('pose', 'Base pose x, y, yaw in the world (a copy).')
     twist = _list_property('twist', 'Base twist vx, vy, w in base_link (a copy).')
-
-    def command(self, steer, steer_rate, drive_rate, t: Optional[float] = None) -> bool:
-        """Queue a setpoint (sent at time t, default now). Malformed input is refused."""
-        n = self.g.n
-        try:
-            s, sr, dr = (np.asarray(v, dtype=float).reshape(n)
-                         for v in (steer, steer_rate, drive_rate))
-        except (ValueError, TypeError):
-            return False
-        return self.command_lists(s.tolist(), sr.tolist(), dr.tolist(), t)
-
-    def command_lists(self, steer: list, steer_rate: list, drive_rate: list,
-                      t: Optional[float] = None) -> bool:
-        """
-        Queue a setpoint given as lists of n floats each (what ``command`` makes of it).
-
-        For callers that hold the setpoint as lists already (the simulation loop, which
-        logs them too): no conversion. The lists are kept (not copied) until the setpoint
-        is replaced, so they must not be changed afterwards. Non-finite rates are refused.
-        A ``velocity`` plant ignores ``steer`` and realises ``steer_rate`` plus its bias.
-        """
-        if not (all(map(math.isfinite, steer_rate)) and all(map(math.isfinite, drive_rate))):
-            return False
-        if self.command_interface == 'velocity':
-            steer = [math.nan] * len(steer_rate)
-            steer_rate = [v + b for v, b in zip(steer_rate, self._bias)]
-        nan = math.nan                                # NaN position: follow the rate only
-        s = [v if math.isfinite(v) else nan for v in steer]
-        self._queue.append(((self.t if t is None else t) + self.delay - 1e-9, s, steer_rate,
-                            drive_rate))
-        return True
-
-    @property
-    def steer_rate_bias(self) -> np.ndarray:
-        """Steer rate bias of the velocity loops [rad/s] (a copy; ``velocity`` plants only)."""
-        return np.array(self._bias)
 
     def step(self) -> PlantState:
         """Advance one plant period."""

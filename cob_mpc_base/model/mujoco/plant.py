@@ -28,6 +28,7 @@ from typing import Dict, Optional, Sequence
 import numpy as np
 
 from .mjcf import build_mjcf, PhysicsParams
+from ..plant import SetpointInput
 from ...config import Geometry, Limits
 
 MAX_SETPOINT_PERIOD = 0.1      # s: setpoints further apart than this count as this far
@@ -56,7 +57,7 @@ def _yaw_quat(yaw: float) -> list:
     return [math.cos(0.5 * yaw), 0.0, 0.0, math.sin(0.5 * yaw)]
 
 
-class MujocoPlant:
+class MujocoPlant(SetpointInput):
     """The wheel modules and the base they carry, simulated by MuJoCo."""
 
     def __init__(self, geometry: Geometry, limits: Limits, dt: float = 0.01, delay: float = 0.01,
@@ -151,41 +152,8 @@ class MujocoPlant:
         self._acc_reset()
         self._measure_now()
 
-    # ------------------------------------------------------------------ commands
-    def command(self, steer, steer_rate, drive_rate, t: Optional[float] = None) -> bool:
-        """Queue a setpoint (sent at time t, default now). Malformed input is refused."""
-        n = self.g.n
-        try:
-            s, sr, dr = (np.asarray(v, dtype=float).reshape(n)
-                         for v in (steer, steer_rate, drive_rate))
-        except (ValueError, TypeError):
-            return False
-        return self.command_lists(s.tolist(), sr.tolist(), dr.tolist(), t)
-
-    def command_lists(self, steer: list, steer_rate: list, drive_rate: list,
-                      t: Optional[float] = None) -> bool:
-        """
-        Queue a setpoint given as lists of n floats each; non-finite rates are refused.
-
-        A ``velocity`` plant ignores ``steer`` and realises ``steer_rate`` plus its bias.
-        """
-        if not (all(map(math.isfinite, steer_rate)) and all(map(math.isfinite, drive_rate))):
-            return False
-        if self.command_interface == 'velocity':
-            steer = [math.nan] * len(steer_rate)
-            steer_rate = [v + b for v, b in zip(steer_rate, self._bias)]
-        nan = math.nan
-        s = [v if math.isfinite(v) else nan for v in steer]
-        self._queue.append(((self.t if t is None else t) + self.delay - 1e-9, s,
-                            list(steer_rate), list(drive_rate)))
-        return True
-
-    @property
-    def steer_rate_bias(self) -> np.ndarray:
-        """Return the steer rate bias of the velocity loops [rad/s] (``velocity`` only)."""
-        return np.array(self._bias)
-
     # ------------------------------------------------------------------ stepping
+    # (commands: ``SetpointInput``, as the kinematic plant)
     def step(self):
         """Advance one plant period and return the state."""
         self.advance()
