@@ -22,13 +22,12 @@ from typing import NamedTuple, Optional
 
 import numpy as np
 
+from .limits import ACC_MARGIN, RATE_MARGIN
 from ..config import Config
 from ..model import kinematics as kin
 from ..model.lookahead import lookahead_table
 
 SCALE_STEPS = 41          # candidate time scales evaluated by the desaturation
-RATE_MARGIN = 0.995       # fraction of each rate limit the setpoints may use
-ACC_MARGIN = 0.98         # fraction of each acceleration limit per period
 
 
 class Scaled(NamedTuple):

@@ -35,9 +35,10 @@ from typing import List, Optional, Sequence, Tuple
 
 import numpy as np
 
+from .limits import ACC_MARGIN    # the braking uses this share of each acceleration limit
+
 WAIT, RUN, HOLD, BRAKE, FINAL = 'wait', 'run', 'hold', 'brake', 'final'
 HUGE_TWIST = 1e3          # components beyond this are scaled down first (no float overflow)
-ACC_MARGIN = 0.98         # fraction of each acceleration limit the braking uses per period
 
 Twist = Tuple[float, float, float]
 

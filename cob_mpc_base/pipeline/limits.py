@@ -16,6 +16,8 @@ from ..config import Config
 from ..model import kinematics as kin
 from ..model.twist_space import to_sph
 
+RATE_MARGIN = 0.995       # fraction of each joint rate limit the setpoints may use
+ACC_MARGIN = 0.98         # fraction of each joint acceleration limit per period
 SPEED_MARGIN = 0.9        # fraction of the drive rate limit a commanded speed may use
 
 

@@ -32,13 +32,12 @@ import numpy as np
 from .alignment import measured_motion
 from .base_limits import BaseLimits, limit_base_twist
 from .controller import limit_twist, Output
+from .limits import ACC_MARGIN, RATE_MARGIN
 from ..config import Config
 from ..icm.potentials import clearance
 from ..model import kinematics as kin
 from ..model.twist_space import singular_copies, to_sph
 
-RATE_MARGIN = 0.995       # fraction of each rate limit the setpoints may use (as the pipeline)
-ACC_MARGIN = 0.98         # fraction of each acceleration limit per period (as the pipeline)
 AXIS_EPS = 1e-6           # m/s: a steering axis slower than this keeps its wheel's angle
 BRAKE_GAIN = 0.5          # the steer rate aims at this fraction of the error per period
 

@@ -75,6 +75,7 @@ from ..config import config_from_dict, CONTROLLERS, PARAM_BY_NAME, ParamError, P
 from ..model.odometry import Odometry
 from ..pipeline import gate as gt
 from ..pipeline.factory import check_controller, make_pipeline, reconfigure, same_kind
+from ..pipeline.limits import ACC_MARGIN, RATE_MARGIN
 from ..pipeline.steer_loop import (angle_error, close_steer_loop, planned_now,
                                    SteerLoopLimits)
 from ..pipeline.timeline import advance, Timeline
@@ -87,8 +88,6 @@ except ImportError:         # not on PyPI: the venv may lack it; the node runs w
 QOS_DEPTH = 10
 WARN_PERIOD = 2.0         # [s] between repeats of a throttled warning
 ODOM_MAX_GAP = 0.5        # [s] joint_states further apart are not integrated across
-RATE_MARGIN = 0.995       # fraction of each rate limit the closed steering loop may use
-ACC_MARGIN = 0.98         # fraction of each acceleration limit per period
 
 
 def _icm_key(cfg):
