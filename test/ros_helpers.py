@@ -162,6 +162,23 @@ class Recording(list):
         """Return the receive times."""
         return np.array([t for t, _ in list(self)])
 
+    def sent(self, since: float = -math.inf, until: float = math.inf, timeout: float = 5.0):
+        """
+        Return the messages stamped (header stamp: when they were sent) in [since, until].
+
+        ``since`` and ``until`` are monotonic seconds, as the receive times; the stamps are
+        wall clock. A client held up by the machine receives messages late, so a window of
+        receive times can miss what was sent in it: this waits (up to ``timeout`` s) until a
+        message stamped after ``until`` has come in, then selects by stamp.
+        """
+        off = time.time() - time.monotonic()
+        if math.isfinite(until):
+            deadline = time.monotonic() + timeout
+            while time.monotonic() < deadline and not any(
+                    stamp_s(m) - off > until for _, m in list(self)[-20:]):
+                time.sleep(POLL_S)
+        return [m for _, m in list(self) if since <= stamp_s(m) - off <= until]
+
 
 class RosTest:
     """A domain, the processes started in it and a default-QoS client node."""

@@ -127,7 +127,7 @@ def test_a_second_conflicting_cmd_vel_publisher(ros):
     assert one_icm(msgs) < 1e-6, 'commands fight each other'
     loop_ok(jc, t0, t1)
     ros.stop(src)
-    _, _, tw = odom_arrays(gt.msgs(t1 - 1.0, t1))
+    _, _, tw = odom_arrays(gt.sent(t1 - 1.0, t1))
     assert np.linalg.norm(tw.mean(axis=0) * W) < 0.3      # no runaway, whatever it settles on
     assert ctrl.alive()
 
@@ -191,7 +191,7 @@ def test_a_joint_states_flood_of_other_joints_beside_the_good_feedback(ros):
                          if JOINTS[0] in m.name])
         gap = float(np.diff(good).max())
         assert gap > 0.05, f'feedback taken for lost, the plant published every {gap:.3f} s'
-    _, _, tw = odom_arrays(gt.msgs(t1 - 0.5, t1))
+    _, _, tw = odom_arrays(gt.sent(t1 - 0.5, t1))
     assert np.linalg.norm((tw.mean(axis=0) - (0.2, 0.0, 0.0)) * W) < 0.03
 
 

@@ -89,7 +89,7 @@ def test_fuzzed_messages_never_break_the_node(ros):
     assert np.all(np.isfinite(pose)) and np.all(np.isfinite(tw)), 'non-finite odom'
     # it still works: the plain command is followed
     t1 = ros.stream(cmd, twist(0.2, 0.0, 0.0), 3.0)
-    _, _, gtw = odom_arrays(gt.msgs(t1 - 0.5, t1))
+    _, _, gtw = odom_arrays(gt.sent(t1 - 0.5, t1))
     assert np.abs(gtw.mean(axis=0) - (0.2, 0.0, 0.0)).max() < 0.03, gtw.mean(axis=0)
     check_joint_commands(jc.msgs(t0))
     wait_until(ctrl.alive, 1.0, 'the controller alive')

@@ -47,7 +47,7 @@ def start_pair(ros, plant=None, **ctrl):
 
 def gt_twist_between(rec, t0, t1):
     """Mean true body twist received in [t0, t1]."""
-    _, _, tw = odom_arrays(rec['gt'].msgs(t0, t1))
+    _, _, tw = odom_arrays(rec['gt'].sent(t0, t1))
     t = rec['gt'].times()
     assert len(tw) > 10, f'{len(tw)} ground truth messages in [{t0}, {t1}] of {len(t)} ' \
         f'[{t[0] if len(t) else None}, {t[-1] if len(t) else None}]'

@@ -95,7 +95,7 @@ def test_startup_aligns_wheels_before_any_drive_motion(ros):
     assert max(roll) < 0.04                        # m/s: the plant lags the steer commands
     assert max(tw_sim) < 0.02
     assert max(fight) < 0.02, 'wheels fought each other'                    # m/s
-    _, _, tw = odom_arrays(gt.msgs(t_end - 0.5, t_end))
+    _, _, tw = odom_arrays(gt.sent(t_end - 0.5, t_end))
     assert np.abs(tw.mean(axis=0) - cmd).max() < 0.02
     assert t_aligned < t_end - 2.0
 

@@ -142,7 +142,7 @@ def test_forward_controllers_with_steer_positions(ros):
                          {'command_interface': 'forward_controllers'})
     cmd = (0.1, 0.15, 0.3)
     (t1,) = drive(ros, pub, [(cmd, 3.5)])
-    _, _, tw = odom_arrays(gt.msgs(t1 - 0.5, t1))
+    _, _, tw = odom_arrays(gt.sent(t1 - 0.5, t1))
     assert np.abs(tw.mean(axis=0) - cmd).max() < 0.02
     steer = np.array([m.data for m in steer_rec.msgs(t1 - 0.5, t1)])
     drive_rates = np.array([m.data for m in drive_rec.msgs(t1 - 0.5, t1)])
@@ -174,9 +174,9 @@ def test_estop_holds_and_the_controller_restarts_after_release(ros):
     assert len(rates) > 40
     assert np.abs(rates).max() == 0.0                    # drive rates 0, steering still
     assert np.ptp(steer[:, :4], axis=0).max() == 0.0     # held, whatever cmd_vel says
-    _, _, tw = odom_arrays(gt.msgs(t_on + 0.6, t_off))   # the plant braked and stays
+    _, _, tw = odom_arrays(gt.sent(t_on + 0.6, t_off))   # the plant braked and stays
     assert np.abs(tw).max() < 0.01
-    _, _, tw = odom_arrays(gt.msgs(t_end - 0.5, t_end))  # v2 after the release
+    _, _, tw = odom_arrays(gt.sent(t_end - 0.5, t_end))  # v2 after the release
     assert np.abs(tw.mean(axis=0) - v2).max() < 0.02
     check_joint_commands(jc.msgs(t_off))                 # restarted smoothly, in the limits
     assert t_mid < t_off
@@ -266,10 +266,10 @@ def test_base_limits_keep_the_direction(ros):
     pub, _ = start_pair(ros, {'max_linear_velocity': 0.2, 'max_angular_velocity': 0.5})
     cmd = (0.4, 0.3, 1.0)
     (t1,) = drive(ros, pub, [(cmd, 3.0)])
-    _, _, tw = odom_arrays(gt.msgs(t1 - 3.0, t1))
+    _, _, tw = odom_arrays(gt.sent(t1 - 3.0, t1))
     assert np.hypot(tw[:, 0], tw[:, 1]).max() < 0.2 + 0.01
     assert np.abs(tw[:, 2]).max() < 0.5 + 0.02
-    _, _, tw = odom_arrays(gt.msgs(t1 - 0.5, t1))
+    _, _, tw = odom_arrays(gt.sent(t1 - 0.5, t1))
     assert np.abs(tw.mean(axis=0) - (0.16, 0.12, 0.4)).max() < 0.02
 
 
@@ -357,7 +357,7 @@ def test_foreign_joint_states_and_a_best_effort_publisher(ros):
     ros.wait_flowing(gt)
     cmd = (0.2, 0.0, 0.2)
     (t1,) = drive(ros, pub, [(cmd, 3.5)])
-    _, _, tw = odom_arrays(gt.msgs(t1 - 0.5, t1))
+    _, _, tw = odom_arrays(gt.sent(t1 - 0.5, t1))
     assert np.abs(tw.mean(axis=0) - cmd).max() < 0.02
     st = diag[-1][1].status[0]
     kv = diag_values(diag)

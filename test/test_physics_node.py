@@ -100,7 +100,7 @@ def test_mujoco_plant_keeps_real_time_at_100_hz(ros):
     dstamp = np.diff(stamp[inside]) / np.diff(seq[inside])
     assert np.median(dstamp) == pytest.approx(DT, abs=0.002), np.median(dstamp)
     # (4) the true motion reaches the command
-    _, _, tw = odom_arrays(gt.msgs(t_end - 0.8, t_end))
+    _, _, tw = odom_arrays(gt.sent(t_end - 0.8, t_end))
     err = np.linalg.norm((tw.mean(axis=0) - np.array(v)) * W)
     assert err < 0.03, (tw.mean(axis=0), err)
 
