@@ -71,8 +71,13 @@ class SetpointInput:
     The command side of a plant model: setpoints queued for the transport delay.
 
     Shared by ``Plant`` and the physics plant; the class using it sets ``g`` (geometry),
-    ``t`` (now), ``delay``, ``command_interface``, ``_bias`` (the velocity loops' steer rate
-    bias) and ``_queue`` (a deque of (time it takes effect, steer, steer_rate, drive_rate)).
+    ``t`` (now), ``dt`` (the plant period), ``delay``, ``command_interface``, ``_bias`` (the
+    velocity loops' steer rate bias), ``_queue`` (a deque of (time it takes effect, steer,
+    steer_rate, drive_rate)), ``_active`` (the setpoint in effect), ``_since`` and
+    ``_period`` (when it took effect and the setpoint period it is interpolated over) and
+    ``_roll``, ``_roll_from`` (the drive rates' rolling part, now and when the setpoint took
+    effect). ``_take_setpoints`` and ``_rolling`` are the setpoint interpolation both plants
+    step with.
     """
 
     def command(self, steer, steer_rate, drive_rate, t: Optional[float] = None) -> bool:
@@ -110,6 +115,44 @@ class SetpointInput:
     def steer_rate_bias(self) -> np.ndarray:
         """Steer rate bias of the velocity loops [rad/s] (a copy; ``velocity`` plants only)."""
         return np.array(self._bias)
+
+    def _take_setpoints(self, now: float) -> tuple:
+        """
+        Put the setpoints due at ``now`` into effect; return the active (steer, rate, drive).
+
+        The period a setpoint is interpolated over is the time since the one before, at
+        least one plant period and at most MAX_SETPOINT_PERIOD.
+        """
+        queue = self._queue
+        while queue and queue[0][0] <= now:
+            self._active = queue.popleft()[1:]
+            self._roll_from = self._roll
+            gap = now - self._since
+            self._since = now
+            self._period = min(max(gap, self.dt), MAX_SETPOINT_PERIOD)
+        return self._active
+
+    def _rolling(self, end: float) -> list:
+        """
+        Return (and keep) the drive rates' rolling part for a step ending at ``end``.
+
+        The rolling part of a drive rate (the rate minus the coupling's share of the
+        commanded steer rate) moves from where it was to the active setpoint's over one
+        setpoint period, as the angle it belongs to does (where the step ends); the
+        coupling's share goes with the commanded steer rate. Holding the whole rate from
+        the start instead would pair the new wheel speeds with the old angles for a period:
+        a sawtooth of slip that no drive interpolating its setpoints has.
+        """
+        _, sr_cmd, dr_cmd = self._active
+        f = self.g.f
+        frac = (end - self._since) / self._period
+        if frac >= 1.0:
+            roll = [dc - f * r for dc, r in zip(dr_cmd, sr_cmd)]
+        else:
+            roll = [a + frac * (dc - f * r - a) for a, dc, r in zip(self._roll_from, dr_cmd,
+                                                                    sr_cmd)]
+        self._roll = roll
+        return roll
 
 
 class Plant(SetpointInput):
@@ -172,20 +215,9 @@ class Plant(SetpointInput):
         Written with scalar math per wheel: for four wheels this is several times faster
         than numpy's per-call overhead, which matters for replays far faster than real time.
         """
-        while self._queue and self._queue[0][0] <= self.t:
-            self._active = self._queue.popleft()[1:]
-            self._roll_from = self._roll
-            gap = self.t - self._since
-            self._since = self.t
-            self._period = min(max(gap, self.dt), MAX_SETPOINT_PERIOD)
-        s_cmd, sr_cmd, dr_cmd = self._active
-        # the drive rate's rolling part moves to the setpoint's over one period, as the angle
-        # it belongs to does (where the step ends); the coupling's share goes with the
-        # commanded steer rate. Holding the whole rate from the start instead would pair
-        # the new wheel speeds with the old angles for a period: a sawtooth of slip that no
-        # drive interpolating its setpoints has.
-        frac = (self.t + self.dt - self._since) / self._period
-        interp = frac < 1.0
+        s_cmd, sr_cmd, _ = self._take_setpoints(self.t)
+        # the drive rate's rolling part interpolated over the setpoint period (``_rolling``)
+        roll = self._rolling(self.t + self.dt)
         # A setpoint's angle is where the wheel is to be one setpoint period after it took
         # effect, its rate how to get there: the position loop pulls towards that moving
         # point (as a servo drive interpolating its setpoints), not to the end point early.
@@ -198,15 +230,11 @@ class Plant(SetpointInput):
         f, radius, e = self._f, g.radius, g.offset
         n = g.n
         scx = scy = srr = sbx = sby = sm = 0.0
-        steer, srate, dpos, drate, fit, roll = [], [], [], [], [], []
+        steer, srate, dpos, drate, fit = [], [], [], [], []
         # clipping written as conditionals: the same values as min(max(v, -m), m), cheaper
-        for sc, src, drc, rf, st0, sr0, dp0, dr0, ax, ay in zip(
-                s_cmd, sr_cmd, dr_cmd, self._roll_from, self._steer, self._steer_rate,
+        for sc, src, rl, st0, sr0, dp0, dr0, ax, ay in zip(
+                s_cmd, sr_cmd, roll, self._steer, self._steer_rate,
                 self._drive_pos, self._drive_rate, self._ax, self._ay):
-            rl = drc - f * src
-            if interp:
-                rl = rf + frac * (rl - rf)
-            roll.append(rl)
             drc = rl + f * src
             err = sc + src * lead - st0
             err = 0.0 if err != err else (err + pi) % two_pi - pi
@@ -235,7 +263,6 @@ class Plant(SetpointInput):
             sm += cx * by - cy * bx
         self._steer, self._steer_rate, self._drive_pos, self._drive_rate = \
             steer, srate, dpos, drate
-        self._roll = roll
         # least-squares twist, as kinematics.rigid_fit
         w = (sm - (scx * sby - scy * sbx) / n) / (srr - (scx * scx + scy * scy) / n)
         vx = (sbx + scy * w) / n
