@@ -5,7 +5,11 @@ One free body (the base) carries one module per wheel: a vertical suspension spr
 (slide joint), the steer hinge about the steering axis and, offset sideways by the caster
 offset, the wheel hinge. Wheels are spheres (one clean contact point with the floor) a
 little larger than the wheel radius, so that they roll at the nominal radius under load.
-The drivers are not in the model: the plant computes their torques.
+The drivers are not in the model: the plant computes their torques. Sensors per wheel give
+what the plant measures on the floor every physics step (``SENSORS``, in this order): the
+steer body's heading and axle directions, the wheel centre, its linear and angular
+velocity (world frame) and its contact with the floor (found, force in the contact frame,
+position, normal and first tangent of the contact frame).
 """
 
 from dataclasses import dataclass
@@ -14,6 +18,15 @@ import math
 from ...config import Geometry
 
 GRAVITY = 9.81
+# per wheel: (sensor name suffix, MJCF sensor element and attributes, dimension)
+CONTACT_DATA = 'found force pos normal tangent'
+SENSORS = (('heading', 'framexaxis objtype="xbody" objname="{w}_steer"', 3),
+           ('axle', 'frameyaxis objtype="xbody" objname="{w}_steer"', 3),
+           ('centre', 'framepos objtype="xbody" objname="{w}_wheel"', 3),
+           ('linvel', 'framelinvel objtype="xbody" objname="{w}_wheel"', 3),
+           ('angvel', 'frameangvel objtype="xbody" objname="{w}_wheel"', 3),
+           ('contact', f'contact geom1="floor" geom2="{{w}}_wheel" data="{CONTACT_DATA}" '
+                       'num="1"', 13))
 
 
 @dataclass(frozen=True)
@@ -61,7 +74,8 @@ def build_mjcf(geometry: Geometry, params: PhysicsParams = PhysicsParams()) -> s
     Return the MJCF text of the base for ``geometry``.
 
     Joint names: ``<steer joint>`` and ``<drive joint>`` as configured, and
-    ``<wheel>_suspension``; wheel geoms are named ``<wheel>_wheel``. The suspension springs
+    ``<wheel>_suspension``; wheel geoms are named ``<wheel>_wheel``, sensors
+    ``<wheel>_<suffix>`` (``SENSORS``). The suspension springs
     are preloaded so that the base rests with every spring at its reference position.
     """
     p, g = params, geometry
@@ -120,7 +134,11 @@ def build_mjcf(geometry: Geometry, params: PhysicsParams = PhysicsParams()) -> s
             '        </body>',
             '      </body>',
         ]
-    out += ['    </body>', '  </worldbody>', '</mujoco>', '']
+    out += ['    </body>', '  </worldbody>', '  <sensor>']
+    for w in g.names:
+        out += [f'    <{element.format(w=w)} name="{w}_{suffix}"/>'
+                for suffix, element, _ in SENSORS]
+    out += ['  </sensor>', '</mujoco>', '']
     if not all(math.isfinite(float(v)) for v in g.axes.ravel()):
         raise ValueError('steering axes must be finite')
     return '\n'.join(out)

@@ -18,6 +18,10 @@ Besides, every physics step records what the wheels do to the floor: the slip of
 contact (longitudinal along the wheel heading, lateral along the axle), the horizontal
 contact forces and the part of them that cancels across wheels (internal force), and the
 power friction dissipates (slip energy); ``physics_log`` returns them per plant sample.
+The model's sensors (``mjcf.SENSORS``) give the raw quantities; each physics step copies
+them into a buffer, and the figures are computed from it a hundred plant periods at a time,
+with numpy over all steps and wheels at once (``floor_figures``). ``reference_step`` is the
+same computation for one step, written out from MuJoCo's contact list, as a reference.
 """
 
 from array import array
@@ -27,15 +31,18 @@ from typing import Dict, Optional, Sequence
 
 import numpy as np
 
-from .mjcf import build_mjcf, PhysicsParams
+from .floor import floor_figures
+from .mjcf import build_mjcf, PhysicsParams, SENSORS
 from ..plant import SetpointInput
 from ...config import Geometry, Limits
 
-MAX_SETPOINT_PERIOD = 0.1      # s: setpoints further apart than this count as this far
 COMMAND_INTERFACES = ('joint_state', 'velocity')
 PLANT_MODELS = ('kinematic', 'mujoco')   # the plant models a closed loop can run on
 SETTLE_S = 0.5                 # s the base settles on its springs before time 0
 INSTALL_HINT = 'pip install mujoco (it is in scripts/setup_venv.sh)'
+FLUSH_PERIODS = 100            # plant periods of raw sensor rows per figure computation
+REC_KEYS = ('slip_long_rms', 'slip_long_max', 'slip_lat_rms', 'slip_lat_max',
+            'internal_rms', 'internal_max', 'energy', 'normal_min', 'normal_max')
 
 
 class MujocoUnavailable(RuntimeError):
@@ -95,15 +102,29 @@ class MujocoPlant(SetpointInput):
         self._steer_body = np.array([m.body(w + '_steer').id for w in g.names])
         self._wheel_body = np.array([m.body(w + '_wheel').id for w in g.names])
         self._base = m.body('base').id
-        self._s_ql, self._s_vl, self._w_vl = (a.tolist() for a in (self._s_q, self._s_v,
-                                                                   self._w_v))
+        self._s_ql, self._w_ql, self._s_vl, self._w_vl = (
+            a.tolist() for a in (self._s_q, self._w_q, self._s_v, self._w_v))
         self._steer_bl, self._wheel_bl = self._steer_body.tolist(), self._wheel_body.tolist()
         self._wheel_of_geom_l = [-1] * m.ngeom
-        self._qf = [0.0] * m.nv
-        self._wheel_of_geom = np.full(m.ngeom, -1)
         for i, w in enumerate(g.names):
-            self._wheel_of_geom[m.geom(w + '_wheel').id] = i
             self._wheel_of_geom_l[m.geom(w + '_wheel').id] = i
+        # views of MjData's buffers (they stay in place): no attribute look-up per step
+        self._qpos, self._qvel, self._sens = d.qpos, d.qvel, d.sensordata
+        self._qfrc = d.qfrc_applied
+        # where the drivers act: steer and drive of each wheel in turn
+        self._torque_dofs = np.array([v for pair in zip(self._s_vl, self._w_vl) for v in pair])
+        self._joints = list(zip(self._s_ql, self._s_vl, self._w_vl))
+        # the sensors' columns, (n, dim) per quantity; the contact's 13 split by field
+        cols = {}
+        for suffix, _, dim in SENSORS:
+            cols[suffix] = np.array([np.arange(dim) + m.sensor_adr[m.sensor(f'{w}_{suffix}').id]
+                                     for w in g.names])
+        con = cols.pop('contact')
+        for key, a, b in (('found', 0, 1), ('force', 1, 4), ('pos', 4, 7), ('normal', 7, 10),
+                          ('tangent', 10, 13)):
+            cols[key] = con[:, a:b]
+        cols['found'] = cols['found'][:, 0]
+        self._cols = cols
         r = g.radius
         share = p.total_mass(n) / n
         self._jd = 0.4 * p.wheel_mass * (r + p.radius_margin) ** 2 + share * r * r + \
@@ -123,13 +144,20 @@ class MujocoPlant(SetpointInput):
         self.t = 0.0
         self._tp = 0.0                 # time of the next physics step
         self._w0 = [0.0] * n
-        self._ref_s, self._ref_d = [0.0] * n, [0.0] * n
-        self._int_s = [0.0] * n        # steer loop: integral of the rate error [rad]
+        # per wheel: the steer and drive rate references [rad/s] and the steer loop's
+        # integral of the rate error [rad]
+        self._loops = [(0.0, 0.0, 0.0)] * n
         self._queue = deque()
         self._active = (list(s0), [0.0] * n, [0.0] * n)
         self._since, self._period = 0.0, 0.02
         self._roll_from, self._roll = [0.0] * n, [0.0] * n   # drive rates' rolling part
         self._measuring = False
+        # the driver's constants, unpacked once per physics step
+        lim = limits
+        self._drv = (self.h, g.f, self._c, self.kp if command_interface == 'joint_state' else 0.0,
+                     lim.steer_rate, lim.drive_rate, lim.steer_acc * self.h,
+                     lim.drive_acc * self.h, p.steer_gain, p.drive_gain, self._js, self._jd,
+                     p.steer_torque, p.drive_torque, p.steer_stiffness, p.steer_windup)
         for _ in range(int(round(SETTLE_S / self.h))):
             self._substep()
         # the settled state is kept (resetting it would start a transient), moved back to
@@ -146,10 +174,10 @@ class MujocoPlant(SetpointInput):
             self._roll = [-self.g.f * b for b in self._bias]
             self._roll_from = self._roll
         self._measuring = True
-        self._rec = {k: array('d') for k in (
-            't', 'slip_long_rms', 'slip_long_max', 'slip_lat_rms', 'slip_lat_max',
-            'internal_rms', 'internal_max', 'energy', 'normal_min', 'normal_max')}
-        self._acc_reset()
+        self._t_rec = array('d')                    # sample times
+        self._chunks = []                           # floor figures, FLUSH_PERIODS at a time
+        self._buf = np.empty((FLUSH_PERIODS * self.substeps, m.nsensordata))
+        self._row = 0
         self._measure_now()
 
     # ------------------------------------------------------------------ stepping
@@ -161,54 +189,31 @@ class MujocoPlant(SetpointInput):
 
     def advance(self) -> None:
         """Advance one plant period (``substeps`` physics steps)."""
-        self._acc_reset()
         for _ in range(self.substeps):
             self._substep()
         self.t += self.dt
         self._tp = self.t
-        self._store()
+        self._t_rec.append(self.t)
+        if self._row == len(self._buf):
+            self._flush()
         self._measure_now()
 
     def _substep(self) -> None:
-        d = self.data
-        while self._queue and self._queue[0][0] <= self._tp:
-            self._active = self._queue.popleft()[1:]
-            self._roll_from = self._roll
-            gap = self._tp - self._since
-            self._since = self._tp
-            self._period = min(max(gap, self.dt), MAX_SETPOINT_PERIOD)
-        s_cmd, sr_cmd, dr_cmd = self._active
-        lead = self._tp - self._since - self._period
-        h, lim, c = self.h, self.lim, self._c
-        f = self.g.f
-        # as the kinematic plant: the rolling part of the drive rate moves to the setpoint's
-        # over one period, as the angle it belongs to does; the coupling's share goes with
-        # the commanded steer rate
-        frac = (self._tp + h - self._since) / self._period
-        if frac >= 1.0:
-            roll = [dc - f * r for dc, r in zip(dr_cmd, sr_cmd)]
-        else:
-            roll = [a + frac * (dc - f * r - a) for a, dc, r in zip(self._roll_from, dr_cmd,
-                                                                    sr_cmd)]
-        self._roll = roll
-        kp = self.kp if self.command_interface == 'joint_state' else 0.0
+        tp = self._tp
+        s_cmd, sr_cmd, _ = self._take_setpoints(tp)
+        h, f, c, kp, smax, dmax, ds, dd, ks, kd, js, jd, ts_max, td_max, kis, wind = self._drv
+        # as the kinematic plant: the drive rates' rolling part interpolated over the
+        # setpoint period (``_rolling``); the coupling's share goes with the commanded
+        # steer rate
+        roll = self._rolling(tp + h)
+        lead = tp - self._since - self._period
         two_pi, pi = 2.0 * math.pi, math.pi
-        smax, dmax = lim.steer_rate, lim.drive_rate
-        ds, dd = lim.steer_acc * h, lim.drive_acc * h
-        p = self.params
-        ks, kd, js, jd = p.steer_gain, p.drive_gain, self._js, self._jd
-        ts_max, td_max = p.steer_torque, p.drive_torque
-        kis, wind = p.steer_stiffness, p.steer_windup
-        # whole arrays to lists, then picked in Python: one numpy call each instead of a
-        # fancy index per joint group (the driver code sets this plant's speed)
-        qpos, qvel = d.qpos.tolist(), d.qvel.tolist()
-        qs = [qpos[i] for i in self._s_ql]
-        vs = [qvel[i] for i in self._s_vl]
-        vw = [qvel[i] for i in self._w_vl]
-        q_s, q_w, ref_s, ref_d, int_s = [], [], [], [], []
-        for sc, src, rl, st, sv, wv, rs0, rd0, i0 in zip(s_cmd, sr_cmd, roll, qs, vs, vw,
-                                                         self._ref_s, self._ref_d,
-                                                         self._int_s):
+        # the whole state vectors as lists, picked in the loop: one numpy call each
+        qpos, qvel = self._qpos.tolist(), self._qvel.tolist()
+        torques, loops = [], []
+        for sc, src, rl, (js_q, js_v, jw_v), (rs0, rd0, i0) in zip(
+                s_cmd, sr_cmd, roll, self._joints, self._loops):
+            st, sv, wv = qpos[js_q], qvel[js_v], qvel[jw_v]
             drc = rl + f * src
             err = sc + src * lead - st
             err = 0.0 if err != err else (err + pi) % two_pi - pi
@@ -226,130 +231,25 @@ class MujocoPlant(SetpointInput):
             i0 = wind if i0 > wind else -wind if i0 < -wind else i0
             ts = js * acc_s + ks * (rs - sv) + kis * i0 + c * td
             ts = ts_max if ts > ts_max else -ts_max if ts < -ts_max else ts
-            q_s.append(ts - c * td)
-            q_w.append(td)
-            ref_s.append(rs)
-            ref_d.append(rd)
-            int_s.append(i0)
-        self._ref_s, self._ref_d, self._int_s = ref_s, ref_d, int_s
-        qf = self._qf
-        for i, v in zip(self._s_vl, q_s):
-            qf[i] = v
-        for i, v in zip(self._w_vl, q_w):
-            qf[i] = v
-        d.qfrc_applied[:] = qf
-        self._mj.mj_step(self.model, d)
-        self._tp += h
-        if self._measuring:
-            self._measure_step()
+            torques.append(ts - c * td)             # on the steer joint, and the drive
+            torques.append(td)
+            loops.append((rs, rd, i0))
+        self._loops = loops
+        self._qfrc[self._torque_dofs] = torques
+        self._mj.mj_step(self.model, self.data)
+        self._tp = tp + h
+        if self._measuring:                         # the sensors of the step just taken
+            self._buf[self._row] = self._sens
+            self._row += 1
 
     # ------------------------------------------------------------------ floor figures
-    def _acc_reset(self) -> None:
-        n = self.g.n
-        self._a_long2, self._a_lat2 = [0.0] * n, [0.0] * n
-        self._a_long_max, self._a_lat_max = [0.0] * n, [0.0] * n
-        self._a_int2 = 0.0
-        self._a_int_max = 0.0
-        self._a_energy = 0.0
-        self._a_fn_min = math.inf
-        self._a_fn_max = 0.0
-
-    def _measure_step(self) -> None:
-        """Add one physics step's slip, forces and friction work to the period's figures."""
-        d, n, h = self.data, self.g.n, self.h
-        # contact forces on each wheel (world frame) and contact points, as floats: for a
-        # handful of contacts scalar code is several times cheaper than numpy calls
-        fx, fy, fz = [0.0] * n, [0.0] * n, [0.0] * n
-        pts: list = [None] * n
-        k = d.ncon
-        if k:
-            con = d.contact
-            wheel_of = self._wheel_of_geom_l
-            efc = d.efc_force.tolist()
-            for (g1, g2), adr, fr, pos in zip(con.geom.tolist(), con.efc_address.tolist(),
-                                              con.frame.tolist(), con.pos.tolist()):
-                i, sign = wheel_of[g2], 1.0           # the force acts on geom2 along the frame
-                if i < 0:
-                    i, sign = wheel_of[g1], -1.0
-                if i < 0 or adr < 0:
-                    continue
-                f0, f1, f2 = efc[adr:adr + 3]
-                fx[i] += sign * (f0 * fr[0] + f1 * fr[3] + f2 * fr[6])
-                fy[i] += sign * (f0 * fr[1] + f1 * fr[4] + f2 * fr[7])
-                fz[i] += sign * (f0 * fr[2] + f1 * fr[5] + f2 * fr[8])
-                pts[i] = pos
-        xmat, cvel = d.xmat.tolist(), d.cvel.tolist()
-        xm = [xmat[b] for b in self._steer_bl]       # rows of 9: columns heading, axle, z
-        vel = [cvel[b] for b in self._wheel_bl]      # rotation, translation at subtree com
-        rx, ry, rz = d.subtree_com[self._base].tolist()
-        centres = None
-        energy, slip_long, slip_lat, px, py = 0.0, [], [], [], []
-        for i in range(n):
-            pt = pts[i]
-            if pt is None:                           # airborne: the lowest rim point
-                if centres is None:
-                    centres = d.xpos[self._wheel_body].tolist()
-                cx, cy, cz = centres[i]
-                pt = (cx, cy, cz - self.g.radius)
-            wx, wy, wz, vx, vy, vz = vel[i]
-            ax_, ay_, az_ = pt[0] - rx, pt[1] - ry, pt[2] - rz
-            ux = vx + wy * az_ - wz * ay_
-            uy = vy + wz * ax_ - wx * az_
-            uz = vz + wx * ay_ - wy * ax_
-            m = xm[i]
-            slip_long.append(ux * m[0] + uy * m[3] + uz * m[6])
-            slip_lat.append(ux * m[1] + uy * m[4] + uz * m[7])
-            energy -= fx[i] * ux + fy[i] * uy
-            px.append(pt[0])
-            py.append(pt[1])
-        # internal force: what is left of the horizontal forces after the least-norm
-        # distribution of their net force and moment over the contact points
-        mx, my = sum(px) / n, sum(py) / n
-        nx, ny = sum(fx) / n, sum(fy) / n
-        mz = rr = 0.0
-        for i in range(n):
-            qx, qy = px[i] - mx, py[i] - my
-            mz += qx * fy[i] - qy * fx[i]
-            rr += qx * qx + qy * qy
-        wm = mz / rr if rr > 0 else 0.0
-        f_int2 = 0.0
-        for i in range(n):
-            qx, qy = px[i] - mx, py[i] - my
-            ex, ey = fx[i] - nx + wm * qy, fy[i] - ny - wm * qx
-            f_int2 += ex * ex + ey * ey
-        f_int2 /= n
-        self._a_energy += h * energy
-        a_l2, a_t2, a_lm, a_tm = self._a_long2, self._a_lat2, self._a_long_max, self._a_lat_max
-        for i in range(n):
-            sl, st = slip_long[i], slip_lat[i]
-            a_l2[i] += sl * sl
-            a_t2[i] += st * st
-            sl, st = abs(sl), abs(st)
-            if sl > a_lm[i]:
-                a_lm[i] = sl
-            if st > a_tm[i]:
-                a_tm[i] = st
-        self._a_int2 += f_int2
-        if f_int2 > self._a_int_max:
-            self._a_int_max = f_int2
-        lo, hi = min(fz), max(fz)
-        if lo < self._a_fn_min:
-            self._a_fn_min = lo
-        if hi > self._a_fn_max:
-            self._a_fn_max = hi
-
-    def _store(self) -> None:
-        k, rec = self.substeps, self._rec
-        rec['t'].append(self.t)
-        rec['slip_long_rms'].extend([math.sqrt(v / k) for v in self._a_long2])
-        rec['slip_lat_rms'].extend([math.sqrt(v / k) for v in self._a_lat2])
-        rec['slip_long_max'].extend(self._a_long_max)
-        rec['slip_lat_max'].extend(self._a_lat_max)
-        rec['internal_rms'].append(math.sqrt(self._a_int2 / k))
-        rec['internal_max'].append(math.sqrt(self._a_int_max))
-        rec['energy'].append(self._a_energy)
-        rec['normal_min'].append(self._a_fn_min)
-        rec['normal_max'].append(self._a_fn_max)
+    def _flush(self) -> None:
+        """Compute the floor figures of the buffered physics steps (whole periods)."""
+        rows = self._row
+        if rows:
+            self._chunks.append(floor_figures(self._buf[:rows], self._cols, self.substeps,
+                                              self.h, self.g.radius))
+        self._row = 0
 
     def physics_log(self) -> Dict[str, np.ndarray]:
         """
@@ -362,31 +262,33 @@ class MujocoPlant(SetpointInput):
         friction work in each period [J]; ``normal_min``, ``normal_max`` (P,) the smallest
         and largest wheel load [N]; ``dt`` the physics step [s].
         """
+        self._flush()
         n = self.g.n
-        out = {}
-        for key, buf in self._rec.items():
-            a = np.frombuffer(buf, dtype=float).copy()
-            out[key] = a.reshape(-1, n) if key.startswith('slip') else a
+        out = {'t': np.frombuffer(self._t_rec, dtype=float).copy()}
+        for key in REC_KEYS:
+            parts = [c[key] for c in self._chunks]
+            shape = (0, n) if key.startswith('slip') else (0,)
+            out[key] = np.concatenate(parts) if parts else np.zeros(shape)
         out['dt'] = np.array(self.h)
         return out
 
     # ------------------------------------------------------------------ measurement
     def _measure_now(self) -> None:
         """Read joints, pose and twist from the simulation (after a step)."""
-        d, c = self.data, self._c
-        qs = d.qpos[self._s_q].tolist()
-        qw = d.qpos[self._w_q].tolist()
-        vs = d.qvel[self._s_v].tolist()
-        vw = d.qvel[self._w_v].tolist()
+        c = self._c
+        qpos, qvel = self._qpos.tolist(), self._qvel.tolist()
+        qs = [qpos[i] for i in self._s_ql]
+        qw = [qpos[i] for i in self._w_ql]
+        vs = [qvel[i] for i in self._s_vl]
+        vw = [qvel[i] for i in self._w_vl]
         self._steer, self._steer_rate = qs, vs
         self._drive_pos = [w - c * s - w0 for w, w0, s in zip(qw, self._w0, qs)]
         self._drive_rate = [w - c * s for w, s in zip(vw, vs)]
-        qw0, _, _, qz = d.qpos[3:7].tolist()
-        x, y = d.qpos[0:2].tolist()
+        x, y, _, qw0, _, _, qz = qpos[0:7]
         yaw = 2.0 * math.atan2(qz, qw0)
         self._pose = [x, y, yaw]
-        vx_w, vy_w = d.qvel[0:2].tolist()
-        wz = float(d.qvel[5])
+        vx_w, vy_w = qvel[0:2]
+        wz = qvel[5]
         cy, sy = math.cos(yaw), math.sin(yaw)
         self._twist = [cy * vx_w + sy * vy_w, -sy * vx_w + cy * vy_w, wz]
         self.residual = self._fit_residual(qs, vs, self._drive_rate)
