@@ -10,10 +10,12 @@ sweep commands (``cob_mpc_compare --kind sweep --seed N``, --sweep-seeds), and p
 per scenario the floor figures (slip, internal force, slip energy, odometry drift, the
 measured-joint residual) with each controller's ratio against a reference controller, plus
 the realtime factor of the physics loop (simulated seconds per wall and per CPU second).
+At the end, per controller, the lowest CPU realtime factor of its runs (all of them and the
+sweeps alone) against the mark of --target (default 12x).
 
     python bench/physics.py [--controllers pf,mpc,mpc_route] [--seeds 1,7] [--ref pf]
                             [--thetas 0.79,-0.79] [--noise] [--sweep-seeds 0,1,2,3,4]
-                            [--timestep 0.001] [--json FILE]
+                            [--timestep 0.001] [--target 12] [--json FILE]
 """
 
 import argparse
@@ -89,6 +91,23 @@ def cases(cfg, seeds, thetas, noise, sweep_seeds=()):
     return out
 
 
+def summary(scenarios, names, target):
+    """Print and return each controller's lowest CPU realtime factor (all runs, sweeps)."""
+    out = {}
+    print(f'\nrealtime factor (CPU), lowest per controller, against {target:g}x:')
+    for c in names:
+        every = [res[c]['realtime_factor_cpu'] for res in scenarios.values()]
+        sweeps = [res[c]['realtime_factor_cpu'] for label, res in scenarios.items()
+                  if 'sweep' in label]
+        low, low_sweep = min(every), (min(sweeps) if sweeps else None)
+        out[c] = {'all': low, 'sweeps': low_sweep}
+        text = f'  {c:<12} all runs {low:6.2f}x'
+        if low_sweep is not None:
+            text += f'   sweeps {low_sweep:6.2f}x'
+        print(text + ('   ok' if low >= target else f'   below {target:g}x'))
+    return out
+
+
 def main(argv=None) -> int:
     """Run the benchmark; print the tables; write JSON when asked."""
     p = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
@@ -105,6 +124,8 @@ def main(argv=None) -> int:
                         '0,1,2,3,4; empty: none)')
     p.add_argument('--ref', default='pf', help='reference controller of the ratios')
     p.add_argument('--timestep', type=float, default=0.001, help='physics step [s]')
+    p.add_argument('--target', type=float, default=12.0,
+                   help='realtime factor (CPU) the summary checks each controller against')
     p.add_argument('--json', help='write the figures to this file')
     args = p.parse_args(argv)
     cfg = default_config()
@@ -140,6 +161,7 @@ def main(argv=None) -> int:
                     row += f'{r:>12.3f}'
             print(row)
         sys.stdout.flush()
+    doc['realtime_cpu_min'] = summary(doc['scenarios'], names, args.target)
     if args.json:
         with open(args.json, 'w', encoding='utf-8') as fh:
             json.dump(doc, fh, indent=2)

@@ -26,3 +26,19 @@ def test_replay_benchmark_reports_each_controller(tmp_path):
     assert doc['controllers']['mpc_route']['time_vs_first'] == 1.0
     assert doc['machine']['cores'] >= 1
     assert 'mpc_route' in done.stdout and 'rtf median' in done.stdout
+
+
+def test_physics_benchmark_reports_the_realtime_factor_against_its_mark(tmp_path):
+    """bench/physics.py: each controller's lowest CPU realtime factor against --target."""
+    out = tmp_path / 'physics.json'
+    done = subprocess.run([sys.executable, str(ROOT / 'bench' / 'physics.py'),
+                           '--controllers', 'pf', '--seeds', '', '--thetas', '',
+                           '--sweep-seeds', '', '--target', '1000', '--json', str(out)],
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    doc = json.loads(out.read_text())
+    rtf = doc['scenarios']['builtin']['pf']['realtime_factor_cpu']
+    assert doc['realtime_cpu_min'] == {'pf': {'all': rtf, 'sweeps': None}}
+    assert 1.0 < rtf < 1000.0
+    assert 'realtime factor (CPU), lowest per controller, against 1000x' in done.stdout
+    assert 'below 1000x' in done.stdout
