@@ -8,8 +8,9 @@ direction of travel phi from 0 to 2 pi at fixed theta (0.3 m/s, 8 s, through the
 singular points; with +-0.01 rad of noise at 50 Hz when --noise is given) and the built-in
 sweep commands (``cob_mpc_compare --kind sweep --seed N``, --sweep-seeds), and prints
 per scenario the floor figures (slip, internal force, slip energy, odometry drift, the
-measured-joint residual) with each controller's ratio against a reference controller, plus
-the realtime factor of the physics loop (simulated seconds per wall and per CPU second).
+measured-joint residual; ``scrub_energy``, the part of the slip energy the internal force
+does) with each controller's ratio against a reference controller, plus the realtime factor
+of the physics loop (simulated seconds per wall and per CPU second).
 At the end, per controller, the lowest CPU realtime factor of its runs (all of them and the
 sweeps alone) against the mark of --target (default 12x).
 
@@ -34,9 +35,9 @@ from cob_mpc_base.sim.closed_loop import simulate
 from cob_mpc_base.tools.compare import available, machine
 import numpy as np
 
-KEYS = ('slip_energy', 'slip_long_max', 'slip_long_rms', 'slip_lat_max', 'slip_lat_rms',
-        'internal_force_max', 'internal_force_rms', 'odom_drift', 'fighting_max',
-        'fighting_rms', 'tracking_rms')
+KEYS = ('slip_energy', 'scrub_energy', 'slip_long_max', 'slip_long_rms', 'slip_lat_max',
+        'slip_lat_rms', 'internal_force_max', 'internal_force_rms', 'odom_drift',
+        'fighting_max', 'fighting_rms', 'tracking_rms')
 
 
 SWEEP_S, SWEEP_SPEED, NOISE = 8.0, 0.3, 0.01
@@ -64,6 +65,9 @@ def run(cfg, case, name, timestep):
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     fig = figures(log, switches, targets)
     fig.update(physical_figures(log))
+    # the part of the slip energy the internal force does (scrubbing; the rest is the creep
+    # that carrying the motion needs)
+    fig['scrub_energy'] = round(float(np.sum(log.physics['energy_internal'])), 4)
     out = {k: fig[k] for k in KEYS}
     out['time_to_targets'] = fig['time_to_targets']
     out['realtime_factor'] = round(duration / wall, 2)

@@ -39,7 +39,7 @@ def reference_periods(steps, k, h):
     """Return the per-period figures of the reference's steps, as physics_log keys."""
     out = {key: [] for key in ('slip_long_rms', 'slip_long_max', 'slip_lat_rms',
                                'slip_lat_max', 'internal_rms', 'internal_max', 'energy',
-                               'normal_min', 'normal_max')}
+                               'energy_internal', 'normal_min', 'normal_max')}
     for p in range(len(steps) // k):
         period = steps[p * k:(p + 1) * k]
         sl = np.array([s[0] for s in period])
@@ -53,6 +53,7 @@ def reference_periods(steps, k, h):
         out['internal_rms'].append(math.sqrt(fi.mean()))
         out['internal_max'].append(math.sqrt(fi.max()))
         out['energy'].append(h * sum(s[3] for s in period))
+        out['energy_internal'].append(h * sum(s[5] for s in period))
         out['normal_min'].append(fz.min())
         out['normal_max'].append(max(fz.max(), 0.0))
     return {key: np.array(v) for key, v in out.items()}
@@ -133,6 +134,14 @@ def test_closed_form_rows():
     assert fig['normal_min'][0] == pytest.approx(100.0)
     # friction work on the sliding contact: -F . u = -(inward x of wheel 0) * 2 mm/s
     assert fig['energy'][0] == pytest.approx(-k * h * inward[0, 0] * 0.002)
+    assert fig['energy_internal'][0] == pytest.approx(fig['energy'][0])   # no net force
+    # the same 10 N along x on every wheel: all of it moves the base, none is internal
+    values['force'] = np.tile([100.0, 10.0, 0.0], (4, 1))
+    par = floor_figures(np.array([rows_of(cols, values, width)] * k), cols, k, h, r)
+    assert par['internal_rms'][0] == pytest.approx(0.0, abs=1e-12)
+    assert par['energy_internal'][0] == pytest.approx(0.0, abs=1e-15)
+    assert par['energy'][0] == pytest.approx(-k * h * 10.0 * 0.002)
+    values['force'] = force
     # wheel 3 off the floor: no force, its lowest rim point stands for the contact point;
     # the three left are not balanced, so less than all of it is internal, and the
     # smallest load is 0

@@ -8,8 +8,10 @@ material point there) along the steer body's heading (longitudinal) and axle (la
 the contact force on the wheel in the world frame; the work friction does on the contact
 points; and the internal force, the part of the horizontal forces that cancels across
 wheels (what is left after the least-norm distribution of their net force and moment over
-the contact points, RMS over the wheels). A wheel without contact has no force and its
-lowest rim point stands in for the contact point.
+the contact points, RMS over the wheels), and the part of the friction work that force
+does (``energy_internal``: scrubbing; the rest is the work of the least-norm part, the creep
+that carrying the motion needs). A wheel without contact has no force and its lowest rim
+point stands in for the contact point.
 
 ``reference_step`` is the same computation for one step, written out per wheel from
 MuJoCo's contact list and the bodies' com-based velocities: the readable formula the
@@ -57,6 +59,7 @@ def floor_figures(rows: np.ndarray, cols: Dict[str, np.ndarray], k: int, h: floa
     ex = fx - fx.mean(axis=1, keepdims=True) + wm * qy
     ey = fy - fy.mean(axis=1, keepdims=True) - wm * qx
     f_int2 = (ex * ex + ey * ey).sum(axis=1) / n
+    energy_int = -(ex * u[..., 0] + ey * u[..., 1]).sum(axis=1)
     periods = rows.shape[0] // k
     sl, st = slip_long.reshape(periods, k, n), slip_lat.reshape(periods, k, n)
     fi, fz = f_int2.reshape(periods, k), force[..., 2].reshape(periods, k * n)
@@ -68,6 +71,7 @@ def floor_figures(rows: np.ndarray, cols: Dict[str, np.ndarray], k: int, h: floa
         'internal_rms': np.sqrt(fi.sum(axis=1) / k),
         'internal_max': np.sqrt(fi.max(axis=1)),
         'energy': (h * energy).reshape(periods, k).sum(axis=1),
+        'energy_internal': (h * energy_int).reshape(periods, k).sum(axis=1),
         'normal_min': fz.min(axis=1),
         'normal_max': np.maximum(fz.max(axis=1), 0.0),
     }
@@ -76,13 +80,13 @@ def floor_figures(rows: np.ndarray, cols: Dict[str, np.ndarray], k: int, h: floa
 def reference_step(model, data, wheel_of_geom, steer_bodies, wheel_bodies, base: int,
                    radius: float) -> tuple:
     """
-    Return one physics step's (slip_long, slip_lat, f_int2, energy rate, loads) per wheel.
+    Return one step's (slip_long, slip_lat, f_int2, energy rate, loads, internal rate).
 
     Read from MuJoCo's contact list, the contact forces and the bodies' com-based
     velocities after ``mj_step`` (all of the step's forward pass): lists of n floats for
     the slips [m/s] and the wheel loads [N], the squared internal force [N^2] and the
-    power of friction on the contact points [W]. ``wheel_of_geom`` maps geom ids to
-    wheel indices (-1: not a wheel).
+    power of friction on the contact points [W] and the part of it the internal force
+    does [W]. ``wheel_of_geom`` maps geom ids to wheel indices (-1: not a wheel).
     """
     d = data
     n = len(steer_bodies)
@@ -105,7 +109,7 @@ def reference_step(model, data, wheel_of_geom, steer_bodies, wheel_bodies, base:
             pts[i] = pos
     xmat, cvel = d.xmat.tolist(), d.cvel.tolist()
     rx, ry, rz = d.subtree_com[base].tolist()
-    energy, slip_long, slip_lat, px, py = 0.0, [], [], [], []
+    energy, slip_long, slip_lat, px, py, ux_, uy_ = 0.0, [], [], [], [], [], []
     for i in range(n):
         pt = pts[i]
         if pt is None:                                  # airborne: the lowest rim point
@@ -120,6 +124,8 @@ def reference_step(model, data, wheel_of_geom, steer_bodies, wheel_bodies, base:
         slip_long.append(ux * m[0] + uy * m[3] + uz * m[6])
         slip_lat.append(ux * m[1] + uy * m[4] + uz * m[7])
         energy -= fx[i] * ux + fy[i] * uy
+        ux_.append(ux)
+        uy_.append(uy)
         px.append(pt[0])
         py.append(pt[1])
     mx, my = sum(px) / n, sum(py) / n
@@ -130,9 +136,10 @@ def reference_step(model, data, wheel_of_geom, steer_bodies, wheel_bodies, base:
         mz += qx * fy[i] - qy * fx[i]
         rr += qx * qx + qy * qy
     wm = mz / rr if rr > 0 else 0.0
-    f_int2 = 0.0
+    f_int2 = energy_int = 0.0
     for i in range(n):
         qx, qy = px[i] - mx, py[i] - my
         ex, ey = fx[i] - nx + wm * qy, fy[i] - ny - wm * qx
         f_int2 += ex * ex + ey * ey
-    return slip_long, slip_lat, f_int2 / n, energy, fz
+        energy_int -= ex * ux_[i] + ey * uy_[i]
+    return slip_long, slip_lat, f_int2 / n, energy, fz, energy_int

@@ -42,7 +42,8 @@ SETTLE_S = 0.5                 # s the base settles on its springs before time 0
 INSTALL_HINT = 'pip install mujoco (it is in scripts/setup_venv.sh)'
 FLUSH_PERIODS = 100            # plant periods of raw sensor rows per figure computation
 REC_KEYS = ('slip_long_rms', 'slip_long_max', 'slip_lat_rms', 'slip_lat_max',
-            'internal_rms', 'internal_max', 'energy', 'normal_min', 'normal_max')
+            'internal_rms', 'internal_max', 'energy', 'energy_internal', 'normal_min',
+            'normal_max')
 
 
 class MujocoUnavailable(RuntimeError):
@@ -259,8 +260,9 @@ class MujocoPlant(SetpointInput):
         ``slip_lat_max`` (P, n) per wheel over the physics steps of each sample period
         [m/s]; ``internal_rms``, ``internal_max`` (P,) the internal horizontal force (RMS
         over wheels of each wheel's share that cancels across wheels) [N]; ``energy`` (P,)
-        friction work in each period [J]; ``normal_min``, ``normal_max`` (P,) the smallest
-        and largest wheel load [N]; ``dt`` the physics step [s].
+        friction work in each period [J] and ``energy_internal`` (P,) the part of it the
+        internal force does (scrubbing) [J]; ``normal_min``, ``normal_max`` (P,) the
+        smallest and largest wheel load [N]; ``dt`` the physics step [s].
         """
         self._flush()
         n = self.g.n
