@@ -71,9 +71,10 @@ class SetpointInput:
     The command side of a plant model: setpoints queued for the transport delay.
 
     Shared by ``Plant`` and the physics plant; the class using it sets ``g`` (geometry),
-    ``t`` (now), ``dt`` (the plant period), ``delay``, ``command_interface``, ``_bias`` (the
-    velocity loops' steer rate bias), ``_queue`` (a deque of (time it takes effect, steer,
-    steer_rate, drive_rate)), ``_active`` (the setpoint in effect), ``_since`` and
+    ``t`` (now), ``dt`` (the plant period), ``_f`` (the geometry's ``f``: the drive rate per
+    steer rate of the coupling and the caster offset), ``delay``, ``command_interface``,
+    ``_bias`` (the velocity loops' steer rate bias), ``_queue`` (a deque of (time it takes
+    effect, steer, steer_rate, drive_rate)), ``_active`` (the setpoint in effect), ``_since`` and
     ``_period`` (when it took effect and the setpoint period it is interpolated over) and
     ``_roll``, ``_roll_from`` (the drive rates' rolling part, now and when the setpoint took
     effect). ``_take_setpoints`` and ``_rolling`` are the setpoint interpolation both plants
@@ -144,7 +145,7 @@ class SetpointInput:
         a sawtooth of slip that no drive interpolating its setpoints has.
         """
         _, sr_cmd, dr_cmd = self._active
-        f = self.g.f
+        f = self._f
         frac = (end - self._since) / self._period
         if frac >= 1.0:
             roll = [dc - f * r for dc, r in zip(dr_cmd, sr_cmd)]

@@ -131,7 +131,7 @@ class MujocoPlant(SetpointInput):
         self._jd = 0.4 * p.wheel_mass * (r + p.radius_margin) ** 2 + share * r * r + \
             p.drive_armature
         self._js = p.steer_inertia + p.wheel_mass * g.offset ** 2 + p.steer_armature
-        self._c = g.coupling
+        self._c, self._f = g.coupling, g.f
         self._ax, self._ay = g.axes[:, 0].tolist(), g.axes[:, 1].tolist()
         # start: pose, steer angles; the base settles on its springs with the wheels held
         x, y, yaw = (float(v) for v in pose)
@@ -201,7 +201,10 @@ class MujocoPlant(SetpointInput):
 
     def _substep(self) -> None:
         tp = self._tp
-        s_cmd, sr_cmd, _ = self._take_setpoints(tp)
+        queue = self._queue
+        if queue and queue[0][0] <= tp:
+            self._take_setpoints(tp)
+        s_cmd, sr_cmd, _ = self._active
         h, f, c, kp, smax, dmax, ds, dd, ks, kd, js, jd, ts_max, td_max, kis, wind = self._drv
         # as the kinematic plant: the drive rates' rolling part interpolated over the
         # setpoint period (``_rolling``); the coupling's share goes with the commanded
