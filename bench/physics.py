@@ -16,7 +16,7 @@ sweeps alone) against the mark of --target (default 12x).
 
     python bench/physics.py [--controllers pf,mpc,mpc_route] [--seeds 1,7] [--ref pf]
                             [--thetas 0.79,-0.79] [--noise] [--sweep-seeds 0,1,2,3,4]
-                            [--timestep 0.001] [--target 12] [--json FILE]
+                            [--timestep 0.001] [--repeat 1] [--target 12] [--json FILE]
 """
 
 import argparse
@@ -56,13 +56,21 @@ def sweep(cfg, theta, noise=0.0, seed=0, rate=50.0):
     return events, SWEEP_S + 1.0
 
 
-def run(cfg, case, name, timestep):
-    """Return the figures of one controller on one case, with its realtime factors."""
+def run(cfg, case, name, timestep, repeat=1):
+    """
+    Return the figures of one controller on one case, with its realtime factors.
+
+    The run is deterministic: with ``repeat`` > 1 it is run again and the realtime factors
+    are the best of the repeats (the least disturbed by other jobs).
+    """
     events, switches, targets, duration = case
-    t0, c0 = time.perf_counter(), time.process_time()
-    log = simulate(cfg, events, duration=duration, controller=name,
-                   plant_model='mujoco', plant_kwargs={'timestep': timestep})
-    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    wall = cpu = float('inf')
+    for _ in range(max(1, repeat)):
+        t0, c0 = time.perf_counter(), time.process_time()
+        log = simulate(cfg, events, duration=duration, controller=name,
+                       plant_model='mujoco', plant_kwargs={'timestep': timestep})
+        wall = min(wall, time.perf_counter() - t0)
+        cpu = min(cpu, time.process_time() - c0)
     fig = figures(log, switches, targets)
     fig.update(physical_figures(log))
     # the part of the slip energy the internal force does (scrubbing; the rest is the creep
@@ -128,6 +136,8 @@ def main(argv=None) -> int:
                         '0,1,2,3,4; empty: none)')
     p.add_argument('--ref', default='pf', help='reference controller of the ratios')
     p.add_argument('--timestep', type=float, default=0.001, help='physics step [s]')
+    p.add_argument('--repeat', type=int, default=1,
+                   help='runs per controller and case; the realtime factors are the best')
     p.add_argument('--target', type=float, default=12.0,
                    help='realtime factor (CPU) the summary checks each controller against')
     p.add_argument('--json', help='write the figures to this file')
@@ -145,7 +155,7 @@ def main(argv=None) -> int:
     doc = {'machine': machine(), 'timestep': args.timestep, 'scenarios': {}}
     sweep_seeds = [s for s in args.sweep_seeds.split(',') if s.strip()]
     for label, case in cases(cfg, seeds, thetas, args.noise, sweep_seeds):
-        res = {c: run(cfg, case, c, args.timestep) for c in names}
+        res = {c: run(cfg, case, c, args.timestep, args.repeat) for c in names}
         doc['scenarios'][label] = res
         ref = res.get(args.ref)
         head = f'{label} ({case[3]:.1f} s)'
