@@ -1,9 +1,11 @@
-"""The benchmark scripts run and report what they promise (their figures are not tested)."""
+"""The benchmark scripts run and report what they promise (figures where a closed form says)."""
 
 import json
 from pathlib import Path
 import subprocess
 import sys
+
+import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -42,3 +44,25 @@ def test_physics_benchmark_reports_the_realtime_factor_against_its_mark(tmp_path
     assert 1.0 < rtf < 1000.0
     assert 'realtime factor (CPU), lowest per controller, against 1000x' in done.stdout
     assert 'below 1000x' in done.stdout
+
+
+def test_physics_split_adds_up_and_finds_the_creep_floor(tmp_path):
+    """bench/physics_split.py: the parts add up; ideal plant and closed form agree on the floor."""
+    out = tmp_path / 'split.json'
+    done = subprocess.run([sys.executable, str(ROOT / 'bench' / 'physics_split.py'),
+                           '--controllers', 'pf', '--json', str(out)],
+                          capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    doc = json.loads(out.read_text())
+    assert len(doc['windows']) == 4                 # theta 0.79 passes four singular points
+    assert 4000.0 < doc['creep_coefficient'] < 5500.0
+    floor = doc['floor_command']
+    # the closed form m v (w + phi') spread over four wheels, against the ideal plant
+    assert floor['closed_form_W'] == pytest.approx(floor['ideal_plant_W'], rel=0.2)
+    assert 0.1 < floor['closed_form_W'] < 0.25
+    pf = doc['runs']['pf']
+    assert pf['external_work'] + pf['internal_work'] == pytest.approx(pf['total'], rel=1e-6)
+    assert pf['steady'] + pf['near_singular'] == pytest.approx(pf['total'], rel=1e-6)
+    assert sum(pf['per_wheel']) == pytest.approx(pf['total'], abs=1e-3)
+    assert pf['long'] + pf['lat'] == pytest.approx(pf['total'], rel=0.02)   # tilt aside
+    assert pf['cruise_W'] == pytest.approx(pf['floor_motion_W'], rel=0.2)
