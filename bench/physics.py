@@ -8,12 +8,15 @@ direction of travel phi from 0 to 2 pi at fixed theta (0.3 m/s, 8 s, through the
 singular points; with +-0.01 rad of noise at 50 Hz when --noise is given) and the built-in
 sweep commands (``cob_mpc_compare --kind sweep --seed N``, --sweep-seeds), and prints
 per scenario the floor figures (slip, internal force, slip energy, odometry drift, the
-measured-joint residual) with each controller's ratio against a reference controller, plus
-the realtime factor of the physics loop (simulated seconds per wall and per CPU second).
+measured-joint residual; ``scrub_energy``, the part of the slip energy the internal force
+does) with each controller's ratio against a reference controller, plus the realtime factor
+of the physics loop (simulated seconds per wall and per CPU second).
+At the end, per controller, the lowest CPU realtime factor of its runs (all of them and the
+sweeps alone) against the mark of --target (default 12x).
 
     python bench/physics.py [--controllers pf,mpc,mpc_route] [--seeds 1,7] [--ref pf]
                             [--thetas 0.79,-0.79] [--noise] [--sweep-seeds 0,1,2,3,4]
-                            [--timestep 0.001] [--json FILE]
+                            [--timestep 0.001] [--repeat 1] [--target 12] [--json FILE]
 """
 
 import argparse
@@ -32,9 +35,9 @@ from cob_mpc_base.sim.closed_loop import simulate
 from cob_mpc_base.tools.compare import available, machine
 import numpy as np
 
-KEYS = ('slip_energy', 'slip_long_max', 'slip_long_rms', 'slip_lat_max', 'slip_lat_rms',
-        'internal_force_max', 'internal_force_rms', 'odom_drift', 'fighting_max',
-        'fighting_rms', 'tracking_rms')
+KEYS = ('slip_energy', 'scrub_energy', 'slip_long_max', 'slip_long_rms', 'slip_lat_max',
+        'slip_lat_rms', 'internal_force_max', 'internal_force_rms', 'odom_drift',
+        'fighting_max', 'fighting_rms', 'tracking_rms')
 
 
 SWEEP_S, SWEEP_SPEED, NOISE = 8.0, 0.3, 0.01
@@ -53,15 +56,26 @@ def sweep(cfg, theta, noise=0.0, seed=0, rate=50.0):
     return events, SWEEP_S + 1.0
 
 
-def run(cfg, case, name, timestep):
-    """Return the figures of one controller on one case, with its realtime factors."""
+def run(cfg, case, name, timestep, repeat=1):
+    """
+    Return the figures of one controller on one case, with its realtime factors.
+
+    The run is deterministic: with ``repeat`` > 1 it is run again and the realtime factors
+    are the best of the repeats (the least disturbed by other jobs).
+    """
     events, switches, targets, duration = case
-    t0, c0 = time.perf_counter(), time.process_time()
-    log = simulate(cfg, events, duration=duration, controller=name,
-                   plant_model='mujoco', plant_kwargs={'timestep': timestep})
-    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    wall = cpu = float('inf')
+    for _ in range(max(1, repeat)):
+        t0, c0 = time.perf_counter(), time.process_time()
+        log = simulate(cfg, events, duration=duration, controller=name,
+                       plant_model='mujoco', plant_kwargs={'timestep': timestep})
+        wall = min(wall, time.perf_counter() - t0)
+        cpu = min(cpu, time.process_time() - c0)
     fig = figures(log, switches, targets)
     fig.update(physical_figures(log))
+    # the part of the slip energy the internal force does (scrubbing; the rest is the creep
+    # that carrying the motion needs)
+    fig['scrub_energy'] = round(float(np.sum(log.physics['energy_internal'])), 4)
     out = {k: fig[k] for k in KEYS}
     out['time_to_targets'] = fig['time_to_targets']
     out['realtime_factor'] = round(duration / wall, 2)
@@ -89,6 +103,23 @@ def cases(cfg, seeds, thetas, noise, sweep_seeds=()):
     return out
 
 
+def summary(scenarios, names, target):
+    """Print and return each controller's lowest CPU realtime factor (all runs, sweeps)."""
+    out = {}
+    print(f'\nrealtime factor (CPU), lowest per controller, against {target:g}x:')
+    for c in names:
+        every = [res[c]['realtime_factor_cpu'] for res in scenarios.values()]
+        sweeps = [res[c]['realtime_factor_cpu'] for label, res in scenarios.items()
+                  if 'sweep' in label]
+        low, low_sweep = min(every), (min(sweeps) if sweeps else None)
+        out[c] = {'all': low, 'sweeps': low_sweep}
+        text = f'  {c:<12} all runs {low:6.2f}x'
+        if low_sweep is not None:
+            text += f'   sweeps {low_sweep:6.2f}x'
+        print(text + ('   ok' if low >= target else f'   below {target:g}x'))
+    return out
+
+
 def main(argv=None) -> int:
     """Run the benchmark; print the tables; write JSON when asked."""
     p = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
@@ -105,6 +136,10 @@ def main(argv=None) -> int:
                         '0,1,2,3,4; empty: none)')
     p.add_argument('--ref', default='pf', help='reference controller of the ratios')
     p.add_argument('--timestep', type=float, default=0.001, help='physics step [s]')
+    p.add_argument('--repeat', type=int, default=1,
+                   help='runs per controller and case; the realtime factors are the best')
+    p.add_argument('--target', type=float, default=12.0,
+                   help='realtime factor (CPU) the summary checks each controller against')
     p.add_argument('--json', help='write the figures to this file')
     args = p.parse_args(argv)
     cfg = default_config()
@@ -120,7 +155,7 @@ def main(argv=None) -> int:
     doc = {'machine': machine(), 'timestep': args.timestep, 'scenarios': {}}
     sweep_seeds = [s for s in args.sweep_seeds.split(',') if s.strip()]
     for label, case in cases(cfg, seeds, thetas, args.noise, sweep_seeds):
-        res = {c: run(cfg, case, c, args.timestep) for c in names}
+        res = {c: run(cfg, case, c, args.timestep, args.repeat) for c in names}
         doc['scenarios'][label] = res
         ref = res.get(args.ref)
         head = f'{label} ({case[3]:.1f} s)'
@@ -140,6 +175,7 @@ def main(argv=None) -> int:
                     row += f'{r:>12.3f}'
             print(row)
         sys.stdout.flush()
+    doc['realtime_cpu_min'] = summary(doc['scenarios'], names, args.target)
     if args.json:
         with open(args.json, 'w', encoding='utf-8') as fh:
             json.dump(doc, fh, indent=2)
