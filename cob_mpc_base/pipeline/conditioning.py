@@ -29,6 +29,9 @@ JITTER_WINDOW = 25        # commands over which the jitter is measured (0.5 s at
 MEAN_WINDOW = 10          # commands whose mean (or trend) may move the held direction
 MEAN_STEP = 0.75          # bands the window's mean must move to replace the held direction
 FIT_MIN = 4               # commands needed before a trend is followed
+SENS_REF = 0.5            # wheel speed per unit rho below which the band widens
+SENS_MAX = 3.0            # the band widens at most this many times near a singular point
+KEEP_GAIN = 3.5           # a held direction moves at most KEEP_GAIN x the jitter off a point
 
 SQRT3 = math.sqrt(3.0)
 
@@ -64,10 +67,55 @@ def _angle(u, v) -> float:
 class CommandConditioner:
     """The direction of the command held within a band of its jitter; see the module."""
 
-    def __init__(self, d_max: float, rho_epsilon: float):
+    def __init__(self, d_max: float, rho_epsilon: float, axes=None):
         self.d = float(d_max)
         self.eps = float(rho_epsilon)
+        self.axes = None if axes is None else tuple(
+            (float(x) / self.d, float(y) / self.d) for x, y in axes)
+        # each wheel's singular direction (vx, vy, w d) / rho: its steering axis stands still
+        self.nulls = None if self.axes is None else tuple(
+            (y / n, -x / n, 1.0 / n) for x, y, n in
+            ((x, y, math.sqrt(x * x + y * y + 1.0)) for x, y in self.axes))
         self.reset()
+
+    def keep_away(self, u, allow: float):
+        """
+        Return u moved away from the nearest singular direction, by at most ``allow`` rad.
+
+        Only where a wheel's speed per unit rho is below ``SENS_REF``: the direction is moved
+        along the great circle away from that wheel's singular direction, to where the
+        wheel's speed (proportional to the angle there) would be ``SENS_REF``, but no
+        further than ``allow`` (the command's own jitter: the tracking error this adds is
+        within the noise) and to at most ``SENS_MAX`` times the angle (so the move shrinks
+        to nothing on the singular direction and does not jump from one side to the other
+        when the command's jitter crosses it). ``allow`` 0 (a clean command) returns u.
+        """
+        if allow <= 0.0 or self.axes is None:
+            return u
+        u0, u1, u2 = u
+        m, i = min((math.hypot(u0 - u2 * y, u1 + u2 * x), i)
+                   for i, (x, y) in enumerate(self.axes))
+        if m >= SENS_REF:
+            return u
+        s0, s1, s2 = self.nulls[i]
+        c = u0 * s0 + u1 * s1 + u2 * s2
+        if c < 0.0:
+            s0, s1, s2, c = -s0, -s1, -s2, -c
+        t0, t1, t2 = u0 - c * s0, u1 - c * s1, u2 - c * s2
+        nt = math.sqrt(t0 * t0 + t1 * t1 + t2 * t2)
+        if nt == 0.0:
+            return u                        # on the singular direction: no way out known
+        alpha = math.atan2(nt, c)
+        to = min(alpha * SENS_REF / m, alpha + allow, alpha * SENS_MAX)
+        ca, sa = math.cos(to), math.sin(to) / nt
+        return (ca * s0 + sa * t0, ca * s1 + sa * t1, ca * s2 + sa * t2)
+
+    def widening(self, u) -> float:
+        """Return the factor the jitter band widens by at direction u (1 far from singular)."""
+        if self.axes is None:
+            return 1.0
+        m = min(math.hypot(u[0] - u[2] * y, u[1] + u[2] * x) for x, y in self.axes)
+        return min(SENS_MAX, max(1.0, SENS_REF / m)) if m > 0.0 else SENS_MAX
 
     def reset(self) -> None:
         """Forget the held direction: the next command passes as it is."""
@@ -83,8 +131,15 @@ class CommandConditioner:
         """Return the width (rad) within which a direction counts as jitter."""
         if len(self.jitter) < 5:
             return BAND_MIN
-        med = sorted(self.jitter)[len(self.jitter) // 2]
-        return min(BAND_MAX, max(BAND_MIN, BAND_GAIN * med))
+        wide = 1.0 if self.held is None else self.widening(self.held)
+        return min(BAND_MAX, max(BAND_MIN, BAND_GAIN * wide * self.median_jitter))
+
+    @property
+    def median_jitter(self) -> float:
+        """Return the median jitter per command (rad), 0 before five are measured."""
+        if len(self.jitter) < 5:
+            return 0.0
+        return sorted(self.jitter)[len(self.jitter) // 2]
 
     def __call__(self, twist: Sequence[float]) -> Twist:
         """
@@ -115,16 +170,18 @@ class CommandConditioner:
             jitter.append(math.sqrt(e0 * e0 + e1 * e1 + e2 * e2) / SQRT3)
         self.prev2, self.prev = p, u
         nj = len(jitter)
+        med = sorted(jitter)[nj // 2] if nj >= 5 else 0.0
+        allow = min(BAND_MAX, KEEP_GAIN * med)
+        h = self.held
+        if h is None:
+            return self._emit(self._take(twist, u), u, rho, allow)
         if nj < 5:
             band = BAND_MIN
         else:
-            band = min(BAND_MAX, max(BAND_MIN, BAND_GAIN * sorted(jitter)[nj // 2]))
-        h = self.held
-        if h is None:
-            return self._take(twist, u)
+            band = min(BAND_MAX, max(BAND_MIN, BAND_GAIN * self.widening(h) * med))
         dx, dy, dz = u0 - h[0], u1 - h[1], u2 - h[2]
         if 2.0 * math.asin(min(1.0, 0.5 * math.sqrt(dx * dx + dy * dy + dz * dz))) > band:
-            return self._take(twist, u)     # a step: at once
+            return self._emit(self._take(twist, u), u, rho, allow)     # a step: at once
         recent = self.recent
         recent.append(u)
         n = len(recent)
@@ -143,9 +200,8 @@ class CommandConditioner:
                 if self._set(means, MEAN_STEP * band):
                     recent.clear()
         if self.source == twist:
-            return twist
-        h = self.held
-        return (rho * h[0], rho * h[1], rho * h[2] / d)
+            return self._emit(twist, u, rho, allow)
+        return self._emit(None, self.held, rho, allow)
 
     def reference(self, twist: Sequence[float]) -> Twist:
         """Return the conditioned command of this period (the readable formula)."""
@@ -162,8 +218,9 @@ class CommandConditioner:
             self.jitter.append(math.sqrt(e[0] * e[0] + e[1] * e[1] + e[2] * e[2]) / SQRT3)
         self.prev2, self.prev = self.prev, u
         band = self.band
+        allow = min(BAND_MAX, KEEP_GAIN * self.median_jitter)
         if self.held is None or _angle(u, self.held) > band:
-            return self._take(twist, u)     # a step (or the first command): at once
+            return self._emit(self._take(twist, u), u, rho, allow)   # a step: at once
         self.recent.append(u)
         n = len(self.recent)
         if n >= FIT_MIN:
@@ -185,9 +242,15 @@ class CommandConditioner:
                 if self._set(mean, MEAN_STEP * band):
                     self.recent.clear()
         if self.source == twist:
+            return self._emit(twist, u, rho, allow)
+        return self._emit(None, self.held, rho, allow)
+
+    def _emit(self, twist: Optional[Twist], u, rho: float, allow: float) -> Twist:
+        """Return the command of direction u (``twist`` itself if given and kept)."""
+        k = self.keep_away(u, allow)
+        if k is u and twist is not None:
             return twist
-        h = self.held
-        return (rho * h[0], rho * h[1], rho * h[2] / self.d)
+        return (rho * k[0], rho * k[1], rho * k[2] / self.d)
 
     def _set(self, v, beyond: float = -1.0) -> bool:
         """Hold the direction of v if it is more than ``beyond`` rad from the held one."""

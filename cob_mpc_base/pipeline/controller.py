@@ -119,7 +119,8 @@ class BaseController:
 
     def _limits_changed(self) -> None:
         self._limiter = TwistLimiter(self.cfg)
-        self._conditioner = CommandConditioner(self.cfg.geometry.d_max, self.cfg.rho_epsilon)
+        self._conditioner = CommandConditioner(self.cfg.geometry.d_max, self.cfg.rho_epsilon,
+                                               self.cfg.geometry.axes)
         self.desaturation = Desaturation(self.cfg)
         self._clr_key = None
         self._speed_floor = speed_floor(self.cfg)
