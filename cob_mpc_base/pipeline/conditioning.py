@@ -125,6 +125,7 @@ class CommandConditioner:
         self.prev2: Optional[Tuple[float, float, float]] = None
         self.jitter: deque = deque(maxlen=JITTER_WINDOW)
         self.recent: deque = deque(maxlen=MEAN_WINDOW)
+        self.trend = False      # the held direction follows a steady motion (fitted line)
 
     @property
     def band(self) -> float:
@@ -176,8 +177,9 @@ class CommandConditioner:
         if h is None:
             return self._emit(self._take(twist, u), u, rho, allow)
         if nj < 5:
-            band = BAND_MIN
+            band = band0 = BAND_MIN
         else:
+            band0 = min(BAND_MAX, max(BAND_MIN, BAND_GAIN * med))
             band = min(BAND_MAX, max(BAND_MIN, BAND_GAIN * self.widening(h) * med))
         dx, dy, dz = u0 - h[0], u1 - h[1], u2 - h[2]
         if 2.0 * math.asin(min(1.0, 0.5 * math.sqrt(dx * dx + dy * dy + dz * dz))) > band:
@@ -194,8 +196,9 @@ class CommandConditioner:
                 means.append(mean)
                 fit.append(mean + slope * kc)
                 motion += (slope * (n - 1)) ** 2
-            if math.sqrt(motion) > band:
+            if math.sqrt(motion) > band0:
                 self._set(fit)
+                self.trend = True
             elif n == MEAN_WINDOW:
                 if self._set(means, MEAN_STEP * band):
                     recent.clear()
@@ -218,7 +221,10 @@ class CommandConditioner:
             self.jitter.append(math.sqrt(e[0] * e[0] + e[1] * e[1] + e[2] * e[2]) / SQRT3)
         self.prev2, self.prev = self.prev, u
         band = self.band
-        allow = min(BAND_MAX, KEEP_GAIN * self.median_jitter)
+        med = self.median_jitter
+        band0 = min(BAND_MAX, max(BAND_MIN, BAND_GAIN * med)) if len(self.jitter) >= 5 \
+            else BAND_MIN
+        allow = min(BAND_MAX, KEEP_GAIN * med)
         if self.held is None or _angle(u, self.held) > band:
             return self._emit(self._take(twist, u), u, rho, allow)   # a step: at once
         self.recent.append(u)
@@ -235,8 +241,9 @@ class CommandConditioner:
                 slope = sum((k - kc) * v for k, v in enumerate(c)) / skk
                 fit.append(mean + slope * kc)
                 motion += (slope * (n - 1)) ** 2
-            if math.sqrt(motion) > band:
+            if math.sqrt(motion) > band0:
                 self._set(fit)
+                self.trend = True
             elif n == MEAN_WINDOW:
                 mean = [sum(c) / n for c in zip(*self.recent)]
                 if self._set(mean, MEAN_STEP * band):
@@ -247,7 +254,7 @@ class CommandConditioner:
 
     def _emit(self, twist: Optional[Twist], u, rho: float, allow: float) -> Twist:
         """Return the command of direction u (``twist`` itself if given and kept)."""
-        k = self.keep_away(u, allow)
+        k = u if self.trend else self.keep_away(u, allow)
         if k is u and twist is not None:
             return twist
         return (rho * k[0], rho * k[1], rho * k[2] / self.d)
@@ -260,11 +267,11 @@ class CommandConditioner:
         u = (v[0] / nv, v[1] / nv, v[2] / nv)
         if _angle(u, self.held) <= beyond:
             return False
-        self.held, self.source = u, None
+        self.held, self.source, self.trend = u, None, False
         return True
 
     def _take(self, twist: Twist, u) -> Twist:
-        self.held, self.source = u, twist
+        self.held, self.source, self.trend = u, twist, False
         self.recent.clear()
         self.recent.append(u)
         return twist
