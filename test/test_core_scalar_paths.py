@@ -161,3 +161,38 @@ def test_protect_fast_path_is_the_faded_radii():
     # a non-finite state never takes the fast path
     assert not mpc._beyond_every_fade(np.array([math.nan, 0.0, 0.0, 0.0]),
                                       np.array([50.0, 0.0]), pts)
+
+
+def _near_singular_streams(rng):
+    """Yield noisy commands held near a wheel's singular direction, and clean ones there."""
+    g = CFG.geometry
+    for i in range(g.n):
+        x, y = g.axes[i] / g.d_max
+        null = np.array([y, -x, 1.0]) / math.sqrt(x * x + y * y + 1.0)
+        for noise in (0.0, 0.01, 0.03):
+            off = rng.normal(0.0, 0.08, 3)
+            base = (null + off) * rng.uniform(0.1, 0.4) * rng.choice([-1.0, 1.0])
+            n = 150
+            cmds = base + rng.normal(0.0, noise, (n, 3))
+            cmds[:, 2] /= g.d_max
+            yield [tuple(c) for c in cmds.tolist()]
+
+
+def test_conditioner_with_the_geometry_call_is_its_reference():
+    """With the wheels known (the band widens, a held direction moves off a point): same."""
+    from cob_mpc_base.pipeline.conditioning import CommandConditioner
+    g = CFG.geometry
+    fast = CommandConditioner(g.d_max, CFG.rho_epsilon, g.axes)
+    slow = CommandConditioner(g.d_max, CFG.rho_epsilon, g.axes)
+    rng = np.random.default_rng(12)
+    moved = 0
+    streams = list(_command_streams(rng)) + list(_near_singular_streams(rng))
+    for stream in streams:
+        for twist in stream:
+            a, b = fast(twist), slow.reference(twist)
+            assert a == b and all(type(v) is float for v in a)
+            assert (fast.held, fast.source, fast.trend) == (slow.held, slow.source, slow.trend)
+            assert list(fast.jitter) == list(slow.jitter)
+            if fast.held is not None and fast.keep_away(fast.held, 0.1) is not fast.held:
+                moved += 1
+    assert moved > 100

@@ -185,3 +185,35 @@ def test_target_hold_closed_form():
     assert not h.update(1.1 * HOLD_MOVE, 0.0)            # moved: a new place
     for k in range(3 * HOLD_PERIODS):                     # a sweep is never held
         assert not h.update(0.02 * k * HOLD_MOVE * 30, 0.0)
+
+
+def test_keep_away_closed_form():
+    """A held direction near a singular one moves along their great circle, within bounds."""
+    from cob_mpc_base.pipeline import conditioning as cn
+    g = CFG.geometry
+    cond = cn.CommandConditioner(g.d_max, CFG.rho_epsilon, g.axes)
+    x, y = g.axes[0] / g.d_max
+    s = np.array([y, -x, 1.0]) / math.sqrt(x * x + y * y + 1.0)
+    perp = np.cross(s, [1.0, 0.0, 0.0])
+    perp /= np.linalg.norm(perp)
+
+    def speed(u):
+        return math.hypot(u[0] - u[2] * y, u[1] + u[2] * x)
+
+    for alpha in (0.0005, 0.01, 0.05, 0.1):
+        for sign in (1.0, -1.0):                      # the point and its antipode
+            u = tuple(float(v) for v in sign * (math.cos(alpha) * s + math.sin(alpha) * perp))
+            assert cond.keep_away(u, 0.0) is u        # a clean command: unchanged
+            for allow in (0.005, 0.05, 0.2):
+                k = cond.keep_away(u, allow)
+                assert abs(np.linalg.norm(k) - 1.0) < 1e-12
+                got = math.acos(min(1.0, abs(float(np.dot(k, s)))))
+                want = min(alpha * cn.SENS_REF / speed(u), alpha + allow, alpha * cn.SENS_MAX)
+                assert abs(got - want) < 1e-9, (alpha, allow, got, want)
+                assert abs(np.linalg.det(np.array([s, u, k]))) < 1e-12   # one great circle
+                assert float(np.dot(k, u)) > 0.0 and float(np.dot(k, s) * sign) > 0.0
+    far = tuple(float(v) for v in from_sph(1.0, 0.3, 0.0, g.d_max) * np.array([1, 1, g.d_max]))
+    assert cond.keep_away(far, 0.2) is far           # far from every point: unchanged
+    assert cond.widening(far) == 1.0
+    near = tuple(float(v) for v in math.cos(0.01) * s + math.sin(0.01) * perp)
+    assert cond.widening(near) == cn.SENS_MAX
