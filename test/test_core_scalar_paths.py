@@ -187,9 +187,13 @@ def test_conditioner_with_the_geometry_call_is_its_reference():
     rng = np.random.default_rng(12)
     moved = 0
     streams = list(_command_streams(rng)) + list(_near_singular_streams(rng))
-    for stream in streams:
+    for j, stream in enumerate(streams):
         for twist in stream:
-            a, b = fast(twist), slow.reference(twist)
+            toward = None
+            if j % 3:                             # the ICM's direction, as the pipeline gives it
+                t = rng.normal(0.0, 1.0, 3)
+                toward = tuple(float(v) for v in t / np.linalg.norm(t))
+            a, b = fast(twist, toward), slow.reference(twist, toward)
             assert a == b and all(type(v) is float for v in a)
             assert (fast.held, fast.source, fast.trend) == (slow.held, slow.source, slow.trend)
             assert list(fast.jitter) == list(slow.jitter)

@@ -188,32 +188,52 @@ def test_target_hold_closed_form():
 
 
 def test_keep_away_closed_form():
-    """A held direction near a singular one moves along their great circle, within bounds."""
+    """Near a singular direction: moved by at most allow, to SENS_REF, on the ICM's side."""
     from cob_mpc_base.pipeline import conditioning as cn
     g = CFG.geometry
     cond = cn.CommandConditioner(g.d_max, CFG.rho_epsilon, g.axes)
     x, y = g.axes[0] / g.d_max
     s = np.array([y, -x, 1.0]) / math.sqrt(x * x + y * y + 1.0)
-    perp = np.cross(s, [1.0, 0.0, 0.0])
-    perp /= np.linalg.norm(perp)
+    e1 = np.cross(s, [1.0, 0.0, 0.0])
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(s, e1)
 
     def speed(u):
         return math.hypot(u[0] - u[2] * y, u[1] + u[2] * x)
 
-    for alpha in (0.0005, 0.01, 0.05, 0.1):
-        for sign in (1.0, -1.0):                      # the point and its antipode
-            u = tuple(float(v) for v in sign * (math.cos(alpha) * s + math.sin(alpha) * perp))
-            assert cond.keep_away(u, 0.0) is u        # a clean command: unchanged
-            for allow in (0.005, 0.05, 0.2):
-                k = cond.keep_away(u, allow)
-                assert abs(np.linalg.norm(k) - 1.0) < 1e-12
-                got = math.acos(min(1.0, abs(float(np.dot(k, s)))))
-                want = min(alpha * cn.SENS_REF / speed(u), alpha + allow, alpha * cn.SENS_MAX)
-                assert abs(got - want) < 1e-9, (alpha, allow, got, want)
-                assert abs(np.linalg.det(np.array([s, u, k]))) < 1e-12   # one great circle
-                assert float(np.dot(k, u)) > 0.0 and float(np.dot(k, s) * sign) > 0.0
+    def on(alpha, a, b, sign=1.0):
+        t = a * e1 + b * e2
+        return tuple(float(v) for v in sign * (math.cos(alpha) * s
+                                               + math.sin(alpha) * t / np.linalg.norm(t)))
+
+    reached = kept = 0
+    for sign in (1.0, -1.0):                          # the point and its antipode
+        toward = on(0.3, 0.0, 1.0, sign)              # the ICM: on the e2 side
+        for alpha in (0.0005, 0.01, 0.05, 0.1):
+            for a, b in ((1.0, 0.0), (0.0, 1.0), (0.3, -1.0)):
+                u = on(alpha, a, b, sign)
+                assert cond.keep_away(u, 0.0, toward) is u    # a clean command: as it is
+                for allow in (0.005, 0.05, 0.2, 0.6):
+                    k = cond.keep_away(u, allow, toward)
+                    assert abs(np.linalg.norm(k) - 1.0) < 1e-12
+                    moved = math.acos(min(1.0, float(np.dot(k, u))))
+                    assert moved <= allow + 1e-12
+                    assert speed(k) >= speed(u) - 1e-12      # never nearer the point
+                    if k is u:                        # only on the other side, too far across
+                        assert b < 0.0
+                        continue
+                    if moved < allow - 1e-9:          # stopped short: the wheel is at SENS_REF
+                        assert abs(speed(k) - cn.SENS_REF) < 1e-9
+                        reached += 1
+                    assert float(np.dot(k, e2) * sign) > float(np.dot(u, e2) * sign)
+                    kept += 1
+    assert reached > 5 and kept > 40
+    # no jump when the command crosses the point: the side is the ICM's, not the command's
+    toward = on(0.3, 0.0, 1.0)
+    a = cond.keep_away(on(1e-7, 0.0, 1.0), 0.05, toward)
+    b = cond.keep_away(on(1e-7, 0.0, -1.0), 0.05, toward)
+    assert np.abs(np.subtract(a, b)).max() < 1e-6
     far = tuple(float(v) for v in from_sph(1.0, 0.3, 0.0, g.d_max) * np.array([1, 1, g.d_max]))
-    assert cond.keep_away(far, 0.2) is far           # far from every point: unchanged
+    assert cond.keep_away(far, 0.2, toward) is far   # far from every point: unchanged
     assert cond.widening(far) == 1.0
-    near = tuple(float(v) for v in math.cos(0.01) * s + math.sin(0.01) * perp)
-    assert cond.widening(near) == cn.SENS_MAX
+    assert cond.widening(on(0.01, 1.0, 0.0)) == cn.SENS_MAX

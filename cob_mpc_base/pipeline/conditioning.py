@@ -78,17 +78,21 @@ class CommandConditioner:
             ((x, y, math.sqrt(x * x + y * y + 1.0)) for x, y in self.axes))
         self.reset()
 
-    def keep_away(self, u, allow: float):
+    def keep_away(self, u, allow: float, toward=None):
         """
-        Return u moved away from the nearest singular direction, by at most ``allow`` rad.
+        Return u moved off the nearest singular direction, by at most ``allow`` rad.
 
-        Only where a wheel's speed per unit rho is below ``SENS_REF``: the direction is moved
-        along the great circle away from that wheel's singular direction, to where the
-        wheel's speed (proportional to the angle there) would be ``SENS_REF``, but no
-        further than ``allow`` (the command's own jitter: the tracking error this adds is
-        within the noise) and to at most ``SENS_MAX`` times the angle (so the move shrinks
-        to nothing on the singular direction and does not jump from one side to the other
-        when the command's jitter crosses it). ``allow`` 0 (a clean command) returns u.
+        Only where a wheel's speed per unit rho is below ``SENS_REF`` (near its singular
+        direction, where the steering angle turns by 1/speed per radian of the command):
+        u is turned along a great circle, by the smallest angle that brings that wheel's
+        speed up to ``SENS_REF``, but by no more than ``allow`` (the command's own jitter:
+        the tracking error this adds is within the noise). The side it is moved to is the
+        side of ``toward`` (the ICM's current direction, a unit vector) as seen from the
+        singular direction, so the move does not jump from one side to the other when the
+        command's jitter crosses the point (without ``toward``, u's own side); a u on the
+        other side is moved across only where that is within ``allow`` and leaves the wheel
+        at least as fast, else it stays. The wheel is never slower than at u. ``allow`` 0
+        (a clean command) returns u itself.
         """
         if allow <= 0.0 or self.axes is None:
             return u
@@ -97,18 +101,47 @@ class CommandConditioner:
                    for i, (x, y) in enumerate(self.axes))
         if m >= SENS_REF:
             return u
+        x, y = self.axes[i]
         s0, s1, s2 = self.nulls[i]
-        c = u0 * s0 + u1 * s1 + u2 * s2
-        if c < 0.0:
-            s0, s1, s2, c = -s0, -s1, -s2, -c
-        t0, t1, t2 = u0 - c * s0, u1 - c * s1, u2 - c * s2
-        nt = math.sqrt(t0 * t0 + t1 * t1 + t2 * t2)
-        if nt == 0.0:
-            return u                        # on the singular direction: no way out known
-        alpha = math.atan2(nt, c)
-        to = min(alpha * SENS_REF / m, alpha + allow, alpha * SENS_MAX)
-        ca, sa = math.cos(to), math.sin(to) / nt
-        return (ca * s0 + sa * t0, ca * s1 + sa * t1, ca * s2 + sa * t2)
+        if u0 * s0 + u1 * s1 + u2 * s2 < 0.0:
+            s0, s1, s2 = -s0, -s1, -s2
+        v = None
+        for r in ((toward, u) if toward is not None else (u,)):
+            c = r[0] * s0 + r[1] * s1 + r[2] * s2
+            t0, t1, t2 = r[0] - c * s0, r[1] - c * s1, r[2] - c * s2
+            nt = math.sqrt(t0 * t0 + t1 * t1 + t2 * t2)
+            if c > 0.0 and nt > 1e-9:
+                v = (t0 / nt, t1 / nt, t2 / nt)     # away from the point, on r's side
+                break
+        if v is None:
+            return u                        # on the singular direction: no side known
+        # the great circle from u towards v: o(b) = cos b u + sin b w, w unit, w . u = 0
+        c = v[0] * u0 + v[1] * u1 + v[2] * u2
+        w0, w1, w2 = v[0] - c * u0, v[1] - c * u1, v[2] - c * u2
+        nw = math.sqrt(w0 * w0 + w1 * w1 + w2 * w2)
+        if nw < 1e-12:
+            return u
+        w0, w1, w2 = w0 / nw, w1 / nw, w2 / nw
+        # the wheel's speed along it: |cos b Pu + sin b Pw| = SENS_REF, a quadratic in tan b
+        pu0, pu1 = u0 - u2 * y, u1 + u2 * x
+        pw0, pw1 = w0 - w2 * y, w1 + w2 * x
+        r2 = SENS_REF * SENS_REF
+        qa = pw0 * pw0 + pw1 * pw1 - r2
+        qb = pu0 * pw0 + pu1 * pw1
+        qc = pu0 * pu0 + pu1 * pu1 - r2           # < 0: u is inside
+        if qb < 0.0:
+            # u lies on the other side: the move would first pass nearer the point; only
+            # across it, to where the wheel is at least as fast again (within allow)
+            if qa <= 0.0 or math.atan(-2.0 * qb / qa) > allow:
+                return u
+        b = allow
+        if qa > 0.0:
+            b = min(b, math.atan((-qb + math.sqrt(qb * qb - qa * qc)) / qa))
+        elif qb > 0.0 and qb * qb - qa * qc >= 0.0:
+            b = min(b, math.atan((-qb + math.sqrt(qb * qb - qa * qc)) / qa)
+                    if qa < 0.0 else math.atan(-qc / (2.0 * qb)))
+        ca, sa = math.cos(b), math.sin(b)
+        return (ca * u0 + sa * w0, ca * u1 + sa * w1, ca * u2 + sa * w2)
 
     def widening(self, u) -> float:
         """Return the factor the jitter band widens by at direction u (1 far from singular)."""
@@ -126,6 +159,7 @@ class CommandConditioner:
         self.jitter: deque = deque(maxlen=JITTER_WINDOW)
         self.recent: deque = deque(maxlen=MEAN_WINDOW)
         self.trend = False      # the held direction follows a steady motion (fitted line)
+        self.toward = None      # this period's ICM direction (the side to keep away to)
 
     @property
     def band(self) -> float:
@@ -142,7 +176,7 @@ class CommandConditioner:
             return 0.0
         return sorted(self.jitter)[len(self.jitter) // 2]
 
-    def __call__(self, twist: Sequence[float]) -> Twist:
+    def __call__(self, twist: Sequence[float], toward=None) -> Twist:
         """
         Return the conditioned command of this period.
 
@@ -151,6 +185,7 @@ class CommandConditioner:
         in the same order (every period, so the call overhead counts; a test holds the two
         to each other bit for bit).
         """
+        self.toward = toward
         vx, vy, w = twist
         twist = (float(vx), float(vy), float(w))
         vx, vy, w = twist
@@ -206,8 +241,14 @@ class CommandConditioner:
             return self._emit(twist, u, rho, allow)
         return self._emit(None, self.held, rho, allow)
 
-    def reference(self, twist: Sequence[float]) -> Twist:
-        """Return the conditioned command of this period (the readable formula)."""
+    def reference(self, twist: Sequence[float], toward=None) -> Twist:
+        """
+        Return the conditioned command of this period (the readable formula).
+
+        ``toward``: the ICM's current direction (a unit vector (vx, vy, w d) / rho), the
+        side a held direction near a singular one is moved to (``keep_away``).
+        """
+        self.toward = toward
         twist = tuple(float(v) for v in twist)
         rho, u = _unit(twist, self.d)
         if rho < self.eps or not math.isfinite(rho):
@@ -254,7 +295,7 @@ class CommandConditioner:
 
     def _emit(self, twist: Optional[Twist], u, rho: float, allow: float) -> Twist:
         """Return the command of direction u (``twist`` itself if given and kept)."""
-        k = u if self.trend else self.keep_away(u, allow)
+        k = u if self.trend else self.keep_away(u, allow, self.toward)
         if k is u and twist is not None:
             return twist
         return (rho * k[0], rho * k[1], rho * k[2] / self.d)

@@ -163,7 +163,10 @@ class BaseController:
                 self._base_prev = tuple(float(v) for v in from_sph(self.rho, self.x[0],
                                                                    self.x[1], g.d_max))
         else:
-            twist = limit_base_twist(self._base_limits, self._conditioner(twist),
+            ph, th = float(self.x[0]), float(self.x[1])
+            c = math.cos(th)
+            toward = (c * math.cos(ph), c * math.sin(ph), math.sin(th))
+            twist = limit_base_twist(self._base_limits, self._conditioner(twist, toward),
                                      self._base_prev)
             self._base_prev = twist
             twist, limited = self._limiter(twist)
