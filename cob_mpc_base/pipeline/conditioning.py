@@ -15,6 +15,15 @@ steady motion (more than a band over the window: it is followed at the line's ne
 point, without the jitter and without lag) from a command that stays (its direction is
 held; a small step inside the band is taken once the mean of the window has moved
 ``MEAN_STEP`` bands away from the held direction).
+
+Given the wheels (``axes``), the same jitter is judged by what it costs them: near a
+singular point a wheel's steering angle turns by the order of 1 / (its speed per unit rho)
+per radian of the direction. While a direction is held, the band widens by ``SENS_REF`` /
+the slowest wheel's speed there (at most ``SENS_MAX`` times), and the direction is moved
+off the point by at most the plain band (``keep_away``), to the side the ICM is on. With no
+jitter (a clean command) both leave the command as it is; the test for a steady motion
+keeps the plain band, and no direction is moved off a point while a steady motion is
+followed (doc/design.md, section 8).
 """
 
 from collections import deque
@@ -180,10 +189,11 @@ class CommandConditioner:
         """
         Return the conditioned command of this period.
 
-        ``reference`` with the helpers inlined as plain floats, the fit's constants from a
-        table and the window's means taken once: the same operations on the same numbers,
-        in the same order (every period, so the call overhead counts; a test holds the two
-        to each other bit for bit).
+        ``toward``: the ICM's current direction, a unit vector (vx, vy, w d) / rho, or None
+        (see ``keep_away``). ``reference`` with the helpers inlined as plain floats, the
+        fit's constants from a table and the window's means taken once: the same operations
+        on the same numbers, in the same order (every period, so the call overhead counts;
+        a test holds the two to each other bit for bit).
         """
         self.toward = toward
         vx, vy, w = twist
