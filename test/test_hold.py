@@ -237,3 +237,26 @@ def test_keep_away_closed_form():
     assert cond.keep_away(far, 0.2, toward) is far   # far from every point: unchanged
     assert cond.widening(far) == 1.0
     assert cond.widening(on(0.01, 1.0, 0.0)) == cn.SENS_MAX
+
+
+def test_a_clean_step_near_a_singular_point_gets_no_lag():
+    """Clean steps to targets 0.02-0.05 rad from singular points: the target in <= 1 period."""
+    from cob_mpc_base.model.twist_space import singular_points
+    d = CFG.geometry.d_max
+    pts = singular_points(CFG.geometry)
+    steps = [(pts[0, 0] + 0.03, pts[0, 1] - 0.02), (pts[5, 0] - 0.02, pts[5, 1] + 0.01),
+             (pts[2, 0] + 0.05, pts[2, 1])]
+    events, t = [], 0.0
+    for phi, theta in steps:
+        tw = tuple(float(v) for v in from_sph(0.3, phi, theta, d))
+        events += [(t + k / RATE, tw) for k in range(int(1.5 * RATE))]
+        t += 1.5
+    log = simulate(CFG, events, t, controller='mpc_route')
+    for i, (phi, theta) in enumerate(steps):
+        k0 = int(round(i * 1.5 * RATE))
+        u = np.array(from_sph(1.0, phi, theta, d)) * [1.0, 1.0, d]
+        lags = [k - k0 for k in range(k0, k0 + int(1.5 * RATE)) if np.abs(np.array(from_sph(
+            log.target[k, 2], log.target[k, 0], log.target[k, 1], d)) * [1.0, 1.0, d] / 0.3
+            - u).max() < 1e-9]
+        assert lags and lags[0] <= 1, (i, lags[:1])
+        assert len(lags) == int(1.5 * RATE) - lags[0]     # and kept: never moved off the point
