@@ -185,3 +185,78 @@ def test_target_hold_closed_form():
     assert not h.update(1.1 * HOLD_MOVE, 0.0)            # moved: a new place
     for k in range(3 * HOLD_PERIODS):                     # a sweep is never held
         assert not h.update(0.02 * k * HOLD_MOVE * 30, 0.0)
+
+
+def test_keep_away_closed_form():
+    """Near a singular direction: moved by at most allow, to SENS_REF, on the ICM's side."""
+    from cob_mpc_base.pipeline import conditioning as cn
+    g = CFG.geometry
+    cond = cn.CommandConditioner(g.d_max, CFG.rho_epsilon, g.axes)
+    x, y = g.axes[0] / g.d_max
+    s = np.array([y, -x, 1.0]) / math.sqrt(x * x + y * y + 1.0)
+    e1 = np.cross(s, [1.0, 0.0, 0.0])
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(s, e1)
+
+    def speed(u):
+        return math.hypot(u[0] - u[2] * y, u[1] + u[2] * x)
+
+    def on(alpha, a, b, sign=1.0):
+        t = a * e1 + b * e2
+        return tuple(float(v) for v in sign * (math.cos(alpha) * s
+                                               + math.sin(alpha) * t / np.linalg.norm(t)))
+
+    reached = kept = 0
+    for sign in (1.0, -1.0):                          # the point and its antipode
+        toward = on(0.3, 0.0, 1.0, sign)              # the ICM: on the e2 side
+        for alpha in (0.0005, 0.01, 0.05, 0.1):
+            for a, b in ((1.0, 0.0), (0.0, 1.0), (0.3, -1.0)):
+                u = on(alpha, a, b, sign)
+                assert cond.keep_away(u, 0.0, toward) is u    # a clean command: as it is
+                for allow in (0.005, 0.05, 0.2, 0.6):
+                    k = cond.keep_away(u, allow, toward)
+                    assert abs(np.linalg.norm(k) - 1.0) < 1e-12
+                    moved = math.acos(min(1.0, float(np.dot(k, u))))
+                    assert moved <= allow + 1e-12
+                    assert speed(k) >= speed(u) - 1e-12      # never nearer the point
+                    if k is u:                        # only on the other side, too far across
+                        assert b < 0.0
+                        continue
+                    if moved < allow - 1e-9:          # stopped short: the wheel is at SENS_REF
+                        assert abs(speed(k) - cn.SENS_REF) < 1e-9
+                        reached += 1
+                    assert float(np.dot(k, e2) * sign) > float(np.dot(u, e2) * sign)
+                    kept += 1
+    assert reached > 5 and kept > 40
+    # no jump when the command crosses the point: the side is the ICM's, not the command's
+    toward = on(0.3, 0.0, 1.0)
+    a = cond.keep_away(on(1e-7, 0.0, 1.0), 0.05, toward)
+    b = cond.keep_away(on(1e-7, 0.0, -1.0), 0.05, toward)
+    assert np.abs(np.subtract(a, b)).max() < 1e-6
+    far = tuple(float(v) for v in from_sph(1.0, 0.3, 0.0, g.d_max) * np.array([1, 1, g.d_max]))
+    assert cond.keep_away(far, 0.2, toward) is far   # far from every point: unchanged
+    assert cond.widening(far) == 1.0
+    assert cond.widening(on(0.01, 1.0, 0.0)) == cn.SENS_MAX
+
+
+def test_a_clean_step_near_a_singular_point_gets_no_lag():
+    """Clean steps to targets 0.02-0.05 rad from singular points: the target in <= 1 period."""
+    from cob_mpc_base.model.twist_space import singular_points
+    d = CFG.geometry.d_max
+    pts = singular_points(CFG.geometry)
+    steps = [(pts[0, 0] + 0.03, pts[0, 1] - 0.02), (pts[5, 0] - 0.02, pts[5, 1] + 0.01),
+             (pts[2, 0] + 0.05, pts[2, 1])]
+    events, t = [], 0.0
+    for phi, theta in steps:
+        tw = tuple(float(v) for v in from_sph(0.3, phi, theta, d))
+        events += [(t + k / RATE, tw) for k in range(int(1.5 * RATE))]
+        t += 1.5
+    log = simulate(CFG, events, t, controller='mpc_route')
+    for i, (phi, theta) in enumerate(steps):
+        k0 = int(round(i * 1.5 * RATE))
+        u = np.array(from_sph(1.0, phi, theta, d)) * [1.0, 1.0, d]
+        lags = [k - k0 for k in range(k0, k0 + int(1.5 * RATE)) if np.abs(np.array(from_sph(
+            log.target[k, 2], log.target[k, 0], log.target[k, 1], d)) * [1.0, 1.0, d] / 0.3
+            - u).max() < 1e-9]
+        assert lags and lags[0] <= 1, (i, lags[:1])
+        assert len(lags) == int(1.5 * RATE) - lags[0]     # and kept: never moved off the point

@@ -15,6 +15,15 @@ steady motion (more than a band over the window: it is followed at the line's ne
 point, without the jitter and without lag) from a command that stays (its direction is
 held; a small step inside the band is taken once the mean of the window has moved
 ``MEAN_STEP`` bands away from the held direction).
+
+Given the wheels (``axes``), the same jitter is judged by what it costs them: near a
+singular point a wheel's steering angle turns by the order of 1 / (its speed per unit rho)
+per radian of the direction. While a direction is held, the band widens by ``SENS_REF`` /
+the slowest wheel's speed there (at most ``SENS_MAX`` times), and the direction is moved
+off the point by at most the plain band (``keep_away``), to the side the ICM is on. With no
+jitter (a clean command) both leave the command as it is; the test for a steady motion
+keeps the plain band, and no direction is moved off a point while a steady motion is
+followed (doc/design.md, section 8).
 """
 
 from collections import deque
@@ -29,6 +38,9 @@ JITTER_WINDOW = 25        # commands over which the jitter is measured (0.5 s at
 MEAN_WINDOW = 10          # commands whose mean (or trend) may move the held direction
 MEAN_STEP = 0.75          # bands the window's mean must move to replace the held direction
 FIT_MIN = 4               # commands needed before a trend is followed
+SENS_REF = 0.5            # wheel speed per unit rho below which the band widens
+SENS_MAX = 3.0            # the band widens at most this many times near a singular point
+KEEP_GAIN = 3.5           # a held direction moves at most KEEP_GAIN x the jitter off a point
 
 SQRT3 = math.sqrt(3.0)
 
@@ -64,10 +76,88 @@ def _angle(u, v) -> float:
 class CommandConditioner:
     """The direction of the command held within a band of its jitter; see the module."""
 
-    def __init__(self, d_max: float, rho_epsilon: float):
+    def __init__(self, d_max: float, rho_epsilon: float, axes=None):
         self.d = float(d_max)
         self.eps = float(rho_epsilon)
+        self.axes = None if axes is None else tuple(
+            (float(x) / self.d, float(y) / self.d) for x, y in axes)
+        # each wheel's singular direction (vx, vy, w d) / rho: its steering axis stands still
+        self.nulls = None if self.axes is None else tuple(
+            (y / n, -x / n, 1.0 / n) for x, y, n in
+            ((x, y, math.sqrt(x * x + y * y + 1.0)) for x, y in self.axes))
         self.reset()
+
+    def keep_away(self, u, allow: float, toward=None):
+        """
+        Return u moved off the nearest singular direction, by at most ``allow`` rad.
+
+        Only where a wheel's speed per unit rho is below ``SENS_REF`` (near its singular
+        direction, where the steering angle turns by 1/speed per radian of the command):
+        u is turned along a great circle, by the smallest angle that brings that wheel's
+        speed up to ``SENS_REF``, but by no more than ``allow`` (the command's own jitter:
+        the tracking error this adds is within the noise). The side it is moved to is the
+        side of ``toward`` (the ICM's current direction, a unit vector) as seen from the
+        singular direction, so the move does not jump from one side to the other when the
+        command's jitter crosses the point (without ``toward``, u's own side); a u on the
+        other side is moved across only where that is within ``allow`` and leaves the wheel
+        at least as fast, else it stays. The wheel is never slower than at u. ``allow`` 0
+        (a clean command) returns u itself.
+        """
+        if allow <= 0.0 or self.axes is None:
+            return u
+        u0, u1, u2 = u
+        m, i = min((math.hypot(u0 - u2 * y, u1 + u2 * x), i)
+                   for i, (x, y) in enumerate(self.axes))
+        if m >= SENS_REF:
+            return u
+        x, y = self.axes[i]
+        s0, s1, s2 = self.nulls[i]
+        if u0 * s0 + u1 * s1 + u2 * s2 < 0.0:
+            s0, s1, s2 = -s0, -s1, -s2
+        v = None
+        for r in ((toward, u) if toward is not None else (u,)):
+            c = r[0] * s0 + r[1] * s1 + r[2] * s2
+            t0, t1, t2 = r[0] - c * s0, r[1] - c * s1, r[2] - c * s2
+            nt = math.sqrt(t0 * t0 + t1 * t1 + t2 * t2)
+            if c > 0.0 and nt > 1e-9:
+                v = (t0 / nt, t1 / nt, t2 / nt)     # away from the point, on r's side
+                break
+        if v is None:
+            return u                        # on the singular direction: no side known
+        # the great circle from u towards v: o(b) = cos b u + sin b w, w unit, w . u = 0
+        c = v[0] * u0 + v[1] * u1 + v[2] * u2
+        w0, w1, w2 = v[0] - c * u0, v[1] - c * u1, v[2] - c * u2
+        nw = math.sqrt(w0 * w0 + w1 * w1 + w2 * w2)
+        if nw < 1e-12:
+            return u
+        w0, w1, w2 = w0 / nw, w1 / nw, w2 / nw
+        # the wheel's speed along it: |cos b Pu + sin b Pw| = SENS_REF, a quadratic in tan b
+        pu0, pu1 = u0 - u2 * y, u1 + u2 * x
+        pw0, pw1 = w0 - w2 * y, w1 + w2 * x
+        r2 = SENS_REF * SENS_REF
+        qa = pw0 * pw0 + pw1 * pw1 - r2
+        qb = pu0 * pw0 + pu1 * pw1
+        qc = pu0 * pu0 + pu1 * pu1 - r2           # < 0: u is inside
+        if qb < 0.0:
+            # u lies on the other side: the move would first pass nearer the point; only
+            # across it, to where the wheel is at least as fast again (within allow)
+            if qa <= 0.0 or math.atan(-2.0 * qb / qa) > allow:
+                return u
+        b = allow
+        if qa > 0.0:
+            b = min(b, math.atan((-qb + math.sqrt(qb * qb - qa * qc)) / qa))
+        elif qb > 0.0 and qb * qb - qa * qc >= 0.0:
+            b = min(b, math.atan((-qb + math.sqrt(qb * qb - qa * qc)) / qa)
+                    if qa < 0.0 else math.atan(-qc / (2.0 * qb)))
+        ca, sa = math.cos(b), math.sin(b)
+        return (ca * u0 + sa * w0, ca * u1 + sa * w1, ca * u2 + sa * w2)
+
+    def widening(self, u) -> float:
+        """Return the factor the jitter band widens by at direction u (1 far from singular)."""
+        if self.axes is None:
+            return 1.0
+        m = min(math.hypot(u[0] - u[2] * y, u[1] + u[2] * x) for x, y in self.axes)
+        return min(SENS_MAX, max(1.0, SENS_REF / m)) if m > 0.0 else SENS_MAX
 
     def reset(self) -> None:
         """Forget the held direction: the next command passes as it is."""
@@ -77,24 +167,35 @@ class CommandConditioner:
         self.prev2: Optional[Tuple[float, float, float]] = None
         self.jitter: deque = deque(maxlen=JITTER_WINDOW)
         self.recent: deque = deque(maxlen=MEAN_WINDOW)
+        self.trend = False      # the held direction follows a steady motion (fitted line)
+        self.toward = None      # this period's ICM direction (the side to keep away to)
 
     @property
     def band(self) -> float:
         """Return the width (rad) within which a direction counts as jitter."""
         if len(self.jitter) < 5:
             return BAND_MIN
-        med = sorted(self.jitter)[len(self.jitter) // 2]
-        return min(BAND_MAX, max(BAND_MIN, BAND_GAIN * med))
+        wide = 1.0 if self.held is None else self.widening(self.held)
+        return min(BAND_MAX, max(BAND_MIN, BAND_GAIN * wide * self.median_jitter))
 
-    def __call__(self, twist: Sequence[float]) -> Twist:
+    @property
+    def median_jitter(self) -> float:
+        """Return the median jitter per command (rad), 0 before five are measured."""
+        if len(self.jitter) < 5:
+            return 0.0
+        return sorted(self.jitter)[len(self.jitter) // 2]
+
+    def __call__(self, twist: Sequence[float], toward=None) -> Twist:
         """
         Return the conditioned command of this period.
 
-        ``reference`` with the helpers inlined as plain floats, the fit's constants from a
-        table and the window's means taken once: the same operations on the same numbers,
-        in the same order (every period, so the call overhead counts; a test holds the two
-        to each other bit for bit).
+        ``toward``: the ICM's current direction, a unit vector (vx, vy, w d) / rho, or None
+        (see ``keep_away``). ``reference`` with the helpers inlined as plain floats, the
+        fit's constants from a table and the window's means taken once: the same operations
+        on the same numbers, in the same order (every period, so the call overhead counts;
+        a test holds the two to each other bit for bit).
         """
+        self.toward = toward
         vx, vy, w = twist
         twist = (float(vx), float(vy), float(w))
         vx, vy, w = twist
@@ -115,16 +216,19 @@ class CommandConditioner:
             jitter.append(math.sqrt(e0 * e0 + e1 * e1 + e2 * e2) / SQRT3)
         self.prev2, self.prev = p, u
         nj = len(jitter)
-        if nj < 5:
-            band = BAND_MIN
-        else:
-            band = min(BAND_MAX, max(BAND_MIN, BAND_GAIN * sorted(jitter)[nj // 2]))
+        med = sorted(jitter)[nj // 2] if nj >= 5 else 0.0
+        allow = min(BAND_MAX, KEEP_GAIN * med)
         h = self.held
         if h is None:
-            return self._take(twist, u)
+            return self._emit(self._take(twist, u), u, rho, allow)
+        if nj < 5:
+            band = band0 = BAND_MIN
+        else:
+            band0 = min(BAND_MAX, max(BAND_MIN, BAND_GAIN * med))
+            band = min(BAND_MAX, max(BAND_MIN, BAND_GAIN * self.widening(h) * med))
         dx, dy, dz = u0 - h[0], u1 - h[1], u2 - h[2]
         if 2.0 * math.asin(min(1.0, 0.5 * math.sqrt(dx * dx + dy * dy + dz * dz))) > band:
-            return self._take(twist, u)     # a step: at once
+            return self._emit(self._take(twist, u), u, rho, allow)     # a step: at once
         recent = self.recent
         recent.append(u)
         n = len(recent)
@@ -137,18 +241,24 @@ class CommandConditioner:
                 means.append(mean)
                 fit.append(mean + slope * kc)
                 motion += (slope * (n - 1)) ** 2
-            if math.sqrt(motion) > band:
+            if math.sqrt(motion) > band0:
                 self._set(fit)
+                self.trend = True
             elif n == MEAN_WINDOW:
                 if self._set(means, MEAN_STEP * band):
                     recent.clear()
         if self.source == twist:
-            return twist
-        h = self.held
-        return (rho * h[0], rho * h[1], rho * h[2] / d)
+            return self._emit(twist, u, rho, allow)
+        return self._emit(None, self.held, rho, allow)
 
-    def reference(self, twist: Sequence[float]) -> Twist:
-        """Return the conditioned command of this period (the readable formula)."""
+    def reference(self, twist: Sequence[float], toward=None) -> Twist:
+        """
+        Return the conditioned command of this period (the readable formula).
+
+        ``toward``: the ICM's current direction (a unit vector (vx, vy, w d) / rho), the
+        side a held direction near a singular one is moved to (``keep_away``).
+        """
+        self.toward = toward
         twist = tuple(float(v) for v in twist)
         rho, u = _unit(twist, self.d)
         if rho < self.eps or not math.isfinite(rho):
@@ -162,8 +272,12 @@ class CommandConditioner:
             self.jitter.append(math.sqrt(e[0] * e[0] + e[1] * e[1] + e[2] * e[2]) / SQRT3)
         self.prev2, self.prev = self.prev, u
         band = self.band
+        med = self.median_jitter
+        band0 = min(BAND_MAX, max(BAND_MIN, BAND_GAIN * med)) if len(self.jitter) >= 5 \
+            else BAND_MIN
+        allow = min(BAND_MAX, KEEP_GAIN * med)
         if self.held is None or _angle(u, self.held) > band:
-            return self._take(twist, u)     # a step (or the first command): at once
+            return self._emit(self._take(twist, u), u, rho, allow)   # a step: at once
         self.recent.append(u)
         n = len(self.recent)
         if n >= FIT_MIN:
@@ -178,16 +292,23 @@ class CommandConditioner:
                 slope = sum((k - kc) * v for k, v in enumerate(c)) / skk
                 fit.append(mean + slope * kc)
                 motion += (slope * (n - 1)) ** 2
-            if math.sqrt(motion) > band:
+            if math.sqrt(motion) > band0:
                 self._set(fit)
+                self.trend = True
             elif n == MEAN_WINDOW:
                 mean = [sum(c) / n for c in zip(*self.recent)]
                 if self._set(mean, MEAN_STEP * band):
                     self.recent.clear()
         if self.source == twist:
+            return self._emit(twist, u, rho, allow)
+        return self._emit(None, self.held, rho, allow)
+
+    def _emit(self, twist: Optional[Twist], u, rho: float, allow: float) -> Twist:
+        """Return the command of direction u (``twist`` itself if given and kept)."""
+        k = u if self.trend else self.keep_away(u, allow, self.toward)
+        if k is u and twist is not None:
             return twist
-        h = self.held
-        return (rho * h[0], rho * h[1], rho * h[2] / self.d)
+        return (rho * k[0], rho * k[1], rho * k[2] / self.d)
 
     def _set(self, v, beyond: float = -1.0) -> bool:
         """Hold the direction of v if it is more than ``beyond`` rad from the held one."""
@@ -197,11 +318,11 @@ class CommandConditioner:
         u = (v[0] / nv, v[1] / nv, v[2] / nv)
         if _angle(u, self.held) <= beyond:
             return False
-        self.held, self.source = u, None
+        self.held, self.source, self.trend = u, None, False
         return True
 
     def _take(self, twist: Twist, u) -> Twist:
-        self.held, self.source = u, twist
+        self.held, self.source, self.trend = u, twist, False
         self.recent.clear()
         self.recent.append(u)
         return twist

@@ -119,7 +119,8 @@ class BaseController:
 
     def _limits_changed(self) -> None:
         self._limiter = TwistLimiter(self.cfg)
-        self._conditioner = CommandConditioner(self.cfg.geometry.d_max, self.cfg.rho_epsilon)
+        self._conditioner = CommandConditioner(self.cfg.geometry.d_max, self.cfg.rho_epsilon,
+                                               self.cfg.geometry.axes)
         self.desaturation = Desaturation(self.cfg)
         self._clr_key = None
         self._speed_floor = speed_floor(self.cfg)
@@ -162,7 +163,10 @@ class BaseController:
                 self._base_prev = tuple(float(v) for v in from_sph(self.rho, self.x[0],
                                                                    self.x[1], g.d_max))
         else:
-            twist = limit_base_twist(self._base_limits, self._conditioner(twist),
+            ph, th = float(self.x[0]), float(self.x[1])
+            c = math.cos(th)
+            toward = (c * math.cos(ph), c * math.sin(ph), math.sin(th))
+            twist = limit_base_twist(self._base_limits, self._conditioner(twist, toward),
                                      self._base_prev)
             self._base_prev = twist
             twist, limited = self._limiter(twist)
