@@ -47,6 +47,20 @@ def test_straight_line_rolls_without_slip():
     assert log['energy'][sel].sum() < 1e-2                # J over a second
 
 
+def test_without_recording_the_same_motion_and_nothing_kept():
+    wc = inverse_twist(G, 0.2, 0.1, 0.3)
+    plants = [MujocoPlant(G, CFG.limits, dt=0.01, steer=wc.steer, record=r) for r in (True, False)]
+    for _ in range(150):            # past the hundred periods buffered before a flush
+        for p in plants:
+            assert p.command(wc.steer, wc.steer_rate, wc.drive_rate)
+            p.advance()
+    kept, lean = plants
+    assert np.array_equal(lean.pose, kept.pose) and np.array_equal(lean.steer, kept.steer)
+    assert len(kept.physics_log()['t']) == 150
+    log = lean.physics_log()
+    assert len(log['t']) == 0 and len(log['energy']) == 0 and lean._row == 0
+
+
 def test_pure_rotation_does_not_slip():
     p, log, sel = drive((0.0, 0.0, 0.5))
     assert p.twist == pytest.approx([0.0, 0.0, 0.5], abs=3e-3)

@@ -144,13 +144,16 @@ class PlantNode(Node):
         # the plant's own interface: position targets with rates, or rates only
         plant_interface = 'joint_state' if self.interface == 'joint_state' or \
             self.steer_positions else 'velocity'
+        # the node publishes no floor figures: it does not keep them (they grow per period)
+        extra = {'record': False} if p['plant_model'] == 'mujoco' else {}
         try:
             self.plant = make_plant(
                 p['plant_model'], g, self.cfg.limits, dt=1.0 / p['rate'],
                 delay=p['transport_delay'], pose=(p['start_x'], p['start_y'], p['start_yaw']),
                 steer=p['initial_steer'], position_gain=p['steer_position_gain'],
                 noise_steer=p['noise_steer'], noise_rate=p['noise_rate'], seed=p['noise_seed'],
-                command_interface=plant_interface, steer_rate_bias=p['steer_rate_bias'])
+                command_interface=plant_interface, steer_rate_bias=p['steer_rate_bias'],
+                **extra)
         except MujocoUnavailable as e:
             raise common.StartupError(f'plant_model mujoco: {e}') from None
         except ValueError as e:

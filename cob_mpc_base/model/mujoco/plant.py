@@ -18,6 +18,8 @@ Besides, every physics step records what the wheels do to the floor: the slip of
 contact (longitudinal along the wheel heading, lateral along the axle), the horizontal
 contact forces and the part of them that cancels across wheels (internal force), and the
 power friction dissipates (slip energy); ``physics_log`` returns them per plant sample.
+``record=False`` keeps none of them (a plant that runs for hours, as ``mock_plant``'s, would
+otherwise grow by them without end).
 The model's sensors (``mjcf.SENSORS``) give the raw quantities; each physics step copies
 them into a buffer, and the figures are computed from it a hundred plant periods at a time,
 with numpy over all steps and wheels at once (``floor_figures``). ``reference_step`` is the
@@ -73,7 +75,8 @@ class MujocoPlant(SetpointInput):
                  position_gain: float = 10.0, noise_steer: float = 0.0, noise_rate: float = 0.0,
                  seed: int = 0, command_interface: str = 'joint_state',
                  steer_rate_bias: Optional[Sequence[float]] = None,
-                 physics: Optional[PhysicsParams] = None, timestep: Optional[float] = None):
+                 physics: Optional[PhysicsParams] = None, timestep: Optional[float] = None,
+                 record: bool = True):
         mujoco = require_mujoco()
         if command_interface not in COMMAND_INTERFACES:
             raise ValueError(f'command_interface must be one of {", ".join(COMMAND_INTERFACES)}'
@@ -174,7 +177,7 @@ class MujocoPlant(SetpointInput):
             # its drive rolls only with the coupling from now: rate 0, no interpolation
             self._roll = [-self.g.f * b for b in self._bias]
             self._roll_from = self._roll
-        self._measuring = True
+        self._measuring = bool(record)   # the floor figures kept per sample (physics_log)
         self._t_rec = array('d')                    # sample times
         self._chunks = []                           # floor figures, FLUSH_PERIODS at a time
         self._buf = np.empty((FLUSH_PERIODS * self.substeps, m.nsensordata))
@@ -194,9 +197,10 @@ class MujocoPlant(SetpointInput):
             self._substep()
         self.t += self.dt
         self._tp = self.t
-        self._t_rec.append(self.t)
-        if self._row == len(self._buf):
-            self._flush()
+        if self._measuring:
+            self._t_rec.append(self.t)
+            if self._row == len(self._buf):
+                self._flush()
         self._measure_now()
 
     def _substep(self) -> None:
