@@ -18,7 +18,9 @@ from typing import List, NamedTuple, Optional, Tuple
 import numpy as np
 
 from .metric import extended_points, nearest_rep, path_length
+from .passing import Passing, passing_goal
 from .planner import Route, ROUTE_STEER_RATE, RoutePlanner
+from .regions import Regions
 from .replan import follows, keeps_old, lead, LEAD_SPEED, other_side, STALL_CYCLES, \
     STALL_SPEED, tangent
 from .speed import CORNER_DV, horizon_reference, Profile, ProfileData, project, speed_profile
@@ -75,6 +77,13 @@ class RouteMpc(Mpc):
     moves, a new route round the other side of a singular point replaces the old one only
     when it is cheaper than the old route's rest, recomputed from the state, by
     ``replan.REPLAN_MARGIN`` + ``REPLAN_SHARE`` of that rest, while the ICM moves along it.
+
+    Moving targets: a target that keeps moving (``Passing``: a sweep of the command through
+    a row of singular points) is planned for with the potentials' regions in the metric
+    (``passing_planner``, ``regions.Regions``), to a goal outside them (``_goal``): the
+    route goes round the regions the potentials keep while the target moves, on one side
+    of a row, instead of running through them and being pushed off at the last moment. A
+    held target, or one that jumped once, is planned for as before, to the target itself.
     """
 
     name = 'mpc_route'
@@ -88,6 +97,10 @@ class RouteMpc(Mpc):
         self.steer_rate = float(steer_rate if steer_rate is not None else ROUTE_STEER_RATE)
         self.accel = float(accel if accel is not None else ROUTE_ACCEL)
         self.planner = RoutePlanner(cfg, self.steer_rate, self.speed)
+        self.regions = Regions.of(cfg.mpc)
+        self.passing_planner = RoutePlanner(cfg, self.steer_rate, self.speed,
+                                            regions=self.regions)
+        self.passing = Passing()
         self.w_pos = np.full(2, POSITION_WEIGHT)
         self.corner_dv = CORNER_DV
         self.contact_acc = CONTACT_ACC
@@ -117,6 +130,10 @@ class RouteMpc(Mpc):
         self.kept = 0
         self._stalled = 0
         self._held = False
+        self._active = getattr(self, 'planner', None)
+        self._side = 0
+        if hasattr(self, 'passing'):
+            self.passing.reset()
 
     def route_cost(self, x_from, x_to) -> float:
         """Cost of the least-steering route between two ICMs (for the equivalent targets)."""
@@ -189,15 +206,15 @@ class RouteMpc(Mpc):
         (or the ICM is nearly still); else the lead along the motion (``replan.lead``) and the
         planner's route from the lead's end, costed together.
         """
-        route = self.planner.plan(x[:2], target)
+        route = self._active.plan(x[:2], target)
         if tangent(x, route.points):
             return route
         p1 = lead(x, self.accel)
         if p1 is None:
             return route
-        rest = self.planner.plan(p1, target)
+        rest = self._active.plan(p1, target)
         pts = np.concatenate([x[None, :2], rest.points])
-        c, s = self.planner.metric.segments(pts[:1], pts[1:2])
+        c, s = self._active.metric.segments(pts[:1], pts[1:2])
         return Route(points=pts, cost=float(c[0]) + rest.cost, steer=float(s[0]) + rest.steer,
                      length=path_length(pts), straight_cost=route.straight_cost)
 
@@ -227,7 +244,7 @@ class RouteMpc(Mpc):
         ahead = self._ahead(x)
         pts = np.concatenate([x[None, :2], ahead,
                               [nearest_rep(target, self.route.points[-1])]])
-        c, s = self.planner.metric.segments(pts[:-1], pts[1:])
+        c, s = self._active.metric.segments(pts[:-1], pts[1:])
         return Route(points=pts, cost=float(c.sum()), steer=float(s.sum()),
                      length=path_length(pts), straight_cost=self.route.straight_cost)
 
@@ -333,6 +350,28 @@ class RouteMpc(Mpc):
             self._ref = horizon_reference(p, self._s0, self.kdt)
         else:
             self._ref = self._profile_data().reference(self._s0, self.kdt)
+
+    def _goal(self, x: np.ndarray, target: np.ndarray) -> np.ndarray:
+        """
+        Return the goal of the route this cycle, and choose the planner that routes to it.
+
+        A target that only passes through (``passing.Passing``) is routed to with the
+        regions' toll (``passing_planner``), to ``passing.passing_goal``: the target, or its
+        exit above or below the regions it passes. Any other target (held, or one that
+        jumped once) is routed to as it is, without the toll, so the state may come as close
+        to a singular point as it needs. A change of planner plans afresh.
+        """
+        passing = self.passing.update(float(target[0]), float(target[1]))
+        active = self.passing_planner if passing else self.planner
+        if active is not self._active:
+            self._active = active
+            self._plan_target = None             # plan afresh with the other metric
+        if not passing:
+            self._side = 0
+            return target
+        goal, self._side = passing_goal(x, target, self.passing.velocity(float(self.dt)),
+                                        self.passing_planner, self.regions, self._side)
+        return goal
 
     # ------------------------------------------------------------ MPC hooks
     def state_velocity_reference(self, x0: np.ndarray, target: np.ndarray) -> np.ndarray:
@@ -464,6 +503,7 @@ class RouteMpc(Mpc):
         target = np.asarray(target, dtype=float)
         self._theta = float(x[1])
         self._fresh = False
-        self._update_route(x, target, context)
+        goal = self._goal(x, target)
+        self._update_route(x, goal, context)
         self._reference()
         return super().step(x, self.route.goal, context)

@@ -6,17 +6,19 @@ uniform grid of the extended space (one period in phi, theta rows at half steps 
 poles, the pole crossings glued with the phi + pi shift), 16-neighbour stencil, edge costs
 from the route metric (``metric.Metric``), and the all-pairs table of shortest costs and
 predecessors (scipy's Dijkstra). Nodes on a singular point are left out: no route passes
-through one.
+through one. With ``regions`` (a target that only passes through) the edges carry the
+regions' toll too (``metric.Metric``), so the table's routes go round the regions.
 """
 
 from dataclasses import dataclass
 import functools
 import math
-from typing import NamedTuple
+from typing import NamedTuple, Optional
 
 import numpy as np
 
 from .metric import Metric
+from .regions import Regions
 from ...config import Geometry
 from ...model.twist_space import singular_points, TWO_PI
 
@@ -37,7 +39,8 @@ class Cell(NamedTuple):
 class Grid:
     """The grid graph on the extended space and its all-pairs shortest-path table."""
 
-    def __init__(self, geom: Geometry, kappa: float, n_phi: int):
+    def __init__(self, geom: Geometry, kappa: float, n_phi: int,
+                 regions: Optional[Regions] = None):
         from scipy.sparse import coo_matrix
         from scipy.sparse.csgraph import dijkstra
         if n_phi % 2:
@@ -45,7 +48,7 @@ class Grid:
         self.n_phi, self.m = n_phi, n_phi // 2
         self._cells = functools.lru_cache(maxsize=4096)(self._cell)
         self.h = TWO_PI / n_phi
-        self.metric = Metric(geom, kappa)
+        self.metric = Metric(geom, kappa, regions=regions)
         j, k = np.meshgrid(np.arange(self.n_phi), np.arange(self.m), indexing='ij')
         self.pos = np.column_stack([j.ravel() * self.h, self.row_theta(k.ravel())])
         # nodes on (or within 1e-6 of) a singular point are left out: never passed through
@@ -112,15 +115,17 @@ class Grid:
 
 @functools.lru_cache(maxsize=8)
 def _grid_cached(key) -> Grid:
-    axes, d_max, kappa, n_phi = key
+    axes, d_max, kappa, n_phi, regions = key
     geom = _GeomLite(np.array(axes, dtype=float).reshape(-1, 2), d_max)
-    return Grid(geom, kappa, n_phi)
+    return Grid(geom, kappa, n_phi, None if regions is None else Regions(*regions))
 
 
-def grid_for(geom: Geometry, kappa: float, n_phi: int = GRID_N_PHI) -> Grid:
-    """Return the grid of a geometry and metric, built once per process."""
+def grid_for(geom: Geometry, kappa: float, n_phi: int = GRID_N_PHI,
+             regions: Optional[Regions] = None) -> Grid:
+    """Return the grid of a geometry and metric (with or without regions), built once."""
+    reg = None if regions is None else tuple(round(float(v), 12) for v in regions)
     key = (tuple(np.round(geom.axes.ravel(), 12)), round(float(geom.d_max), 12),
-           round(float(kappa), 12), int(n_phi))
+           round(float(kappa), 12), int(n_phi), reg)
     return _grid_cached(key)
 
 

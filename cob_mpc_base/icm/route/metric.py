@@ -25,19 +25,25 @@ min(speed, steer_rate / max_i |d beta_i / ds|) keeps every steering rate at stee
 below and takes cost / steer_rate seconds: the route is the fastest way to the target at
 that steering rate.
 
+With ``regions`` (``regions.Regions``: for a target that only passes through) every step
+whose midpoint lies inside a potential's region costs a toll on top, ``weight`` rad per rad
+travelled, so routes go round the regions the potentials would defend.
+
 ``Metric.segment`` is the formula for one straight segment; ``Metric.segments`` costs many
 segments in one flat numpy batch (the speed path, compared with ``segment`` by the tests).
 """
 
 import math
-from typing import Sequence, Tuple
+from typing import Optional, Sequence, Tuple
 
 import numpy as np
 
+from .regions import Regions, toll
 from ...config import Geometry
 from ...model.twist_space import singular_points, TWO_PI
 
 SAMPLE_STEP = 0.05       # rad: segment costs are summed over steps at most this long
+POINT_CACHE = 64         # windows whose singular points a metric with regions keeps
 _ZERO = np.zeros(1, dtype=np.intp)
 
 
@@ -114,10 +120,37 @@ class Metric:
     angle(z_k+1 conj(z_k)), and exactly 0 where a wheel is singular (z = 0).
     """
 
-    def __init__(self, geom: Geometry, kappa: float, step: float = SAMPLE_STEP):
+    def __init__(self, geom: Geometry, kappa: float, step: float = SAMPLE_STEP,
+                 regions: Optional[Regions] = None):
         self.jp = 1j * (geom.axes[:, 0] + 1j * geom.axes[:, 1]) / geom.d_max
         self.kappa = float(kappa)
         self.step = float(step)
+        self.regions = regions
+        self.geom = geom
+        self._windows = {}
+
+    def points_of(self, phi_lo: float, phi_hi: float, theta_lo: float,
+                  theta_hi: float) -> np.ndarray:
+        """
+        Return the singular points (M, 3) whose regions may reach into a window (kept).
+
+        The ``extended_points`` of the window rounded out to whole radians: they lie within
+        pi in phi and pi/2 in theta of it, further than any region reaches.
+        """
+        key = (math.floor(phi_lo), math.ceil(phi_hi), math.floor(theta_lo),
+               math.ceil(theta_hi))
+        hit = self._windows.get(key)
+        if hit is None:
+            if len(self._windows) >= POINT_CACHE:
+                self._windows.clear()
+            hit = self._windows[key] = extended_points(self.geom, *key)
+        return hit
+
+    def _toll(self, phi: np.ndarray, theta: np.ndarray, steps: np.ndarray) -> np.ndarray:
+        """Return the regions' toll of each step (zeros without regions)."""
+        if self.regions is None:
+            return np.zeros(len(steps))
+        return toll(phi, theta, steps, self.regions, self.points_of)
 
     def headings(self, phi, theta) -> np.ndarray:
         """Return the complex headings z (..., n); beta = angle(z), |z| = speed per rho."""
@@ -130,7 +163,8 @@ class Metric:
         Return (cost, steering) of the straight segment p0 -> p1: the metric's formula.
 
         The segment is cut into ceil(length / step) equal steps; the cost sums, over the
-        steps, the larger of the largest wrapped heading change and kappa times the step.
+        steps, the larger of the largest wrapped heading change and kappa times the step,
+        plus the regions' toll of the step (with ``regions``).
         """
         p0 = np.asarray(p0, dtype=float)
         d = np.asarray(p1, dtype=float) - p0
@@ -140,6 +174,8 @@ class Metric:
         z = self.headings(q[:, 0], q[:, 1])
         steer = np.abs(np.angle(z[1:] * np.conj(z[:-1]))).max(axis=-1)
         cost = np.maximum(steer, self.kappa * (length / n))
+        if self.regions is not None:
+            cost = cost + self._toll(q[:, 0], q[:, 1], np.full(n, length / n))
         return float(np.add.reduceat(cost, _ZERO)[0]), float(np.add.reduceat(steer, _ZERO)[0])
 
     def segments(self, p0: np.ndarray, p1: np.ndarray, alone: Sequence[int] = ()):
@@ -172,6 +208,8 @@ class Metric:
         steer = wheel_max(np.abs(np.arctan2(w.imag, w.real)))     # np.angle: more overhead
         step_len = (length / n)[seg[:-1]]
         cost = np.maximum(steer, self.kappa * step_len)
+        if self.regions is not None:
+            cost = cost + self._toll(phi, theta, step_len)
         last = first[1:] - 1                               # step from one segment to the next
         steer[last] = 0.0
         cost[last] = 0.0

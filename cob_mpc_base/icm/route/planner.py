@@ -13,12 +13,13 @@ metric (the speed path; the tests compare it with ``route_cost``).
 """
 
 from dataclasses import dataclass
-from typing import List, NamedTuple, Sequence, Tuple
+from typing import List, NamedTuple, Optional, Sequence, Tuple
 
 import numpy as np
 
 from .grid import Cell, grid_for, GRID_N_PHI
 from .metric import nearest_rep, path_length
+from .regions import Regions
 from ...config import Config
 
 ROUTE_STEER_RATE = 2.0   # rad/s: steering rate the route is planned (and followed) at
@@ -72,15 +73,19 @@ class RoutePlanner:
     Least-steering routes between two ICMs (the method: this module, ``metric`` and ``grid``).
 
     ``steer_rate`` and ``speed`` fix the metric (kappa = steer_rate / speed); the grid is
-    built once per process for each geometry and setting.
+    built once per process for each geometry and setting. With ``regions`` every cost (the
+    table, the attachments, the shortcuts, the straight segment) carries the regions' toll:
+    the planner for a target that only passes through.
     """
 
     def __init__(self, cfg: Config, steer_rate: float = ROUTE_STEER_RATE,
-                 speed: float = ROUTE_SPEED, n_phi: int = GRID_N_PHI):
+                 speed: float = ROUTE_SPEED, n_phi: int = GRID_N_PHI,
+                 regions: Optional[Regions] = None):
         self.cfg = cfg
         self.kappa = float(steer_rate) / float(speed)
         self.steer_rate, self.speed = float(steer_rate), float(speed)
-        self.grid = grid_for(cfg.geometry, self.kappa, n_phi)
+        self.regions = regions
+        self.grid = grid_for(cfg.geometry, self.kappa, n_phi, regions)
         self.metric = self.grid.metric
         self._attached = {}     # point (rounded) -> Attachment
         self._costs = {}        # (start, goal) (rounded) -> route_cost
