@@ -6,7 +6,7 @@ singular points) from one that jumped once and stays (a step) or is held. For a 
 target the potentials keep every region (``potentials.faded_radii``), so a route to it is
 planned with the regions' toll (``regions.Regions``) and to ``passing_goal``: the target
 itself where it and its motion along the row stay outside every region, else its exit above
-or below the regions, on the side whose route is cheaper (doc/design.md, section 11.4).
+or below the regions, on the side whose route is cheaper (doc/design.md, section 7.7).
 """
 
 import math

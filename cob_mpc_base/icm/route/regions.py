@@ -7,7 +7,7 @@ r_i < r0 of the normalised distance r_i = sqrt(((phi - phi_i)/a)^2 + ((theta - t
 be reached; while it moves they keep their full size (``potentials.faded_radii``). A route
 that runs through a region the potentials then defend is pushed off it at the last moment,
 fast, and far from where the route planned its steering. So for a moving target the route
-knows the regions (doc/design.md, section 11.4):
+knows the regions (doc/design.md, section 7.7):
 
 - **In the metric** (``Regions`` given to ``metric.Metric``): each step of a move that lies
   inside a region (grown by the margin ``fade``, the margin the potentials keep a held target
