@@ -140,3 +140,17 @@ def test_route_mpc_goes_to_a_held_target_itself():
         ctrl.step(x, target)
     assert ctrl._active is ctrl.planner
     assert np.array_equal(ctrl.route.goal, target)
+
+
+def test_exits_in_a_batch_are_the_formula(monkeypatch):
+    """``exits_many`` gives ``exits`` of every target, also where the rounds run out."""
+    from cob_mpc_base.icm.route import regions
+    rng = np.random.default_rng(5)
+    qs = np.vstack([rng.uniform([-1.0, -2.0], [7.0, 2.0], (400, 2)), PTS[:16, :2]])
+    for reg, rounds in ((REG, regions.EXIT_ROUNDS), (REG._replace(radius=3.5), 2)):
+        monkeypatch.setattr(regions, 'EXIT_ROUNDS', rounds)
+        one = [exits(q, PTS, reg) for q in qs]
+        many = regions.exits_many(qs, PTS, reg)
+        assert any(len(e) == 2 for e in one) and any(len(e) == 1 for e in one)
+        for a, b in zip(one, many):
+            assert len(a) == len(b) and all(np.array_equal(u, w) for u, w in zip(a, b))

@@ -16,7 +16,7 @@ import numpy as np
 
 from .metric import nearest_rep
 from .planner import RoutePlanner
-from .regions import exits, inside, Regions
+from .regions import exits, exits_many, inside, Regions
 from .replan import keeps_old
 from ..hold import HOLD_MOVE, HOLD_PERIODS
 
@@ -97,20 +97,23 @@ def passing_goal(x: np.ndarray, target: np.ndarray, v: np.ndarray, planner: Rout
     pts = planner.metric.points_of(lo[0] - 1.0, hi[0] + 1.0, lo[1] - 1.0, hi[1] + 1.0)
     if not inside(ahead[:, 0], ahead[:, 1], pts, regions).any():
         return target, 0
-    goals, sides, costs = [], [], []
+    ex = exits_many(ahead, pts, regions)             # once for both sides
+    end_ex = exits(q + LOOK_AHEAD * v, pts, regions)
+    goals, sides, ends = [], [], []
     for side in (1, -1):
-        g = exit_goal(ahead, pts, regions, side)
+        g = exit_goal(ahead, pts, regions, side, ex)
         if g is None:
             continue
-        end = exits(q + LOOK_AHEAD * v, pts, regions)
-        end = end[0] if len(end) == 1 or side > 0 else end[-1]
-        c_to = float(planner.route_costs(x[:2], g[None])[0])
-        c_on = float(planner.route_costs(g, end[None])[0])
         goals.append(g)
         sides.append(side)
-        costs.append(c_to + c_on)
+        ends.append(end_ex[0] if len(end_ex) == 1 or side > 0 else end_ex[-1])
     if not goals:
         return target, 0
+    # the routes from the state to both goals in one batch (``route_costs`` is bit for bit
+    # the same for each goal however many are asked), then each goal's way on along its side
+    c_to = planner.route_costs(x[:2], np.array(goals)).tolist()
+    costs = [c + float(planner.route_costs(g, e[None])[0])
+             for c, g, e in zip(c_to, goals, ends)]
     best = int(np.argmin(costs))
     if last_side in sides:
         keep = sides.index(last_side)
@@ -119,8 +122,8 @@ def passing_goal(x: np.ndarray, target: np.ndarray, v: np.ndarray, planner: Rout
     return goals[best], sides[best]
 
 
-def exit_goal(ahead: np.ndarray, pts: np.ndarray, regions: Regions, side: int
-              ) -> Optional[np.ndarray]:
+def exit_goal(ahead: np.ndarray, pts: np.ndarray, regions: Regions, side: int,
+              ex: Optional[List[List[np.ndarray]]] = None) -> Optional[np.ndarray]:
     """
     Return the goal above (side 1) or below (-1) a passing target, outside every region.
 
@@ -128,12 +131,14 @@ def exit_goal(ahead: np.ndarray, pts: np.ndarray, regions: Regions, side: int
     ``ahead`` along its motion in phi (forwards and back, at its theta) that lie in a region
     (``regions.exits``), so the goal does not dip between neighbouring regions of a row
     (each dip was a reversal of the ICM); where that place lies in a region of its own,
-    the target's own exit. None when no exit is found.
+    the target's own exit. None when no exit is found. ``ex``: the ``exits`` of each of
+    ``ahead``, if already known.
     """
     q = ahead[0]
+    if ex is None:
+        ex = [exits(p, pts, regions) for p in ahead]
     far = None
-    for p in ahead:
-        e = exits(p, pts, regions)
+    for p, e in zip(ahead, ex):
         if len(e) == 1:
             continue
         t = float(e[0][1] if side > 0 else e[-1][1])
@@ -144,7 +149,7 @@ def exit_goal(ahead: np.ndarray, pts: np.ndarray, regions: Regions, side: int
         return None
     g = np.array([float(q[0]), far])
     if inside(g[:1], g[1:], pts, regions)[0]:
-        own = exits(q, pts, regions)
+        own = ex[0]                       # ahead[0] is the target itself
         if len(own) == 1:
             return None
         return own[0] if side > 0 else own[-1]

@@ -94,6 +94,48 @@ def exits(q, points: np.ndarray, reg: Regions) -> List[np.ndarray]:
     return out or [np.array([q0, q1])]
 
 
+def exits_many(qs: np.ndarray, points: np.ndarray, reg: Regions) -> List[List[np.ndarray]]:
+    """
+    Return ``exits`` of each of qs (S, 2): the same values, in one batch of numpy calls.
+
+    Every target's rounds run side by side (a target whose exit is found stays where it
+    is), with the same arithmetic per target as ``exits``.
+    """
+    qs = np.asarray(qs, dtype=float)
+    if not len(points):
+        return [[q.copy()] for q in qs]
+    q0, q1 = qs[:, 0], qs[:, 1]
+    r2 = reg.radius * reg.radius
+    dp2 = ((q0[:, None] - points[None, :, 0]) / reg.a) ** 2
+    half = reg.b * np.sqrt(np.maximum(0.0, r2 - dp2))                       # (S, M)
+    dt0 = (q1[:, None] - points[None, :, 1]) / reg.b
+    start_in = (dp2 + dt0 * dt0).min(axis=1) < r2
+    found = {}
+    for up in (True, False):
+        t = q1.copy()
+        done = ~start_in
+        for _ in range(EXIT_ROUNDS):
+            dt = (t[:, None] - points[None, :, 1]) / reg.b
+            hit = dp2 + dt * dt < r2
+            done = done | ~hit.any(axis=1)
+            if done.all():
+                break
+            if up:
+                step = np.where(hit, points[None, :, 1] + half, -np.inf).max(axis=1) + EXIT_EPS
+            else:
+                step = np.where(hit, points[None, :, 1] - half, np.inf).min(axis=1) - EXIT_EPS
+            t = np.where(done, t, step)
+        found[up] = (t, done)         # (as ``_exit``: the place after the last round unchecked)
+    out = []
+    for i in range(len(qs)):
+        if not start_in[i]:
+            out.append([np.array([q0[i], q1[i]])])
+            continue
+        e = [np.array([q0[i], found[up][0][i]]) for up in (True, False) if found[up][1][i]]
+        out.append(e or [np.array([q0[i], q1[i]])])
+    return out
+
+
 def toll(phi: np.ndarray, theta: np.ndarray, steps: np.ndarray, reg: Regions,
          points_of: Callable[[float, float, float, float], np.ndarray]) -> np.ndarray:
     """
