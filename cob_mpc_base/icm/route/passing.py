@@ -20,7 +20,7 @@ from .regions import exits, exits_many, inside, Regions
 from .replan import keeps_old
 from ..hold import HOLD_MOVE, HOLD_PERIODS
 
-LOOK_AHEAD = 1.0         # s: a passing target's exits are chosen looking this far along its motion
+LOOK_AHEAD = 1.5         # s: a passing target's exits are chosen looking this far along its motion
 LOOK_BEHIND = 0.5        # s: ... and this far back (the goal does not dip between two regions)
 LOOK_SAMPLES = 6         # places along that look-ahead whose exits bound the goal's
 PASSING_PERIODS = 12      # periods (0.24 s) a target must keep moving before it passes through
