@@ -13,6 +13,10 @@ publishes until it is ended (SIGINT, or SIGKILL to play a publisher that dies). 
   stamp;
 - ``joint_states``: sensor_msgs/JointState of joints that are not the base's (another
   driver's joints on the same topic: the controller must drop them one by one).
+
+``--batch N`` publishes N messages back to back at each wake-up (``--rate`` stays the
+message rate): rates of several kHz that one sleep per message cannot keep. The source
+prints ``matched`` once a subscriber of its topic is matched.
 """
 
 import argparse
@@ -47,6 +51,7 @@ def main(argv=None):
     ap.add_argument('--stale', type=float, nargs=3, default=None)
     ap.add_argument('--stale-age', type=float, default=0.5)
     ap.add_argument('--duplicate', action='store_true')
+    ap.add_argument('--batch', type=int, default=1)
     a = ap.parse_args(argv)
     rclpy.init()
     node = rclpy.create_node('fault_source')
@@ -56,13 +61,18 @@ def main(argv=None):
         pub = node.create_publisher(Twist if a.kind == 'twist' else TwistStamped,
                                     a.topic or 'cmd_vel', 10)
     signal.signal(signal.SIGTERM, lambda *_: rclpy.try_shutdown())
-    t0, k, clock = time.monotonic(), 0, node.get_clock()
+    t0, k, clock, matched = time.monotonic(), 0, node.get_clock(), False
+    batch = max(1, a.batch)
     try:
         while rclpy.ok():
-            due = t0 + k / a.rate
-            delay = due - time.monotonic()
-            if delay > 0:
-                time.sleep(delay)
+            if k % batch == 0:
+                due = t0 + k / a.rate
+                delay = due - time.monotonic()
+                if delay > 0:
+                    time.sleep(delay)
+                if not matched and pub.get_subscription_count() > 0:
+                    matched = True
+                    print('matched', flush=True)
             k += 1
             if a.kind == 'joint_states':
                 m = JointState()

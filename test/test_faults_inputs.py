@@ -18,17 +18,18 @@ from nav_msgs.msg import Odometry
 import numpy as np
 import pytest
 from ros_helpers import (check_joint_commands, cpu_seconds, D_MAX, fault_source, joint_arrays,
-                         JOINTS, odom_arrays, pause, RosTest, stamp_s, TEST_CONTROLLER,
-                         wait_until)
+                         odom_arrays, pause, RosTest, stamp_s, TEST_CONTROLLER, wait_until)
 from sensor_msgs.msg import JointState
 
 G = default_config().geometry
 W = np.array([1.0, 1.0, D_MAX])
 BURST_S = 3.0
-# joint_states of another driver: 5x the plant's rate. At 2 kHz (bench/faults.py) a
-# depth-10 queue holds 5 ms of the flood: on a loaded machine the good messages can be
-# pushed out before they are taken, and the controller then stops the base (lost feedback).
-FLOOD_HZ = 500
+# joint_states of another driver: 50x the plant's rate, 100 messages per control period
+# (in batches of 25 every 5 ms). A queue of 10 taken one callback at a time holds 2 ms of
+# it: unless the node takes each good message within that, it is pushed out, and the
+# controller stops the base for lost feedback. The controller takes its whole queue every
+# period instead, and the queue holds 0.2 s of the flood.
+FLOOD_HZ, FLOOD_BATCH = 5000, 25
 
 
 @pytest.fixture
@@ -165,15 +166,14 @@ def test_a_2khz_cmd_vel_burst_keeps_the_loop_and_queues_nothing(ros):
 
 @pytest.mark.timeout(60)
 def test_a_joint_states_flood_of_other_joints_beside_the_good_feedback(ros):
-    js = ros.record('joint_states', JointState)
     ctrl, jc, gt = start(ros)
     cmd = fault_source(ros, 'twist', '--rate', 50, '--twist', 0.2, 0.0, 0.0, name='cmd_vel')
     settle(gt, (0.2, 0.0, 0.0))
-    src = fault_source(ros, 'joint_states', '--rate', FLOOD_HZ)
+    lost0 = ctrl.output().count('joint_states lost')
+    src = fault_source(ros, 'joint_states', '--rate', FLOOD_HZ, '--batch', FLOOD_BATCH)
     # (the controller ignores joint states of other joints without a word: another part
-    # of the robot may share the topic; the flood is seen on the topic itself)
-    wait_until(lambda: any(JOINTS[0] not in m.name for _, m in list(js)[-50:]), 15.0,
-               'the flood to arrive')
+    # of the robot may share the topic; the controller is its only subscriber here)
+    wait_until(lambda: 'matched' in src.output(), 15.0, 'the flood to reach the controller')
     t0, c0 = jc[-1][0], cpu_seconds(ctrl.pid)
     pause(BURST_S)
     t1, c1 = jc[-1][0], cpu_seconds(ctrl.pid)
@@ -184,13 +184,15 @@ def test_a_joint_states_flood_of_other_joints_beside_the_good_feedback(ros):
     loop_ok(jc, t0, t1)
     assert (c1 - c0) / (t1 - t0) < 0.9
     # the good feedback was never taken for lost: the base kept following the command. A
-    # stall of the plant process itself (a gap in the stamps of its own messages) is the
-    # machine's doing, not the flood's: only then may the controller have seen it as lost
-    if 'joint_states lost' in ctrl.output():
-        good = np.array([stamp_s(m) for m in js.msgs(t0 - 0.5, t1 + 0.5)
-                         if JOINTS[0] in m.name])
-        gap = float(np.diff(good).max())
-        assert gap > 0.05, f'feedback taken for lost, the plant published every {gap:.3f} s'
+    # stall of the plant process itself (a gap in the stamps of its ground truth, sent
+    # with each joint_states) is the machine's doing, not the flood's: only that may have
+    # made the controller see the feedback as lost
+    lost = ctrl.output().count('joint_states lost') - lost0
+    if lost:
+        plant = np.array([stamp_s(m) for m in gt.msgs(t0 - 0.5, t1 + 0.5)])
+        gap = float(np.diff(plant).max())
+        assert gap > 0.05, (f'feedback taken for lost {lost} times in the flood, the plant '
+                            f'published every {gap:.3f} s')
     _, _, tw = odom_arrays(gt.msgs(t1 - 0.5, t1))
     assert np.linalg.norm((tw.mean(axis=0) - (0.2, 0.0, 0.0)) * W) < 0.03
 

@@ -2,10 +2,12 @@
 The ``mpc_controller`` node: cmd_vel and measured joint states in, wheel setpoints out.
 
 A thin adapter around ``pipeline.BaseController`` and the command gate
-(``pipeline.gate.CommandGate``): the inputs go to the gate with their receive time on the
-node clock (so ``use_sim_time`` works); every period the gate says what the controller may
-do (wait, run with or without a command and feedback, hold for the e-stop, brake and hold
-for an exit) and the node publishes the result in its output mode. Odometry comes from the
+(``pipeline.gate.CommandGate``). The node wakes up once per period: its tick takes every
+message that arrived since the last one (``ros/inbox.py``; no callback per message) and
+hands each to the gate with its receive time on the node clock (the middleware's receive
+stamp; on simulated time the tick's time); then the gate says what the controller may do
+(wait, run with or without a command and feedback, hold for the e-stop, brake and hold for
+an exit) and the node publishes the result in its output mode. Odometry comes from the
 measured joint states through the core's ``Odometry``, stamped with the joint states it
 comes from, and is broadcast as odom -> base_link on ``/tf`` too; ``/diagnostics`` reports
 the controller's health.
@@ -71,6 +73,7 @@ from . import common
 from .controller_diagnostics import diagnostics_message
 from .controller_params import (NODE_NAME, OUTPUT_MODES, OWN_BY_NAME, OWN_PARAMS,  # noqa: F401
                                 USAGE)
+from .inbox import Inbox, receive_time_ns
 from ..config import config_from_dict, CONTROLLERS, PARAM_BY_NAME, ParamError, PARAMS
 from ..model.odometry import Odometry
 from ..pipeline import gate as gt
@@ -85,7 +88,14 @@ try:
 except ImportError:         # not on PyPI: the venv may lack it; the node runs without TF
     TFMessage = None
 
-QOS_DEPTH = 10
+QOS_DEPTH = 10            # the publishers
+# The input queues, emptied every period: deep enough that a flood cannot push out what
+# matters before the tick takes it (joint_states: 0.2 s of a 5 kHz flood of another driver's
+# joints, 10 s of the plant's own; cmd_vel: 50 ms of a 2 kHz burst, the newest wins anyway;
+# emergency_stop: a quick on-off within one period is still seen).
+JOINT_STATES_DEPTH = 1000
+CMD_VEL_DEPTH = 100
+ESTOP_DEPTH = 10
 WARN_PERIOD = 2.0         # [s] between repeats of a throttled warning
 ODOM_MAX_GAP = 0.5        # [s] joint_states further apart are not integrated across
 
@@ -137,17 +147,19 @@ class ControllerNode(Node):
         self.grid_time: Optional[float] = None   # grid time of the tick being sent [s]
         self._reset_stats()
 
-        if self.own['use_stamped_cmd_vel']:
-            self.create_subscription(TwistStamped, 'cmd_vel', self._on_stamped_command,
-                                     QOS_DEPTH)
-        else:
-            self.create_subscription(Twist, 'cmd_vel', self._on_command, QOS_DEPTH)
-        best_effort = QoSProfile(depth=QOS_DEPTH, reliability=ReliabilityPolicy.BEST_EFFORT)
-        self.create_subscription(JointState, 'joint_states', self._on_joint_states,
-                                 best_effort)
-        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
-        self.create_subscription(Bool, 'emergency_stop', self._on_estop, latched)
+        # the inputs are taken in the tick (one wake-up per period, ros/inbox.py)
+        self.inbox = Inbox(self)
+        self.stamped = self.own['use_stamped_cmd_vel']
+        self.cmd_sub = self.inbox.subscribe(TwistStamped if self.stamped else Twist,
+                                            'cmd_vel', CMD_VEL_DEPTH)
+        self.js_sub = self.inbox.subscribe(
+            JointState, 'joint_states',
+            QoSProfile(depth=JOINT_STATES_DEPTH, reliability=ReliabilityPolicy.BEST_EFFORT))
+        self.estop_sub = self.inbox.subscribe(
+            Bool, 'emergency_stop',
+            QoSProfile(depth=ESTOP_DEPTH, reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.TRANSIENT_LOCAL))
+        self.joint_set = frozenset(self.joints)
         if self.mode == 'forward_controllers':
             self.steer_pub = self.create_publisher(
                 Float64MultiArray, self.own['steer_command_topic'], QOS_DEPTH)
@@ -254,28 +266,47 @@ class ControllerNode(Node):
     def _now(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9
 
-    def _on_stamped_command(self, m: TwistStamped) -> None:
+    def _take_inputs(self, now_ns: int) -> None:
+        """
+        Take every message waiting since the last period, each at its receive time.
+
+        In arrival order per topic, as callbacks would have taken them: the e-stop, then
+        the joint states (each good one integrated by the odometry, the newest is the
+        feedback), then cmd_vel (the newest good one is the command).
+        """
+        clock = self.get_clock()
+        system = not clock.ros_time_is_active      # else simulated time: the tick's time
+        inbox = self.inbox
+        for m, rx in inbox.take(self.estop_sub):
+            self._on_estop(m, receive_time_ns(rx, now_ns, system) * 1e-9)
+        for m, rx in inbox.take(self.js_sub):
+            if not self.joint_set.isdisjoint(m.name):     # else another part of the robot
+                self._on_joint_states(m, receive_time_ns(rx, now_ns, system))
+        on_command = self._on_stamped_command if self.stamped else self._on_command
+        for m, rx in inbox.take(self.cmd_sub):
+            on_command(m, receive_time_ns(rx, now_ns, system) * 1e-9)
+
+    def _on_stamped_command(self, m: TwistStamped, now: float) -> None:
         stamp = m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec
-        if not self.gate.in_order(stamp, self._now()):
+        if not self.gate.in_order(stamp, now):
             self.stats['stale_cmd'] += 1
             self.get_logger().warning(
                 f'ignoring cmd_vel stamped {stamp:.3f} s: not newer than the command taken '
                 f'({self.gate.cmd_stamp:.3f} s; out of order or a duplicate)',
                 throttle_duration_sec=WARN_PERIOD)
             return
-        self._on_command(m.twist, stamp)
+        self._on_command(m.twist, now, stamp)
 
-    def _on_command(self, t: Twist, stamp: Optional[float] = None) -> None:
+    def _on_command(self, t: Twist, now: float, stamp: Optional[float] = None) -> None:
         v = (t.linear.x, t.linear.y, t.angular.z)
-        if not self.gate.command(v, self._now(), stamp):
+        if not self.gate.command(v, now, stamp):
             self.stats['nonfinite_cmd'] += 1
             self.get_logger().warning(
                 f'ignoring non-finite cmd_vel {v}; the last good command times out after '
                 f'{self.cfg.cmd_vel_timeout} s', throttle_duration_sec=WARN_PERIOD)
 
-    def _on_joint_states(self, msg: JointState) -> None:
-        if not set(self.joints).intersection(msg.name):
-            return                      # another part of the robot (arm, torso): not ours
+    def _on_joint_states(self, msg: JointState, received_ns: int) -> None:
+        """Take one joint_states message that holds some of the base's joints."""
         try:
             pos, vel = common.read_joint_state(msg, self.joints)
             if not (np.all(np.isfinite(pos)) and np.all(np.isfinite(vel))):
@@ -288,14 +319,16 @@ class ControllerNode(Node):
                                       throttle_duration_sec=WARN_PERIOD)
             return
         n = self.n
-        now = self._now()
+        now = received_ns * 1e-9
         self.gate.feedback(now)
         self.fb_steer = pos[:n]
         self.fb_rates = vel[:n], vel[n:]
         stamp_msg = msg.header.stamp
         stamp = stamp_msg.sec + 1e-9 * stamp_msg.nanosec
         if stamp <= 0.0:                  # unstamped: the receive time
-            stamp, stamp_msg = now, self.get_clock().now().to_msg()
+            stamp = now
+            stamp_msg = Time(nanoseconds=received_ns,
+                             clock_type=self.get_clock().clock_type).to_msg()
         dt = 0.0 if self.fb_stamp is None else stamp - self.fb_stamp
         if not 0.0 < dt <= ODOM_MAX_GAP:  # first, repeated, reordered or after a long gap
             dt = 0.0
@@ -304,8 +337,8 @@ class ControllerNode(Node):
         self.fb_stamp = stamp if self.fb_stamp is None else max(stamp, self.fb_stamp)
         self.odometry.update(pos[:n], vel[:n], vel[n:], dt)
 
-    def _on_estop(self, msg: Bool) -> None:
-        for level, text in self.gate.set_estop(msg.data, self._now()):
+    def _on_estop(self, msg: Bool, now: float) -> None:
+        for level, text in self.gate.set_estop(msg.data, now):
             self._log(level, text)
 
     def _on_reset_odometry(self, request, response):
@@ -333,6 +366,7 @@ class ControllerNode(Node):
     def finish_now(self) -> None:
         """Publish the final hold at once and end (a second signal, or a timeout)."""
         if not self.finished:
+            self._take_inputs(self.get_clock().now().nanoseconds)   # the latest angles
             self._final_hold()
 
     def _final_hold(self) -> None:
@@ -352,7 +386,9 @@ class ControllerNode(Node):
     def _tick(self) -> None:
         if self.finished:
             return
-        now = self._now()
+        now_ns = self.get_clock().now().nanoseconds
+        now = now_ns * 1e-9
+        self._take_inputs(now_ns)
         tick = self.timeline.tick(now)
         self.grid_time = self.timeline.grid
         d = self.gate.step(now, self.ctrl.at_rest, self.last_sr, self.last_dr,
