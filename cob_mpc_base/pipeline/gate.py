@@ -206,8 +206,9 @@ class CommandGate:
         ``at_rest``: the controller's setpoints are all zero rates; ``steer_rate`` and
         ``drive_rate``: the rates sent last period (where a braking starts from).
         ``grace`` [s]: how long the node itself was held up before this call (a late tick);
-        the inputs sent meanwhile still wait in its queues, so that much of their age is not
-        counted (the next call judges the real ages).
+        the inputs sent meanwhile may not have been received yet (a stalled process holds
+        up its middleware too), so that much of their age is not counted (the next call
+        judges the real ages).
         """
         if self.fb_time is None:
             return Decision(FINAL if self.exiting else WAIT)

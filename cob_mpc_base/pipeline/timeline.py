@@ -14,11 +14,13 @@ many periods, so that the setpoint published stands for the time it is sent at. 
 to a period late (ordinary jitter) stand for their own grid point; only a tick a whole
 period or more behind its grid counts the skipped ones.
 
-A tick that comes late also says nothing about the inputs: the node did not run, so the
-messages sent meanwhile still wait in its queues (the executor takes them after the tick).
-``Tick.stall`` is how long the node was held up beyond its grid point; ``Tick.input_age``
-does not count it in an input's age, so a stall is not taken for lost feedback or a
-timed-out command. The next tick, after the queued messages are taken, judges the real ages.
+A tick that comes late also says nothing about the inputs: the node did not run, and a
+stalled process holds up the middleware's receiving threads with it, so the messages sent
+meanwhile have not all been received (and stamped) by the time the late tick takes its
+queues. ``Tick.stall`` is how long the node was held up beyond its grid point;
+``Tick.input_age`` does not count it in an input's age, so a stall is not taken for lost
+feedback or a timed-out command. The next tick, with the messages received meanwhile,
+judges the real ages.
 """
 
 from dataclasses import dataclass

@@ -388,8 +388,23 @@ class ControllerNode(Node):
             return
         now_ns = self.get_clock().now().nanoseconds
         now = now_ns * 1e-9
-        self._take_inputs(now_ns)
         tick = self.timeline.tick(now)
+        if not tick.late:
+            self._take_inputs(now_ns)
+            self._control(now, tick)
+            return
+        # A late tick (the process was held up) stands for the periods that passed: they
+        # are caught up with the inputs they had. The messages sent meanwhile are newer
+        # than those periods, and the middleware, held up too, stamped them only now: they
+        # are taken after this tick, for the next one (the gate does not count the stall
+        # in the inputs' ages).
+        try:
+            self._control(now, tick)
+        finally:
+            self._take_inputs(self.get_clock().now().nanoseconds)
+
+    def _control(self, now: float, tick) -> None:
+        """Run one control period (``tick`` says how many it stands for) and publish."""
         self.grid_time = self.timeline.grid
         d = self.gate.step(now, self.ctrl.at_rest, self.last_sr, self.last_dr,
                            grace=tick.stall)
