@@ -1,12 +1,13 @@
 """
-mpc_controller held up by the machine (SIGSTOP, then SIGCONT) while the base moves.
+mpc_controller and mock_plant held up by the machine (SIGSTOP, then SIGCONT) while moving.
 
 A busy PC or a virtual machine stalls a process for 0.1-0.2 s now and then. The controller's
 timer then fires once, late. Oracles: the steer targets published across the stall move as
 their rates say over the time that really passed (the setpoint timeline keeps to the clock:
 no jump against the driver, which carried the last setpoint on meanwhile), the stall is not
 taken for lost feedback or a timed-out command (the messages sent meanwhile wait in the
-queue), and the drives do not dip.
+queue), and the drives do not dip. The plant stalled likewise steps every period that
+passed: its joints keep to the clock.
 """
 
 import math
@@ -14,8 +15,8 @@ import math
 from geometry_msgs.msg import Twist
 import numpy as np
 import pytest
-from ros_helpers import (check_joint_commands, joint_arrays, PERIOD, RosTest, StallPlan,
-                         STEER_JUMP_TOL, steer_jumps, TEST_CONTROLLER, twist)
+from ros_helpers import (check_joint_commands, joint_arrays, JOINTS, PERIOD, RosTest,
+                         StallPlan, STEER_JUMP_TOL, steer_jumps, TEST_CONTROLLER, twist)
 from sensor_msgs.msg import JointState
 
 SPEED, TURN = 0.25, 0.8        # m/s; rad/s the direction of travel turns (steering moves)
@@ -70,3 +71,48 @@ def test_a_stalled_controller_keeps_its_setpoints_on_the_clock(ros):
     assert 'cmd_vel timed out' not in out, out[-2000:]
     drive = np.abs(vel[:, 4:]).max(axis=1)
     assert drive.min() > 0.9 * drive.max(), (drive.min(), drive.max())
+
+
+DRIVE_RATE = 4.0               # rad/s of every drive wheel (0.3 m/s ahead)
+
+
+@pytest.mark.timeout(60)
+def test_a_stalled_plant_catches_up_the_time_that_passed(ros):
+    """
+    The plant stalled three times while its drives turn at a constant rate.
+
+    Each joint_states after a stall must show the drive positions advanced by the rate
+    times the time between the stamps (the plant stepped every period that passed), not
+    by one step: left behind, the simulated base would lag the clock by the stall.
+    """
+    js = ros.record('joint_states', JointState)
+    plant = ros.plant()
+    pub = ros.publisher('joint_command', JointState)
+    ros.wait_for_subscriber(pub)
+    ros.wait_for_messages(js, 5, what='joint_states')
+
+    def command():
+        m = JointState(name=list(JOINTS), position=[0.0] * 4 + [math.nan] * 4,
+                       velocity=[0.0] * 4 + [DRIVE_RATE] * 4)
+        m.header.stamp = ros.node.get_clock().now().to_msg()
+        return m
+    ros.stream(pub, command, 1.0)                       # up to speed
+    plan = StallPlan(plant, starts=[0.3, 1.3, 2.3], duration=STALL)
+    try:
+        t0 = js[-1][0]
+        t1 = ros.stream(pub, command, 3.2, on_tick=plan)
+    finally:
+        plan.resume()
+    assert len(plan.stalls) == 3 and min(b - a for a, b in plan.stalls) >= 0.9 * STALL
+    t, pos, vel = joint_arrays(js.msgs(t0, t1))
+    assert np.abs(vel[:, 4:] - DRIVE_RATE).max() < 1e-6, 'the drives did not keep their rate'
+    dt = np.diff(t)
+    moved = np.diff(pos[:, 4:], axis=0)
+    stalled = dt > 0.1
+    assert stalled.sum() >= 3, f'the stalls do not show in the stamps: {np.sort(dt)[-5:]}'
+    # the positions stand for the plant's grid time, the stamps for the send time: they
+    # differ by less than one plant period (0.01 s) at each end
+    err = np.abs(moved - DRIVE_RATE * dt[:, None]).max(axis=1)
+    assert err[stalled].max() < DRIVE_RATE * 0.02, \
+        f'the drives moved {moved[stalled, 0]} rad across stalls of {dt[stalled]} s'
+    assert err.max() < DRIVE_RATE * 0.02

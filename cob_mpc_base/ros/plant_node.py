@@ -19,6 +19,10 @@ publishes ``joint_states`` (positions and velocities of the 8 joints, with optio
 measurement noise) and ``ground_truth/odom`` (true pose and body twist). Malformed commands
 are dropped with a throttled warning; the plant keeps the last good one. The plant itself
 limits rates and accelerations, whatever it is sent.
+
+When the machine holds the process up, its timer fires once, late: that call steps the
+plant by every period that elapsed (``pipeline.timeline``, at most 0.3 s' worth), with the
+last command held meanwhile as a driver does, so the simulated base keeps to the clock.
 """
 
 import dataclasses
@@ -35,6 +39,7 @@ from ..config import coerce, config_from_dict, ParamError, PARAMS, ParamSpec
 from ..model.mujoco.plant import MujocoUnavailable, PLANT_MODELS
 from ..model.plant import PositionSetpoints
 from ..model.plants import make_plant
+from ..pipeline.timeline import Timeline
 
 NODE_NAME = 'mock_plant'
 COMMAND_INTERFACES = ('joint_state', 'velocity', 'forward_controllers')
@@ -170,6 +175,7 @@ class PlantNode(Node):
             self.create_subscription(JointState, 'joint_command', self._on_command, QOS_DEPTH)
         self.js_pub = self.create_publisher(JointState, 'joint_states', QOS_DEPTH)
         self.gt_pub = self.create_publisher(OdometryMsg, 'ground_truth/odom', QOS_DEPTH)
+        self.timeline = Timeline(1.0 / p['rate'])
         self.create_timer(1.0 / p['rate'], self._tick)
         how = self.interface
         if forward:
@@ -242,10 +248,14 @@ class PlantNode(Node):
         self.pending = False
 
     def _tick(self) -> None:
-        if self.interface == 'forward_controllers':
-            self._forward()
-        st = self.plant.step()
-        stamp = self.get_clock().now().to_msg()
+        now = self.get_clock().now()
+        forward = self.interface == 'forward_controllers'
+        # one step per period that elapsed (more than one after a stall of the process)
+        for _ in range(self.timeline.tick(now.nanoseconds * 1e-9).periods):
+            if forward:
+                self._forward()
+            st = self.plant.step()
+        stamp = now.to_msg()
         self.js_pub.publish(common.joint_state_msg(stamp, self.joints,
                                                    np.r_[st.steer, st.drive_pos],
                                                    np.r_[st.steer_rate, st.drive_rate]))
