@@ -202,7 +202,20 @@ def odometry_msg(stamp, frame_id: str, child_frame_id: str, pose: Sequence[float
                  twist: Sequence[float], pose_cov: Optional[List[float]] = None,
                  twist_cov: Optional[List[float]] = None) -> Odometry:
     """Build a nav_msgs/Odometry of a planar pose (x, y, yaw) and body twist (vx, vy, w)."""
-    m = Odometry()
+    return fill_odometry_msg(Odometry(), stamp, frame_id, child_frame_id, pose, twist,
+                             pose_cov, twist_cov)
+
+
+def fill_odometry_msg(m: Odometry, stamp, frame_id: str, child_frame_id: str,
+                      pose: Sequence[float], twist: Sequence[float],
+                      pose_cov: Optional[List[float]] = None,
+                      twist_cov: Optional[List[float]] = None) -> Odometry:
+    """
+    Set every field ``odometry_msg`` sets in an existing message; return it.
+
+    A node that publishes every period reuses one message (building one costs more than
+    publishing it); a covariance left None keeps what the message holds.
+    """
     m.header.stamp = stamp
     m.header.frame_id = frame_id
     m.child_frame_id = child_frame_id

@@ -169,10 +169,15 @@ class ControllerNode(Node):
         else:
             self.cmd_pub = self.create_publisher(JointState, 'joint_command', QOS_DEPTH)
             self.command_pubs = (self.cmd_pub,)
+            self._command_msg = JointState(name=list(self.joints))
+            self._nan_drive = [math.nan] * self.n
+            self._nan_positions = [math.nan] * (2 * self.n)
         self.odom_pub = self.create_publisher(OdometryMsg, 'odom', QOS_DEPTH)
+        self._odom_msg = OdometryMsg()
         self.tf_pub = None
         if TFMessage is not None:
             self.tf_pub = self.create_publisher(TFMessage, '/tf', QOS_DEPTH)
+            self._tf_msg = TFMessage(transforms=[TransformStamped()])
         elif self.own['publish_tf']:
             self.get_logger().warning('tf2_msgs cannot be imported: running without TF '
                                       '(no odom -> base_link on /tf)')
@@ -502,18 +507,20 @@ class ControllerNode(Node):
         """Publish setpoints in the output mode (velocity modes send no positions)."""
         stamp = self._stamp()
         self.last_steer, self.last_sr, self.last_dr = steer, sr, dr
-        n = self.n
         if self.mode == 'forward_controllers':
             values = sr if self.own['steer_interface'] == 'velocity' else steer
             self.steer_pub.publish(Float64MultiArray(data=[float(x) for x in values]))
             self.drive_pub.publish(Float64MultiArray(data=[float(x) for x in dr]))
             return
+        # one message, reused: names and frame once, the rest set here every period
+        m = self._command_msg
+        m.header.stamp = stamp
         if self.mode == 'joint_state_velocity':
-            position = np.full(2 * n, np.nan)
+            m.position = self._nan_positions
         else:
-            position = np.r_[steer, np.full(n, np.nan)]
-        self.cmd_pub.publish(common.joint_state_msg(stamp, self.joints, position,
-                                                    np.r_[sr, dr]))
+            m.position = [float(x) for x in steer] + self._nan_drive
+        m.velocity = [float(x) for x in sr] + [float(x) for x in dr]
+        self.cmd_pub.publish(m)
 
     def _stamp(self):
         """Return the stamp of this period's setpoints: the grid time of the tick."""
@@ -536,11 +543,11 @@ class ControllerNode(Node):
             t[0] += r2
             t[1] += r2
             t[5] += r2 / self.cfg.geometry.d_max ** 2
-            self.odom_pub.publish(common.odometry_msg(
-                stamp, frame, child, od.pose, od.twist, common.diagonal_covariance(p),
-                common.diagonal_covariance(t)))
+            self.odom_pub.publish(common.fill_odometry_msg(
+                self._odom_msg, stamp, frame, child, od.pose, od.twist,
+                common.diagonal_covariance(p), common.diagonal_covariance(t)))
         if self.tf_pub is not None and self.own['publish_tf']:
-            tf = TransformStamped()
+            tf = self._tf_msg.transforms[0]     # one message, reused
             tf.header.stamp = stamp
             tf.header.frame_id = frame
             tf.child_frame_id = child
@@ -548,7 +555,7 @@ class ControllerNode(Node):
             tf.transform.translation.y = float(od.pose[1])
             q = tf.transform.rotation
             q.x, q.y, q.z, q.w = common.quaternion_from_yaw(float(od.pose[2]))
-            self.tf_pub.publish(TFMessage(transforms=[tf]))
+            self.tf_pub.publish(self._tf_msg)
 
     # ------------------------------------------------------------ diagnostics
     def _reset_stats(self) -> None:
