@@ -10,9 +10,12 @@ commands until the base is at rest again. The tick wait of a trial is the time f
 send to the next period of the controller's timer (the grid of the joint_command receive
 times before the send): a command waits for the next tick by design. Reported: median and
 p99 of the latency, of the echo, of the tick wait and of what the node adds beyond echo and
-tick wait (per trial: latency - tick wait - echo).
+tick wait (per trial: latency - tick wait - echo). ``--baseline DIR`` times a second
+mpc_controller from another checkout in the same trials (same inputs, its outputs under
+``baseline/``, bench/node_cost.py).
 
-    python bench/latency.py [--trials 100] [--controller mpc_route] [--load] [--json FILE]
+    python bench/latency.py [--trials 100] [--controller mpc_route] [--load]
+                            [--baseline DIR] [--json FILE]
 """
 
 import argparse
@@ -28,7 +31,7 @@ sys.path.insert(0, str(ROOT / 'bench'))
 
 from cob_mpc_base.tools.compare import machine  # noqa: E402
 from geometry_msgs.msg import Twist  # noqa: E402
-from node_cost import load_average, start_spinner  # noqa: E402
+from node_cost import load_average, start_baseline, start_spinner  # noqa: E402
 import numpy as np  # noqa: E402
 from ros_helpers import pause, Proc, RosTest, twist, wait_until  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
@@ -48,47 +51,74 @@ def stats(x):
             'max_ms': float(x.max())}
 
 
-def run(trials, controller, load, tmp):
+def reflecting(rec, n0, t_send, t_prev):
+    """Return (latency, tick wait) of the first joint_command after ``n0`` with motion."""
+    t_ref = next(t for t, m in list(rec)[n0:] if not at_rest(m))
+    t_tick = t_prev + PERIOD * np.ceil((t_send - t_prev) / PERIOD)
+    return t_ref - t_send, t_tick - t_send
+
+
+def run(trials, controller, load, tmp, baseline=None):
     """Measure; return the figures."""
     lat, echo, wait, added = [], [], [], []
+    b_lat, b_wait, b_added = [], [], []
     with RosTest(tmp) as ros:
         jc, ec = ros.record('joint_command', JointState), ros.record('cmd_vel_echo', Twist)
+        bc = ros.record('baseline/joint_command', JointState)
         ros.plant()
         ros.controller(controller=controller)
+        if baseline:
+            start_baseline(ros, baseline, controller)
         p = Proc('echo', [sys.executable, str(ROOT / 'bench' / 'minimal_node.py'), 'echo'],
                  ros.env, ros.dir / 'echo.log')
         ros.procs.append(p)
         if load:
             start_spinner(ros)
         pub = ros.publisher('cmd_vel', Twist)
-        ros.wait_for_subscriber(pub, count=2)
+        ros.wait_for_subscriber(pub, count=3 if baseline else 2)
         ros.wait_for_messages(jc, 20, timeout=30.0, what='joint_command')
+        recs = (jc, bc) if baseline else (jc,)
+        if baseline:
+            ros.wait_for_messages(bc, 20, timeout=30.0, what='baseline joint_command')
+
+        def all_at_rest():
+            return all(at_rest(r[-1][1]) for r in recs)
         for _ in range(trials):
-            wait_until(lambda: at_rest(jc[-1][1]), 10.0, 'rest')
+            wait_until(all_at_rest, 10.0, 'rest')
             pause(0.05 + 0.02 * np.random.rand())           # a random phase to the tick
-            n_jc, n_ec = len(jc), len(ec)
-            t_prev = jc[-1][0]
+            n_jc, n_ec, n_bc = len(jc), len(ec), len(bc)
+            t_prev, b_prev = jc[-1][0], (bc[-1][0] if baseline else None)
             t_send = time.monotonic()
             pub.publish(twist(0.2, 0.0, 0.0))
-            wait_until(lambda: any(not at_rest(m) for _, m in list(jc)[n_jc:]), 5.0,
-                       'the reflecting joint_command')
+            for r, n0 in zip(recs, (n_jc, n_bc)):
+                wait_until(lambda: any(not at_rest(m) for _, m in list(r)[n0:]), 5.0,
+                           'the reflecting joint_command')
             wait_until(lambda: len(ec) > n_ec, 5.0, 'the echo')
-            t_ref = next(t for t, m in list(jc)[n_jc:] if not at_rest(m))
             t_echo = ec[n_ec][0]
-            t_tick = t_prev + PERIOD * np.ceil((t_send - t_prev) / PERIOD)
-            lat.append(t_ref - t_send)
             echo.append(t_echo - t_send)
-            wait.append(t_tick - t_send)
-            added.append(lat[-1] - wait[-1] - echo[-1])
+            x, w = reflecting(jc, n_jc, t_send, t_prev)
+            lat.append(x)
+            wait.append(w)
+            added.append(x - w - echo[-1])
+            if baseline:
+                x, w = reflecting(bc, n_bc, t_send, b_prev)
+                b_lat.append(x)
+                b_wait.append(w)
+                b_added.append(x - w - echo[-1])
             for _ in range(200):                              # back to rest
                 pub.publish(twist(0.0, 0.0, 0.0))
                 pause(PERIOD)
-                if at_rest(jc[-1][1]):
+                if all_at_rest():
                     break
-    return {'trials': trials, 'controller': controller, 'loaded_core': load,
-            'latency': stats(lat), 'echo': stats(echo), 'tick_wait': stats(wait),
-            'added_beyond_echo_and_tick_wait': stats(added),
-            'load_average': load_average(), 'machine': machine()}
+    out = {'trials': trials, 'controller': controller, 'loaded_core': load,
+           'latency': stats(lat), 'echo': stats(echo), 'tick_wait': stats(wait),
+           'added_beyond_echo_and_tick_wait': stats(added),
+           'load_average': load_average(), 'machine': machine()}
+    if baseline:
+        out.update(baseline=baseline, baseline_latency=stats(b_lat),
+                   baseline_tick_wait=stats(b_wait),
+                   baseline_added_beyond_echo_and_tick_wait=stats(b_added))
+    return out
 
 
 def main(argv=None):
@@ -97,13 +127,19 @@ def main(argv=None):
     ap.add_argument('--trials', type=int, default=100)
     ap.add_argument('--controller', default='mpc_route')
     ap.add_argument('--load', action='store_true', help='keep one core busy meanwhile')
+    ap.add_argument('--baseline', default=None, metavar='DIR',
+                    help='also time mpc_controller from this checkout (same trials)')
     ap.add_argument('--json', default=None)
     a = ap.parse_args(argv)
     with tempfile.TemporaryDirectory() as tmp:
-        f = run(a.trials, a.controller, a.load, tmp)
-    for k in ('latency', 'echo', 'tick_wait', 'added_beyond_echo_and_tick_wait'):
+        f = run(a.trials, a.controller, a.load, tmp, a.baseline)
+    keys = ['latency', 'echo', 'tick_wait', 'added_beyond_echo_and_tick_wait']
+    if a.baseline:
+        keys += ['baseline_latency', 'baseline_tick_wait',
+                 'baseline_added_beyond_echo_and_tick_wait']
+    for k in keys:
         s = f[k]
-        print(f'{k:32s} median {s["median_ms"]:6.2f} ms  p99 {s["p99_ms"]:6.2f} ms  '
+        print(f'{k:41s} median {s["median_ms"]:6.2f} ms  p99 {s["p99_ms"]:6.2f} ms  '
               f'max {s["max_ms"]:6.2f} ms')
     print(f'load average {f["load_average"]:.2f}')
     if a.json:

@@ -9,9 +9,12 @@ subscriptions, timer and publications (``callbacks``: rclpy's default way; ``tak
 timer takes the waiting messages, one wake-up per period). After ``--warmup`` s, the CPU
 time (user + system, /proc) of each over ``--duration`` s is a share of one core; resident
 memory at the end. ``--load`` keeps one core busy meanwhile (a spinning process).
+``--baseline DIR`` runs a second mpc_controller from another checkout of the package
+beside it, on the same inputs (its outputs remapped under ``baseline/``): before and
+after a change, in one run.
 
     python bench/node_cost.py [--duration 60] [--warmup 5] [--controller mpc_route]
-                              [--load] [--json FILE]
+                              [--load] [--baseline DIR] [--json FILE]
 """
 
 import argparse
@@ -24,7 +27,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / 'test'))
 
 from cob_mpc_base.tools.compare import machine  # noqa: E402
-from ros_helpers import cpu_seconds, fault_source, pause, Proc, RosTest  # noqa: E402
+from ros_helpers import (cpu_seconds, executable, fault_source, PARAMS_FILE, pause,  # noqa
+                         Proc, RosTest)
 from sensor_msgs.msg import JointState  # noqa: E402
 
 SPIN = ('import signal, sys\n'
@@ -53,12 +57,31 @@ def start_spinner(ros: RosTest) -> Proc:
     return proc
 
 
-def run(duration, warmup, controller, load, tmp):
+BASELINE_REMAPS = ('__node:=mpc_controller_baseline', 'joint_command:=baseline/joint_command',
+                   'odom:=baseline/odom', '/tf:=baseline/tf',
+                   '/diagnostics:=baseline/diagnostics')
+
+
+def start_baseline(ros: RosTest, checkout: str, controller: str) -> Proc:
+    """Start mpc_controller from another checkout, same inputs, outputs under baseline/."""
+    cmd = [executable('mpc_controller'), '--ros-args', '--params-file', str(PARAMS_FILE),
+           '-p', f'controller:={controller}']
+    for r in BASELINE_REMAPS:
+        cmd += ['-r', r]
+    env = dict(ros.env, PYTHONPATH=str(Path(checkout).resolve()))
+    proc = Proc('baseline', cmd, env, ros.dir / f'baseline.{len(ros.procs)}.log')
+    ros.procs.append(proc)
+    return proc
+
+
+def run(duration, warmup, controller, load, tmp, baseline=None):
     """Measure; return the figures."""
     with RosTest(tmp) as ros:
         jc = ros.record('joint_command', JointState)
         ros.plant()
         nodes = {'mpc_controller': ros.controller(controller=controller)}
+        if baseline:
+            nodes['baseline_controller'] = start_baseline(ros, baseline, controller)
         for mode in ('callbacks', 'take'):
             cmd = [sys.executable, str(ROOT / 'bench' / 'minimal_node.py'), mode]
             p = Proc(f'minimal_{mode}', cmd, ros.env, ros.dir / f'minimal_{mode}.log')
@@ -79,7 +102,7 @@ def run(duration, warmup, controller, load, tmp):
     share = {k: (c1[k] - c0[k]) / (t1 - t0) for k in nodes}
     return {
         'duration_s': t1 - t0, 'controller': controller, 'loaded_core': load,
-        'cpu_share': share, 'rss_mb': rss,
+        'baseline': baseline, 'cpu_share': share, 'rss_mb': rss,
         'ratio_to_minimal_callbacks': share['mpc_controller'] / share['minimal_callbacks'],
         'ratio_to_minimal_take': share['mpc_controller'] / share['minimal_take'],
         'load_average': [la0, la1], 'machine': machine(),
@@ -93,17 +116,23 @@ def main(argv=None):
     ap.add_argument('--warmup', type=float, default=5.0)
     ap.add_argument('--controller', default='mpc_route')
     ap.add_argument('--load', action='store_true', help='keep one core busy meanwhile')
+    ap.add_argument('--baseline', default=None, metavar='DIR',
+                    help='also run mpc_controller from this checkout (same inputs)')
     ap.add_argument('--json', default=None)
     a = ap.parse_args(argv)
     import tempfile
     with tempfile.TemporaryDirectory() as tmp:
-        f = run(a.duration, a.warmup, a.controller, a.load, tmp)
+        f = run(a.duration, a.warmup, a.controller, a.load, tmp, a.baseline)
     for k in f['cpu_share']:
         print(f'{k:22s} cpu {100 * f["cpu_share"][k]:5.1f} % of a core   '
               f'rss {f["rss_mb"][k]:6.1f} MB')
     print(f'mpc_controller / minimal (callbacks) {f["ratio_to_minimal_callbacks"]:.2f}x, '
           f'/ minimal (take) {f["ratio_to_minimal_take"]:.2f}x; load average '
           f'{f["load_average"][0]:.2f} -> {f["load_average"][1]:.2f}')
+    if a.baseline:
+        b = f['cpu_share']['baseline_controller']
+        print(f'baseline mpc_controller / minimal (callbacks) '
+              f'{b / f["cpu_share"]["minimal_callbacks"]:.2f}x')
     if a.json:
         Path(a.json).write_text(json.dumps(f, indent=2))
     return 0
