@@ -7,11 +7,12 @@ then (2) a 50 Hz cmd_vel publisher and beside the plant a publisher of another d
 joints on joint_states (``--flood-rate``, 2 kHz by default, ``--flood-batch`` messages back
 to back per wake-up of the publisher). Per phase: the control loop's period error and
 missed cycles (joint_command stamps), the controller's CPU share, how often it took the
-feedback for lost (and the longest gap in the plant's own ground-truth stamps: only a
-stall of the plant itself makes a loss real), and (burst) how long after the burst ends the
-drives are at rest (nothing queued: cmd_vel_timeout plus the braking, about 0.4 s from
-0.27 m/s). ``--baseline DIR`` runs a second controller from another checkout on the same
-inputs (bench/node_cost.py) and counts its losses and CPU share too.
+feedback for lost (and the gaps in the plant's own ground-truth stamps longer than
+joint_state_timeout: only a stall of the plant itself makes a loss real), and (burst) how
+long after the burst ends the drives are at rest (nothing queued: cmd_vel_timeout plus
+the braking, about 0.4 s from 0.27 m/s). ``--baseline DIR`` runs a second controller
+from another checkout on the same inputs (bench/node_cost.py) and counts its losses and
+CPU share too.
 
     python bench/faults.py [--duration 30] [--controller mpc_route] [--flood-rate 2000]
                            [--flood-batch 1] [--baseline DIR] [--json FILE]
@@ -33,8 +34,12 @@ from loop_timing import figures  # noqa: E402
 from nav_msgs.msg import Odometry  # noqa: E402
 from node_cost import start_baseline  # noqa: E402
 import numpy as np  # noqa: E402
-from ros_helpers import cpu_seconds, fault_source, pause, RosTest, stamp_s, wait_until  # noqa
+from ros_helpers import (cpu_seconds, fault_source, pause, Recording, RosTest,  # noqa: E402
+                         stamp_s, wait_until)
 from sensor_msgs.msg import JointState  # noqa: E402
+
+
+JS_TIMEOUT = 0.1      # [s] the controller's joint_state_timeout in config/cob3.yaml
 
 
 def phase(ros, jc, ctrl, duration, others=()):
@@ -52,12 +57,23 @@ def phase(ros, jc, ctrl, duration, others=()):
     return f, t0
 
 
+RECORD_DEPTH = 1000   # this client, on a loaded machine, must not lose what it records
+
+
+def record_deep(ros, topic, msg_type) -> Recording:
+    """Record a topic like ``RosTest.record``, with a deep queue."""
+    rec = Recording()
+    ros.node.create_subscription(msg_type, topic, lambda m: rec.append((time.monotonic(), m)),
+                                 RECORD_DEPTH)
+    return rec
+
+
 def run(duration, controller, tmp, flood_rate=2000.0, flood_batch=1, baseline=None):
     """Both phases; return the figures."""
     out = {}
     with RosTest(tmp) as ros:
-        jc = ros.record('joint_command', JointState)
-        gt = ros.record('ground_truth/odom', Odometry)
+        jc = record_deep(ros, 'joint_command', JointState)
+        gt = record_deep(ros, 'ground_truth/odom', Odometry)
         ros.plant()
         ctrl = ros.controller(controller=controller)
         others = (start_baseline(ros, baseline, controller),) if baseline else ()
@@ -84,8 +100,10 @@ def run(duration, controller, tmp, flood_rate=2000.0, flood_batch=1, baseline=No
         out[key]['feedback_lost_times'] = lost[0]
         if others:
             out[key]['baseline_feedback_lost_times'] = lost[1]
-        plant = np.array([stamp_s(m) for m in gt.msgs(t0)])
-        out[key]['plant_longest_gap_s'] = float(np.diff(plant).max())
+        gaps = np.diff([stamp_s(m) for m in gt.msgs(t0)])
+        out[key]['plant_longest_gap_s'] = float(gaps.max())
+        # the plant's own stalls long enough to be a real loss of feedback
+        out[key]['plant_gaps_over_timeout'] = int((gaps > JS_TIMEOUT - 0.01).sum())
         ros.stop(flood)
         ros.stop(cmd)
     return out
