@@ -64,6 +64,7 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message
 from rclpy.time import Time
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool, Float64MultiArray
@@ -154,12 +155,15 @@ class ControllerNode(Node):
                                             'cmd_vel', CMD_VEL_DEPTH)
         self.js_sub = self.inbox.subscribe(
             JointState, 'joint_states',
-            QoSProfile(depth=JOINT_STATES_DEPTH, reliability=ReliabilityPolicy.BEST_EFFORT))
+            QoSProfile(depth=JOINT_STATES_DEPTH, reliability=ReliabilityPolicy.BEST_EFFORT),
+            raw=True)
         self.estop_sub = self.inbox.subscribe(
             Bool, 'emergency_stop',
             QoSProfile(depth=ESTOP_DEPTH, reliability=ReliabilityPolicy.RELIABLE,
                        durability=DurabilityPolicy.TRANSIENT_LOCAL))
         self.joint_set = frozenset(self.joints)
+        # a message that holds one of these joints holds its name's bytes (CDR strings)
+        self.joint_bytes = tuple(j.encode() for j in self.joints)
         if self.mode == 'forward_controllers':
             self.steer_pub = self.create_publisher(
                 Float64MultiArray, self.own['steer_command_topic'], QOS_DEPTH)
@@ -277,15 +281,22 @@ class ControllerNode(Node):
 
         In arrival order per topic, as callbacks would have taken them: the e-stop, then
         the joint states (each good one integrated by the odometry, the newest is the
-        feedback), then cmd_vel (the newest good one is the command).
+        feedback; those of other joints dropped unread), then cmd_vel (the newest good one
+        is the command).
         """
         clock = self.get_clock()
         system = not clock.ros_time_is_active      # else simulated time: the tick's time
         inbox = self.inbox
         for m, rx in inbox.take(self.estop_sub):
             self._on_estop(m, receive_time_ns(rx, now_ns, system) * 1e-9)
-        for m, rx in inbox.take(self.js_sub):
-            if not self.joint_set.isdisjoint(m.name):     # else another part of the robot
+        joint_bytes = self.joint_bytes
+        for raw, rx in inbox.take(self.js_sub):
+            # none of the base's joint names in it: another part of the robot (arm, torso),
+            # dropped before it is deserialized (a flood of them costs little)
+            if not any(b in raw for b in joint_bytes):
+                continue
+            m = deserialize_message(raw, JointState)
+            if not self.joint_set.isdisjoint(m.name):
                 self._on_joint_states(m, receive_time_ns(rx, now_ns, system))
         on_command = self._on_stamped_command if self.stamped else self._on_command
         for m, rx in inbox.take(self.cmd_sub):

@@ -9,8 +9,10 @@ wake-up per period, however many messages came.
 
 ``take`` returns the waiting messages in the order they arrived, each with the time the
 middleware received it (``Received``): a timeout is measured from when a message arrived,
-not from when the tick got round to it. The queue depth decides what a flood can push
-out: make it hold more than a period's worth of the fastest publisher on the topic.
+not from when the tick got round to it. A subscription made ``raw`` hands out the
+serialized bytes: a flood of messages a node does not want costs no message objects. The
+queue depth decides what a flood can push out: make it hold more than a period's worth of
+the fastest publisher on the topic.
 """
 
 from typing import Callable, List, NamedTuple, Optional, Tuple
@@ -82,10 +84,15 @@ class Inbox:
         self.node = node
         self.group = TakenInTick()
 
-    def subscribe(self, msg_type, topic: str, qos):
-        """Create a subscription the executor leaves alone; empty it with ``take``."""
+    def subscribe(self, msg_type, topic: str, qos, raw: bool = False):
+        """
+        Create a subscription the executor leaves alone; empty it with ``take``.
+
+        ``raw``: ``take`` returns the serialized messages (bytes), to be deserialized only
+        if they are wanted (``rclpy.serialization.deserialize_message``).
+        """
         return self.node.create_subscription(msg_type, topic, _never_called, qos,
-                                             callback_group=self.group)
+                                             callback_group=self.group, raw=raw)
 
     def take(self, sub) -> List[Received]:
         """Take every message waiting in ``sub``'s queue, oldest first."""
