@@ -12,6 +12,7 @@ passed: its joints keep to the clock.
 
 import math
 
+from cob_mpc_base.pipeline.timeline import MAX_CATCH_UP
 from geometry_msgs.msg import Twist
 import numpy as np
 import pytest
@@ -111,8 +112,9 @@ def test_a_stalled_plant_catches_up_the_time_that_passed(ros):
     stalled = dt > 0.1
     assert stalled.sum() >= 3, f'the stalls do not show in the stamps: {np.sort(dt)[-5:]}'
     # the positions stand for the plant's grid time, the stamps for the send time: they
-    # differ by less than one plant period (0.01 s) at each end
-    err = np.abs(moved - DRIVE_RATE * dt[:, None]).max(axis=1)
+    # differ by less than one plant period (0.01 s) at each end; a stall the loaded machine
+    # drew out beyond the catch-up bound is caught up to that bound
+    err = np.abs(moved - DRIVE_RATE * np.minimum(dt, MAX_CATCH_UP)[:, None]).max(axis=1)
     assert err[stalled].max() < DRIVE_RATE * 0.02, \
         f'the drives moved {moved[stalled, 0]} rad across stalls of {dt[stalled]} s'
     assert err.max() < DRIVE_RATE * 0.02
