@@ -2,10 +2,12 @@
 The ``mpc_controller`` node: cmd_vel and measured joint states in, wheel setpoints out.
 
 A thin adapter around ``pipeline.BaseController`` and the command gate
-(``pipeline.gate.CommandGate``): the inputs go to the gate with their receive time on the
-node clock (so ``use_sim_time`` works); every period the gate says what the controller may
-do (wait, run with or without a command and feedback, hold for the e-stop, brake and hold
-for an exit) and the node publishes the result in its output mode. Odometry comes from the
+(``pipeline.gate.CommandGate``). The node wakes up once per period: its tick takes every
+message that arrived since the last one (``ros/inbox.py``; no callback per message) and
+hands each to the gate with its receive time on the node clock (the middleware's receive
+stamp; on simulated time the tick's time); then the gate says what the controller may do
+(wait, run with or without a command and feedback, hold for the e-stop, brake and hold for
+an exit) and the node publishes the result in its output mode. Odometry comes from the
 measured joint states through the core's ``Odometry``, stamped with the joint states it
 comes from, and is broadcast as odom -> base_link on ``/tf`` too; ``/diagnostics`` reports
 the controller's health.
@@ -62,6 +64,7 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message
 from rclpy.time import Time
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool, Float64MultiArray
@@ -71,6 +74,7 @@ from . import common
 from .controller_diagnostics import diagnostics_message
 from .controller_params import (NODE_NAME, OUTPUT_MODES, OWN_BY_NAME, OWN_PARAMS,  # noqa: F401
                                 USAGE)
+from .inbox import Inbox, receive_time_ns
 from ..config import config_from_dict, CONTROLLERS, PARAM_BY_NAME, ParamError, PARAMS
 from ..model.odometry import Odometry
 from ..pipeline import gate as gt
@@ -85,7 +89,14 @@ try:
 except ImportError:         # not on PyPI: the venv may lack it; the node runs without TF
     TFMessage = None
 
-QOS_DEPTH = 10
+QOS_DEPTH = 10            # the publishers
+# The input queues, emptied every period: deep enough that a flood cannot push out what
+# matters before the tick takes it (joint_states: 0.2 s of a 5 kHz flood of another driver's
+# joints, 10 s of the plant's own; cmd_vel: 50 ms of a 2 kHz burst, the newest wins anyway;
+# emergency_stop: a quick on-off within one period is still seen).
+JOINT_STATES_DEPTH = 1000
+CMD_VEL_DEPTH = 100
+ESTOP_DEPTH = 10
 WARN_PERIOD = 2.0         # [s] between repeats of a throttled warning
 ODOM_MAX_GAP = 0.5        # [s] joint_states further apart are not integrated across
 
@@ -137,17 +148,22 @@ class ControllerNode(Node):
         self.grid_time: Optional[float] = None   # grid time of the tick being sent [s]
         self._reset_stats()
 
-        if self.own['use_stamped_cmd_vel']:
-            self.create_subscription(TwistStamped, 'cmd_vel', self._on_stamped_command,
-                                     QOS_DEPTH)
-        else:
-            self.create_subscription(Twist, 'cmd_vel', self._on_command, QOS_DEPTH)
-        best_effort = QoSProfile(depth=QOS_DEPTH, reliability=ReliabilityPolicy.BEST_EFFORT)
-        self.create_subscription(JointState, 'joint_states', self._on_joint_states,
-                                 best_effort)
-        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
-        self.create_subscription(Bool, 'emergency_stop', self._on_estop, latched)
+        # the inputs are taken in the tick (one wake-up per period, ros/inbox.py)
+        self.inbox = Inbox(self)
+        self.stamped = self.own['use_stamped_cmd_vel']
+        self.cmd_sub = self.inbox.subscribe(TwistStamped if self.stamped else Twist,
+                                            'cmd_vel', CMD_VEL_DEPTH)
+        self.js_sub = self.inbox.subscribe(
+            JointState, 'joint_states',
+            QoSProfile(depth=JOINT_STATES_DEPTH, reliability=ReliabilityPolicy.BEST_EFFORT),
+            raw=True)
+        self.estop_sub = self.inbox.subscribe(
+            Bool, 'emergency_stop',
+            QoSProfile(depth=ESTOP_DEPTH, reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.TRANSIENT_LOCAL))
+        self.joint_set = frozenset(self.joints)
+        # a message that holds one of these joints holds its name's bytes (CDR strings)
+        self.joint_bytes = tuple(j.encode() for j in self.joints)
         if self.mode == 'forward_controllers':
             self.steer_pub = self.create_publisher(
                 Float64MultiArray, self.own['steer_command_topic'], QOS_DEPTH)
@@ -157,10 +173,15 @@ class ControllerNode(Node):
         else:
             self.cmd_pub = self.create_publisher(JointState, 'joint_command', QOS_DEPTH)
             self.command_pubs = (self.cmd_pub,)
+            self._command_msg = JointState(name=list(self.joints))
+            self._nan_drive = [math.nan] * self.n
+            self._nan_positions = [math.nan] * (2 * self.n)
         self.odom_pub = self.create_publisher(OdometryMsg, 'odom', QOS_DEPTH)
+        self._odom_msg = OdometryMsg()
         self.tf_pub = None
         if TFMessage is not None:
             self.tf_pub = self.create_publisher(TFMessage, '/tf', QOS_DEPTH)
+            self._tf_msg = TFMessage(transforms=[TransformStamped()])
         elif self.own['publish_tf']:
             self.get_logger().warning('tf2_msgs cannot be imported: running without TF '
                                       '(no odom -> base_link on /tf)')
@@ -254,28 +275,54 @@ class ControllerNode(Node):
     def _now(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9
 
-    def _on_stamped_command(self, m: TwistStamped) -> None:
+    def _take_inputs(self, now_ns: int) -> None:
+        """
+        Take every message waiting since the last period, each at its receive time.
+
+        In arrival order per topic, as callbacks would have taken them: the e-stop, then
+        the joint states (each good one integrated by the odometry, the newest is the
+        feedback; those of other joints dropped unread), then cmd_vel (the newest good one
+        is the command).
+        """
+        clock = self.get_clock()
+        system = not clock.ros_time_is_active      # else simulated time: the tick's time
+        inbox = self.inbox
+        for m, rx in inbox.take(self.estop_sub):
+            self._on_estop(m, receive_time_ns(rx, now_ns, system) * 1e-9)
+        joint_bytes = self.joint_bytes
+        for raw, rx in inbox.take(self.js_sub):
+            # none of the base's joint names in it: another part of the robot (arm, torso),
+            # dropped before it is deserialized (a flood of them costs little)
+            if not any(b in raw for b in joint_bytes):
+                continue
+            m = deserialize_message(raw, JointState)
+            if not self.joint_set.isdisjoint(m.name):
+                self._on_joint_states(m, receive_time_ns(rx, now_ns, system))
+        on_command = self._on_stamped_command if self.stamped else self._on_command
+        for m, rx in inbox.take(self.cmd_sub):
+            on_command(m, receive_time_ns(rx, now_ns, system) * 1e-9)
+
+    def _on_stamped_command(self, m: TwistStamped, now: float) -> None:
         stamp = m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec
-        if not self.gate.in_order(stamp, self._now()):
+        if not self.gate.in_order(stamp, now):
             self.stats['stale_cmd'] += 1
             self.get_logger().warning(
                 f'ignoring cmd_vel stamped {stamp:.3f} s: not newer than the command taken '
                 f'({self.gate.cmd_stamp:.3f} s; out of order or a duplicate)',
                 throttle_duration_sec=WARN_PERIOD)
             return
-        self._on_command(m.twist, stamp)
+        self._on_command(m.twist, now, stamp)
 
-    def _on_command(self, t: Twist, stamp: Optional[float] = None) -> None:
+    def _on_command(self, t: Twist, now: float, stamp: Optional[float] = None) -> None:
         v = (t.linear.x, t.linear.y, t.angular.z)
-        if not self.gate.command(v, self._now(), stamp):
+        if not self.gate.command(v, now, stamp):
             self.stats['nonfinite_cmd'] += 1
             self.get_logger().warning(
                 f'ignoring non-finite cmd_vel {v}; the last good command times out after '
                 f'{self.cfg.cmd_vel_timeout} s', throttle_duration_sec=WARN_PERIOD)
 
-    def _on_joint_states(self, msg: JointState) -> None:
-        if not set(self.joints).intersection(msg.name):
-            return                      # another part of the robot (arm, torso): not ours
+    def _on_joint_states(self, msg: JointState, received_ns: int) -> None:
+        """Take one joint_states message that holds some of the base's joints."""
         try:
             pos, vel = common.read_joint_state(msg, self.joints)
             if not (np.all(np.isfinite(pos)) and np.all(np.isfinite(vel))):
@@ -288,14 +335,16 @@ class ControllerNode(Node):
                                       throttle_duration_sec=WARN_PERIOD)
             return
         n = self.n
-        now = self._now()
+        now = received_ns * 1e-9
         self.gate.feedback(now)
         self.fb_steer = pos[:n]
         self.fb_rates = vel[:n], vel[n:]
         stamp_msg = msg.header.stamp
         stamp = stamp_msg.sec + 1e-9 * stamp_msg.nanosec
         if stamp <= 0.0:                  # unstamped: the receive time
-            stamp, stamp_msg = now, self.get_clock().now().to_msg()
+            stamp = now
+            stamp_msg = Time(nanoseconds=received_ns,
+                             clock_type=self.get_clock().clock_type).to_msg()
         dt = 0.0 if self.fb_stamp is None else stamp - self.fb_stamp
         if not 0.0 < dt <= ODOM_MAX_GAP:  # first, repeated, reordered or after a long gap
             dt = 0.0
@@ -304,8 +353,8 @@ class ControllerNode(Node):
         self.fb_stamp = stamp if self.fb_stamp is None else max(stamp, self.fb_stamp)
         self.odometry.update(pos[:n], vel[:n], vel[n:], dt)
 
-    def _on_estop(self, msg: Bool) -> None:
-        for level, text in self.gate.set_estop(msg.data, self._now()):
+    def _on_estop(self, msg: Bool, now: float) -> None:
+        for level, text in self.gate.set_estop(msg.data, now):
             self._log(level, text)
 
     def _on_reset_odometry(self, request, response):
@@ -333,6 +382,7 @@ class ControllerNode(Node):
     def finish_now(self) -> None:
         """Publish the final hold at once and end (a second signal, or a timeout)."""
         if not self.finished:
+            self._take_inputs(self.get_clock().now().nanoseconds)   # the latest angles
             self._final_hold()
 
     def _final_hold(self) -> None:
@@ -352,8 +402,25 @@ class ControllerNode(Node):
     def _tick(self) -> None:
         if self.finished:
             return
-        now = self._now()
+        now_ns = self.get_clock().now().nanoseconds
+        now = now_ns * 1e-9
         tick = self.timeline.tick(now)
+        if not tick.late:
+            self._take_inputs(now_ns)
+            self._control(now, tick)
+            return
+        # A late tick (the process was held up) stands for the periods that passed: they
+        # are caught up with the inputs they had. The messages sent meanwhile are newer
+        # than those periods, and the middleware, held up too, stamped them only now: they
+        # are taken after this tick, for the next one (the gate does not count the stall
+        # in the inputs' ages).
+        try:
+            self._control(now, tick)
+        finally:
+            self._take_inputs(self.get_clock().now().nanoseconds)
+
+    def _control(self, now: float, tick) -> None:
+        """Run one control period (``tick`` says how many it stands for) and publish."""
         self.grid_time = self.timeline.grid
         d = self.gate.step(now, self.ctrl.at_rest, self.last_sr, self.last_dr,
                            grace=tick.stall)
@@ -451,18 +518,20 @@ class ControllerNode(Node):
         """Publish setpoints in the output mode (velocity modes send no positions)."""
         stamp = self._stamp()
         self.last_steer, self.last_sr, self.last_dr = steer, sr, dr
-        n = self.n
         if self.mode == 'forward_controllers':
             values = sr if self.own['steer_interface'] == 'velocity' else steer
             self.steer_pub.publish(Float64MultiArray(data=[float(x) for x in values]))
             self.drive_pub.publish(Float64MultiArray(data=[float(x) for x in dr]))
             return
+        # one message, reused: names and frame once, the rest set here every period
+        m = self._command_msg
+        m.header.stamp = stamp
         if self.mode == 'joint_state_velocity':
-            position = np.full(2 * n, np.nan)
+            m.position = self._nan_positions
         else:
-            position = np.r_[steer, np.full(n, np.nan)]
-        self.cmd_pub.publish(common.joint_state_msg(stamp, self.joints, position,
-                                                    np.r_[sr, dr]))
+            m.position = [float(x) for x in steer] + self._nan_drive
+        m.velocity = [float(x) for x in sr] + [float(x) for x in dr]
+        self.cmd_pub.publish(m)
 
     def _stamp(self):
         """Return the stamp of this period's setpoints: the grid time of the tick."""
@@ -485,11 +554,11 @@ class ControllerNode(Node):
             t[0] += r2
             t[1] += r2
             t[5] += r2 / self.cfg.geometry.d_max ** 2
-            self.odom_pub.publish(common.odometry_msg(
-                stamp, frame, child, od.pose, od.twist, common.diagonal_covariance(p),
-                common.diagonal_covariance(t)))
+            self.odom_pub.publish(common.fill_odometry_msg(
+                self._odom_msg, stamp, frame, child, od.pose, od.twist,
+                common.diagonal_covariance(p), common.diagonal_covariance(t)))
         if self.tf_pub is not None and self.own['publish_tf']:
-            tf = TransformStamped()
+            tf = self._tf_msg.transforms[0]     # one message, reused
             tf.header.stamp = stamp
             tf.header.frame_id = frame
             tf.child_frame_id = child
@@ -497,7 +566,7 @@ class ControllerNode(Node):
             tf.transform.translation.y = float(od.pose[1])
             q = tf.transform.rotation
             q.x, q.y, q.z, q.w = common.quaternion_from_yaw(float(od.pose[2]))
-            self.tf_pub.publish(TFMessage(transforms=[tf]))
+            self.tf_pub.publish(self._tf_msg)
 
     # ------------------------------------------------------------ diagnostics
     def _reset_stats(self) -> None:
