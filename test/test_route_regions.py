@@ -10,7 +10,7 @@ of a planned route from the singular points; a target moving at a known speed.
 import math
 
 from cob_mpc_base.config import default_config
-from cob_mpc_base.icm.route.follower import RouteMpc
+from cob_mpc_base.icm.route.follower import DEADBAND, RouteMpc
 from cob_mpc_base.icm.route.metric import extended_points, Metric
 from cob_mpc_base.icm.route.passing import Passing, PASSING_PERIODS
 from cob_mpc_base.icm.route.planner import RoutePlanner
@@ -118,7 +118,11 @@ def test_passing_tells_a_sweep_from_a_step():
 
 
 def test_route_mpc_steers_a_passing_target_to_an_exit():
-    """A target sweeping along the row through a point: the goal lies outside every region."""
+    """
+    A target sweeping along the row through a point: the goal lies outside every region.
+
+    The goal follows the target's phi within the follower's dead band for small moves.
+    """
     ctrl = RouteMpc(CFG)
     x = np.array([0.0, 0.4, 0.0, 0.0])
     dt = CFG.period
@@ -127,7 +131,7 @@ def test_route_mpc_steers_a_passing_target_to_an_exit():
         ctrl.step(x, target)
     assert ctrl._active is ctrl.passing_planner
     goal = ctrl.route.goal
-    assert goal[0] == target[0] and abs(goal[1] - target[1]) > 0.1
+    assert abs(goal[0] - target[0]) <= DEADBAND and abs(goal[1] - target[1]) > 0.1
     assert not inside(goal[:1], goal[1:], PTS, REG)[0]
 
 

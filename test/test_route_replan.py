@@ -12,7 +12,10 @@ import math
 import random
 
 from cob_mpc_base.config import default_config
+from cob_mpc_base.icm.base import StepContext
+from cob_mpc_base.icm.route import follower
 from cob_mpc_base.icm.route.follower import RouteMpc
+from cob_mpc_base.model.rho_filter import RhoDynamics
 from cob_mpc_base.model.twist_space import singular_points
 import numpy as np
 
@@ -79,13 +82,15 @@ def _tie(ctrl: RouteMpc, x: np.ndarray, phi_t: float) -> float:
     return 0.5 * (lo + hi)
 
 
-def test_noisy_target_at_the_tie_does_not_flip_sides():
+def test_noisy_target_at_the_tie_does_not_flip_sides(monkeypatch):
     """
     A target held at the tie between passing over and under a singular point, with noise.
 
     The ICM moves towards the point; the target jitters by +-0.01 rad round the tie for
-    4 s, so the cheaper side changes all the time: the route keeps its side.
+    4 s, so the cheaper side changes all the time: the route keeps its side. (The dead
+    band for small target moves is off here, so that every move is planned for.)
     """
+    monkeypatch.setattr(follower, 'DEADBAND', 0.0)
     ctrl = RouteMpc(CFG)
     phi_t = POINT[0] + 0.45
     x = np.array([POINT[0] - 0.45, POINT[1] + 0.015, 0.6, 0.0])
@@ -106,3 +111,53 @@ def test_noisy_target_at_the_tie_does_not_flip_sides():
     assert ctrl.replans >= 6                      # full plans did happen all along
     flips = sum(a != b for a, b in zip(sides[:-1], sides[1:]))
     assert flips == 0, sides
+
+
+def _context(rho_goal):
+    """Return a step context of a base moving at rho_goal towards rho_goal."""
+    return StepContext(rho=rho_goal, rho_dot=0.0, rho_goal=rho_goal,
+                       rho_filter=RhoDynamics.of(CFG))
+
+
+def test_jitter_below_the_dead_band_keeps_the_route():
+    """A held target jittering by less than the dead band: the route's goal stays put."""
+    ctrl = RouteMpc(CFG)
+    x = np.array([0.3, 0.2, 0.0, 0.0])
+    target = np.array([0.8, 0.1])
+    ctrl.step(x, target, _context(0.3))
+    goal = ctrl.route.goal.copy()
+    rng = random.Random(3)
+    half = 0.45 * follower.DEADBAND / math.sqrt(2.0)
+    for _ in range(60):
+        ctrl.step(x, target + np.array([rng.uniform(-half, half), rng.uniform(-half, half)]),
+                  _context(0.3))
+        assert np.array_equal(ctrl.route.goal, goal)
+    far = target + np.array([1.5 * follower.DEADBAND, 0.0])
+    ctrl.step(x, far, _context(0.3))                 # beyond the band: followed at once
+    assert np.allclose(ctrl.route.goal, far)
+
+
+def test_clean_small_step_is_taken_at_once():
+    """A target held still, then moved by less than the dead band: the route goes there."""
+    ctrl = RouteMpc(CFG)
+    x = np.array([0.3, 0.2, 0.0, 0.0])
+    target = np.array([0.8, 0.1])
+    for _ in range(follower.QUIET + 1):
+        ctrl.step(x, target, _context(0.3))
+    step = target + np.array([0.0, 0.5 * follower.DEADBAND])
+    ctrl.step(x, step, _context(0.3))
+    assert np.allclose(ctrl.route.goal, step)
+
+
+def test_slow_command_keeps_the_route():
+    """A command slower than SLOW_RHO does not move the route, whatever its direction."""
+    ctrl = RouteMpc(CFG)
+    x = np.array([0.3, 0.2, 0.0, 0.0])
+    target = np.array([0.8, 0.1])
+    ctrl.step(x, target, _context(0.3))
+    goal = ctrl.route.goal.copy()
+    for rho in (0.0, 0.5 * follower.SLOW_RHO, -0.5 * follower.SLOW_RHO):
+        ctrl.step(x, np.array([-1.2, 0.6]), _context(rho))
+        assert np.array_equal(ctrl.route.goal, goal)
+    ctrl.step(x, np.array([-1.2, 0.6]), _context(2.0 * follower.SLOW_RHO))
+    assert np.allclose(ctrl.route.goal, [-1.2, 0.6])

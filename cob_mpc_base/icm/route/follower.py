@@ -40,6 +40,9 @@ SMALL_MOVE = 0.1         # rad: a target moving less than this only moves the ro
 SCALAR_SEGMENTS = 64     # projection: up to this many segments in plain floats (numpy above)
 POINT_CACHE = 64         # windows whose singular points are kept
 POINT_WINDOW = 1.2       # rad: points further than this (+ their region) from the motion: left out
+DEADBAND = 0.06          # rad: a target move below this keeps the route (the stick's jitter) ...
+QUIET = 25               # ... unless the target had not changed for this many cycles (clean step)
+SLOW_RHO = 0.03          # m/s: a command slower than this keeps the route (its direction is noise)
 
 
 class PointWindow(NamedTuple):
@@ -77,6 +80,12 @@ class RouteMpc(Mpc):
     moves, a new route round the other side of a singular point replaces the old one only
     when it is cheaper than the old route's rest, recomputed from the state, by
     ``replan.REPLAN_MARGIN`` + ``REPLAN_SHARE`` of that rest, while the ICM moves along it.
+
+    Jitter: a target move of less than DEADBAND from the target the route was planned for
+    keeps the route (the stick's jitter, which the stiff references would turn into
+    reversals of the ICM), unless the target had stayed unchanged for QUIET cycles before
+    it (a clean small step is taken at once); a command slower than SLOW_RHO (a release, a
+    stick passing through zero, where its direction is mostly noise) keeps the route too.
 
     Moving targets: a target that keeps moving (``Passing``: a sweep of the command through
     a row of singular points) is planned for with the potentials' regions in the metric
@@ -118,6 +127,8 @@ class RouteMpc(Mpc):
         self.route: Optional[Route] = None
         self.profile: Optional[Profile] = None
         self._plan_target = None
+        self._last_goal = None
+        self._steady = 0
         self._way_s = np.zeros(1)
         self._since_plan = 0
         self._s0 = 0.0
@@ -261,6 +272,9 @@ class RouteMpc(Mpc):
         """Plan when the target changed (or the ICM left its route), else keep the route."""
         self.plan_ms = 0.0
         self._since_plan += 1
+        last, self._last_goal = self._last_goal, (float(target[0]), float(target[1]))
+        quiet = self._steady >= QUIET
+        self._steady = self._steady + 1 if last == self._last_goal else 0
         if self.route is None or self._plan_target is None:
             self._plan(x, target, True, context)
             return
@@ -275,7 +289,7 @@ class RouteMpc(Mpc):
             return
         q = nearest_rep(target, pt)
         moved = np.hypot(q[0] - float(pt[0]), q[1] - float(pt[1]))
-        if moved > 1e-9:
+        if moved > DEADBAND or (moved > 1e-9 and quiet):
             small = moved < SMALL_MOVE and self._since_plan < REPLAN_PERIOD
             if not small:
                 self._plan(x, target, True, context, hold=True)
@@ -491,6 +505,11 @@ class RouteMpc(Mpc):
         acc = np.diff(np.vstack([self._x0[None, 2:], vref]), axis=0) / self.dt    # (N, 2)
         return np.concatenate([acc[:, 0], acc[:, 1]])
 
+    def _slow(self, context: Optional[StepContext]) -> bool:
+        """Tell whether the command is too slow for its direction to move the route."""
+        return context is not None and self.route is not None and \
+            self._plan_target is not None and abs(float(context.rho_goal)) < SLOW_RHO
+
     # ------------------------------------------------------------ one cycle
     def step(self, x: np.ndarray, target: np.ndarray,
              context: Optional[StepContext] = None) -> IcmStep:
@@ -503,7 +522,10 @@ class RouteMpc(Mpc):
         target = np.asarray(target, dtype=float)
         self._theta = float(x[1])
         self._fresh = False
-        goal = self._goal(x, target)
-        self._update_route(x, goal, context)
+        if self._slow(context):
+            self._update_route(x, self._plan_target, context)
+        else:
+            goal = self._goal(x, target)
+            self._update_route(x, goal, context)
         self._reference()
         return super().step(x, self.route.goal, context)
