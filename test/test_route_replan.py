@@ -150,14 +150,26 @@ def test_clean_small_step_is_taken_at_once():
 
 
 def test_slow_command_keeps_the_route():
-    """A command slower than SLOW_RHO does not move the route, whatever its direction."""
+    """
+    A command slower than SLOW_RHO does not move the route while it changes.
+
+    A zero command never does; a slow one held unchanged for QUIET cycles is followed, and
+    a faster one at once.
+    """
     ctrl = RouteMpc(CFG)
     x = np.array([0.3, 0.2, 0.0, 0.0])
     target = np.array([0.8, 0.1])
     ctrl.step(x, target, _context(0.3))
     goal = ctrl.route.goal.copy()
-    for rho in (0.0, 0.5 * follower.SLOW_RHO, -0.5 * follower.SLOW_RHO):
-        ctrl.step(x, np.array([-1.2, 0.6]), _context(rho))
+    for k in range(2 * follower.QUIET):
+        ctrl.step(x, np.array([-1.2, 0.6]), _context(0.0))
         assert np.array_equal(ctrl.route.goal, goal)
+    for k in range(follower.QUIET):
+        wander = np.array([-1.1 + 0.01 * (k % 2), 0.6])         # a slow, changing command
+        ctrl.step(x, wander, _context(0.5 * (-1) ** k * follower.SLOW_RHO))
+        assert np.array_equal(ctrl.route.goal, goal)
+    for _ in range(follower.QUIET + 1):                          # slow and unchanged
+        ctrl.step(x, np.array([-0.9, 0.5]), _context(0.5 * follower.SLOW_RHO))
+    assert np.allclose(ctrl.route.goal, [-0.9, 0.5])
     ctrl.step(x, np.array([-1.2, 0.6]), _context(2.0 * follower.SLOW_RHO))
     assert np.allclose(ctrl.route.goal, [-1.2, 0.6])

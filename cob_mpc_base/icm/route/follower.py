@@ -85,7 +85,8 @@ class RouteMpc(Mpc):
     keeps the route (the stick's jitter, which the stiff references would turn into
     reversals of the ICM), unless the target had stayed unchanged for QUIET cycles before
     it (a clean small step is taken at once); a command slower than SLOW_RHO (a release, a
-    stick passing through zero, where its direction is mostly noise) keeps the route too.
+    stick passing through zero, where its direction is mostly noise) keeps the route too,
+    until its target has stayed unchanged for QUIET cycles (a zero command: always).
 
     Moving targets: a target that keeps moving (``Passing``: a sweep of the command through
     a row of singular points) is planned for with the potentials' regions in the metric
@@ -129,6 +130,8 @@ class RouteMpc(Mpc):
         self._plan_target = None
         self._last_goal = None
         self._steady = 0
+        self._raw_last = None
+        self._raw_steady = 0
         self._way_s = np.zeros(1)
         self._since_plan = 0
         self._s0 = 0.0
@@ -505,10 +508,20 @@ class RouteMpc(Mpc):
         acc = np.diff(np.vstack([self._x0[None, 2:], vref]), axis=0) / self.dt    # (N, 2)
         return np.concatenate([acc[:, 0], acc[:, 1]])
 
-    def _slow(self, context: Optional[StepContext]) -> bool:
-        """Tell whether the command is too slow for its direction to move the route."""
-        return context is not None and self.route is not None and \
-            self._plan_target is not None and abs(float(context.rho_goal)) < SLOW_RHO
+    def _slow(self, target: np.ndarray, context: Optional[StepContext]) -> bool:
+        """
+        Tell whether the command is too slow for its direction to move the route.
+
+        A zero command always is; a slow one (below SLOW_RHO) until its target has stayed
+        unchanged for QUIET cycles (a slow command that is meant is followed then).
+        """
+        key = (float(target[0]), float(target[1]))
+        self._raw_steady = self._raw_steady + 1 if key == self._raw_last else 0
+        self._raw_last = key
+        if context is None or self.route is None or self._plan_target is None:
+            return False
+        rho = abs(float(context.rho_goal))
+        return rho == 0.0 or (rho < SLOW_RHO and self._raw_steady < QUIET)
 
     # ------------------------------------------------------------ one cycle
     def step(self, x: np.ndarray, target: np.ndarray,
@@ -522,7 +535,7 @@ class RouteMpc(Mpc):
         target = np.asarray(target, dtype=float)
         self._theta = float(x[1])
         self._fresh = False
-        if self._slow(context):
+        if self._slow(target, context):
             self._update_route(x, self._plan_target, context)
         else:
             goal = self._goal(x, target)
