@@ -200,3 +200,25 @@ def test_conditioner_with_the_geometry_call_is_its_reference():
             if fast.held is not None and fast.keep_away(fast.held, 0.1) is not fast.held:
                 moved += 1
     assert moved > 100
+
+
+def test_when_nothing_keeps_the_limits_each_joint_is_clamped_to_them():
+    # the last setpoints drive at full speed the other way from the ICM the state is at
+    # (as after a fault): no time scale and no blend of the step can reach them within one
+    # period's acceleration, so the last resort clamps each joint to what it may do now
+    g, lim, dt = CFG.geometry, CFG.limits, CFG.period
+    desat = Desaturation(CFG)
+    last = kin.WheelCommand(np.full(g.n, 0.3), np.full(g.n, 1.0),
+                            np.full(g.n, -0.9 * lim.drive_rate))
+    x0 = np.array([0.0, 0.0, 0.0, 0.0])
+    x1 = np.array([0.05, 0.0, 0.0, 0.0])
+    s, cmd = desat.desaturate(x0, 0.4, last, x1, 0.4, None, None)
+    assert desat.guarded
+    d_s, d_d = cmd.steer_rate - last.steer_rate, cmd.drive_rate - last.drive_rate
+    assert np.abs(d_s).max() <= lim.steer_acc * dt * (1 + 1e-9)
+    assert np.abs(d_d).max() <= lim.drive_acc * dt * (1 + 1e-9)
+    assert np.abs(cmd.steer_rate).max() <= lim.steer_rate
+    assert np.abs(cmd.drive_rate).max() <= lim.drive_rate
+    # the angles move as the rates say (a position servo interpolating them follows that)
+    np.testing.assert_allclose(cmd.steer, last.steer + dt * cmd.steer_rate, atol=1e-12)
+    assert np.all(np.isfinite(cmd.steer))

@@ -195,7 +195,21 @@ class Desaturation:
             if found is not None:
                 return self._folded(found)
         x1[:] = (1.0 - best.lam) * step + best.lam * coast
-        return self._folded(best.result())
+        out = best.result()
+        if best.key[0] > 1.0:
+            # not even that keeps the hardware limits: the limits are hard, one ICM is not
+            # (the very last resort): each joint's rate clamped to what it may do now
+            out = Scaled(out.scale, self._clamped(out.command, last))
+        return self._folded(out)
+
+    def _clamped(self, cmd: kin.WheelCommand, last: kin.WheelCommand) -> kin.WheelCommand:
+        """Return ``cmd`` with each rate clamped to the rate and acceleration limits."""
+        n, dt = self.cfg.geometry.n, self.cfg.period
+        rate_max, step_max = 1.0 / self._inv_rate, 1.0 / self._inv_acc
+        prev = last.rates()
+        rates = np.clip(cmd.rates(), np.maximum(-rate_max, prev - step_max),
+                        np.minimum(rate_max, prev + step_max))
+        return kin.WheelCommand(last.steer + dt * rates[:n], rates[:n], rates[n:])
 
     def _folded(self, scaled: Scaled) -> Scaled:
         """Return the setpoints with the steer targets folded into the joint ranges."""
