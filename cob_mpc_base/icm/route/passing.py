@@ -109,11 +109,12 @@ def passing_goal(x: np.ndarray, target: np.ndarray, v: np.ndarray, planner: Rout
         ends.append(end_ex[0] if len(end_ex) == 1 or side > 0 else end_ex[-1])
     if not goals:
         return target, 0
-    # the routes from the state to both goals in one batch (``route_costs`` is bit for bit
-    # the same for each goal however many are asked), then each goal's way on along its side
-    c_to = planner.route_costs(x[:2], np.array(goals)).tolist()
-    costs = [c + float(planner.route_costs(g, e[None])[0])
-             for c, g, e in zip(c_to, goals, ends)]
+    # the routes from the state to both goals and each goal's way on along its side, in one
+    # batch (``route_costs_pairs`` is bit for bit ``route_cost`` of each question)
+    s = (float(x[0]), float(x[1]))
+    c = planner.route_costs_pairs([(s, g) for g in goals] +
+                                  [(g, e) for g, e in zip(goals, ends)]).tolist()
+    costs = [a + b for a, b in zip(c[:len(goals)], c[len(goals):])]
     best = int(np.argmin(costs))
     if last_side in sides:
         keep = sides.index(last_side)

@@ -198,18 +198,30 @@ class RoutePlanner:
         Return ``route_cost`` from one start to each of goals (G, 2), bit for bit.
 
         Repeated questions are answered from a cache; the others are costed with one batch
-        of the metric (the attachments not cached and the straight segments to the goals,
-        which are kept for ``plan``: it usually follows for one of them) and one read of
-        the table for all goals.
+        of the metric (the attachments not cached and the straight segments to the goals
+        near enough to count, which are kept for ``plan``: it usually follows for one of
+        them) and one read of the table for all goals (``route_costs_pairs``).
         """
         start = np.asarray(start, dtype=float)
         s = (float(start[0]), float(start[1]))
-        ks = self._key(start)
+        return self.route_costs_pairs(
+            [(s, g) for g in (goals.tolist() if isinstance(goals, np.ndarray) else goals)])
+
+    def route_costs_pairs(self, pairs: Sequence) -> np.ndarray:
+        """
+        Return ``route_cost`` of each (start, goal) of ``pairs``, bit for bit, in one batch.
+
+        As ``route_costs``, for questions from several starts at once: the attachments not
+        cached and the straight segments that count (goal within NEAR_GOAL grid steps; a
+        farther one's cost is not used) in one batch of the metric, then one read of the
+        table per start.
+        """
         found, todo = {}, {}
         keys = []
-        for goal in (goals.tolist() if isinstance(goals, np.ndarray) else goals):
+        for start, goal in pairs:
+            s = (float(start[0]), float(start[1]))
             g = nearest_rep(goal, s)
-            kc = ks + self._key(g)
+            kc = self._key(s) + self._key(g)
             keys.append(kc)
             if kc in found or kc in todo:
                 continue
@@ -217,16 +229,30 @@ class RoutePlanner:
             if hit is not None:
                 found[kc] = hit
             else:
-                todo[kc] = g
+                todo[kc] = (s, g)
         if todo:
-            goals = list(todo.values())
-            (a_s, *a_gs), (c, st) = self._attach([s] + goals, [(s, g) for g in goals])
-            tables = self._through_tables(a_s, a_gs)
-            for kc, g, tab, ci, si in zip(todo, goals, tables, c.tolist(), st.tolist()):
-                _put(self._straight, s + g, (ci, si), COST_CACHE)
-                found[kc] = _put(self._costs, kc,
-                                 min(tab.cost, ci) if self._near(s, g) else tab.cost,
-                                 COST_CACHE)
+            near = [self._near(s, g) for s, g in todo.values()]
+            points = []
+            for s, g in todo.values():
+                points += (s, g)
+            atts, (c, st) = self._attach(
+                points, [sg for sg, nr in zip(todo.values(), near) if nr])
+            c, st = iter(c.tolist()), iter(st.tolist())
+            groups = {}                  # start (rounded) -> the questions from it
+            for i, kc in enumerate(todo):
+                groups.setdefault(kc[:2], []).append(i)
+            tables = [None] * len(todo)
+            for idx in groups.values():
+                for i, tab in zip(idx, self._through_tables(atts[2 * idx[0]],
+                                                            [atts[2 * i + 1] for i in idx])):
+                    tables[i] = tab
+            for kc, (s, g), tab, nr in zip(todo, todo.values(), tables, near):
+                cost = tab.cost
+                if nr:
+                    ci = next(c)
+                    _put(self._straight, s + g, (ci, next(st)), COST_CACHE)
+                    cost = min(cost, ci)
+                found[kc] = _put(self._costs, kc, cost, COST_CACHE)
         return np.array([found[k] for k in keys], dtype=float)
 
     # ------------------------------------------------------------ routes

@@ -148,5 +148,22 @@ def toll(phi: np.ndarray, theta: np.ndarray, steps: np.ndarray, reg: Regions,
         return np.zeros(0)
     mp = 0.5 * (phi[1:] + phi[:-1])
     mt = 0.5 * (theta[1:] + theta[:-1])
-    pts = points_of(float(mp.min()), float(mp.max()), float(mt.min()), float(mt.max()))
+    box = (float(mp.min()), float(mp.max()), float(mt.min()), float(mt.max()))
+    pts = near_box(points_of(*box), *box, reg)
     return np.where(inside(mp, mt, pts, reg), reg.weight * steps, 0.0)
+
+
+def near_box(points: np.ndarray, phi_lo: float, phi_hi: float, theta_lo: float,
+             theta_hi: float, reg: Regions) -> np.ndarray:
+    """
+    Return the points (M, 2+) whose region may reach into a box; ``inside`` is unchanged.
+
+    A point is left out only when its normalised distance from the box, computed with a
+    margin of 1e-9 of the radius, is at least the radius: no place in the box lies inside
+    its region, so it is never the point ``inside`` finds a place inside of.
+    """
+    if len(points) < 2:
+        return points
+    gp = np.maximum(np.maximum(phi_lo - points[:, 0], points[:, 0] - phi_hi), 0.0) / reg.a
+    gt = np.maximum(np.maximum(theta_lo - points[:, 1], points[:, 1] - theta_hi), 0.0) / reg.b
+    return points[gp * gp + gt * gt < (reg.radius * (1.0 + 1e-9)) ** 2]

@@ -1,0 +1,106 @@
+"""
+The route's moving-target speed paths give exactly what the plain computations give.
+
+Oracles: ``RoutePlanner.route_cost`` and ``plan`` of a planner that has cached nothing (the
+formula, question by question), and the regions' toll and exits with every singular point of
+the window (no box filter); equality is exact.
+"""
+
+from cob_mpc_base.config import default_config
+from cob_mpc_base.icm.route import regions
+from cob_mpc_base.icm.route.metric import extended_points, Metric
+from cob_mpc_base.icm.route.planner import RoutePlanner
+from cob_mpc_base.icm.route.regions import inside, near_box, Regions
+import numpy as np
+import pytest
+
+CFG = default_config()
+REG = Regions.of(CFG.mpc)
+PTS = extended_points(CFG.geometry, -4.0, 10.0)
+
+
+def _pairs(rng, n):
+    """Return random (start, goal) questions: near goals (the straight segment counts), far."""
+    out = []
+    for _ in range(n):
+        s = rng.uniform([-3.0, -1.6], [3.0, 1.6])
+        if rng.random() < 0.4:
+            g = s + rng.normal(scale=0.15, size=2)
+        else:
+            g = rng.uniform([-3.0, -1.6], [3.0, 1.6])
+        out.append((s, g))
+    return out
+
+
+@pytest.mark.parametrize('with_regions', [False, True])
+def test_pairs_from_several_starts_are_route_cost_question_by_question(with_regions):
+    """Questions from mixed starts, near and far, in one batch; then plans as alone."""
+    reg = REG if with_regions else None
+    rng = np.random.default_rng(11)
+    new = RoutePlanner(CFG, 2.0, 3.0, regions=reg)
+    for it in range(60):
+        pairs = _pairs(rng, int(rng.integers(1, 6)))
+        if rng.random() < 0.5:            # two questions from one start (as the goals' sides)
+            pairs.append((pairs[0][0], rng.uniform([-3.0, -1.6], [3.0, 1.6])))
+        got = new.route_costs_pairs(pairs).tolist()
+        ref = RoutePlanner(CFG, 2.0, 3.0, regions=reg)
+        assert got == [ref.route_cost(s, g) for s, g in pairs], it
+        # a plan after the batch: the straight segments it kept (or left out) are its own
+        s, g = pairs[int(rng.integers(0, len(pairs)))]
+        a, b = new.plan(s, g), RoutePlanner(CFG, 2.0, 3.0, regions=reg).plan(s, g)
+        assert np.array_equal(a.points, b.points)
+        assert (a.cost, a.steer, a.length, a.straight_cost) == \
+            (b.cost, b.steer, b.length, b.straight_cost), it
+
+
+def test_route_costs_is_the_pairs_of_one_start():
+    rng = np.random.default_rng(12)
+    a, b = RoutePlanner(CFG, 2.0, 3.0), RoutePlanner(CFG, 2.0, 3.0)
+    for _ in range(40):
+        x = rng.uniform([-3.0, -1.6], [3.0, 1.6])
+        goals = np.vstack([x + rng.normal(scale=0.15, size=(2, 2)),
+                           rng.uniform([-3.0, -1.6], [3.0, 1.6], (3, 2))])
+        assert a.route_costs(x, goals).tolist() == \
+            b.route_costs_pairs([(x, g) for g in goals]).tolist()
+
+
+def _boundary_samples(rng, n):
+    """Return samples on and just inside / outside the regions' boundaries, and random ones."""
+    p = PTS[rng.integers(0, len(PTS), n)]
+    u = rng.uniform(0.0, 2.0 * np.pi, n)
+    r = REG.radius * (1.0 + rng.choice([-1e-7, -1e-12, 0.0, 1e-12, 1e-7], n))
+    on = np.column_stack([p[:, 0] + REG.a * r * np.cos(u), p[:, 1] + REG.b * r * np.sin(u)])
+    return np.vstack([on, rng.uniform([-3.0, -2.0], [9.0, 2.0], (n, 2))])
+
+
+def test_box_filter_leaves_inside_unchanged():
+    """Every box round some samples: ``inside`` with the filtered points is ``inside``."""
+    rng = np.random.default_rng(13)
+    q = _boundary_samples(rng, 400)
+    hits, left_out = 0, 0
+    for _ in range(300):
+        k = rng.choice(len(q), int(rng.integers(1, 8)), replace=False)
+        box = (q[k, 0].min(), q[k, 0].max(), q[k, 1].min(), q[k, 1].max())
+        kept = near_box(PTS, *box, REG)
+        want = inside(q[k, 0], q[k, 1], PTS, REG)
+        assert np.array_equal(inside(q[k, 0], q[k, 1], kept, REG), want)
+        hits += int(want.any())
+        left_out += len(PTS) - len(kept)
+    assert hits > 50                       # the boxes do reach into regions
+    assert left_out > 100 * len(PTS)       # and the filter leaves most points out
+
+
+def test_tolled_segments_with_the_box_filter_are_the_unfiltered(monkeypatch):
+    rng = np.random.default_rng(14)
+    m = Metric(CFG.geometry, 2.0 / 3.0, regions=REG)
+    batches = []
+    for _ in range(80):
+        b = int(rng.integers(1, 30))
+        p0 = rng.uniform([-2.0, -1.6], [8.0, 1.6], (b, 2))
+        p1 = p0 + rng.normal(size=(b, 2)) * rng.choice([0.05, 0.3, 1.0])
+        batches.append((p0, p1))
+    got = [m.segments(p0, p1) for p0, p1 in batches]
+    monkeypatch.setattr(regions, 'near_box', lambda pts, *box: pts)
+    for (p0, p1), (c, s) in zip(batches, got):
+        c0, s0 = m.segments(p0, p1)
+        assert np.array_equal(c, c0) and np.array_equal(s, s0)
