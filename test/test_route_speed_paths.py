@@ -7,7 +7,7 @@ the window (no box filter); equality is exact.
 """
 
 from cob_mpc_base.config import default_config
-from cob_mpc_base.icm.route import regions
+from cob_mpc_base.icm.route import passing, regions
 from cob_mpc_base.icm.route.metric import extended_points, Metric
 from cob_mpc_base.icm.route.planner import RoutePlanner
 from cob_mpc_base.icm.route.regions import inside, near_box, Regions
@@ -104,3 +104,53 @@ def test_tolled_segments_with_the_box_filter_are_the_unfiltered(monkeypatch):
     for (p0, p1), (c, s) in zip(batches, got):
         c0, s0 = m.segments(p0, p1)
         assert np.array_equal(c, c0) and np.array_equal(s, s0)
+
+
+def ref_passing_goal(x, target, v, planner, reg, last_side):
+    """Return ``passing_goal`` as first written: one question, one exit at a time."""
+    q = np.array([float(target[0]), float(target[1])])
+    tau = np.concatenate([np.linspace(0.0, passing.LOOK_AHEAD, passing.LOOK_SAMPLES),
+                          -np.linspace(0.0, passing.LOOK_BEHIND, passing.LOOK_SAMPLES)[1:]])
+    ahead = np.column_stack([q[0] + tau * v[0], np.full(len(tau), q[1])])
+    lo, hi = ahead.min(axis=0), ahead.max(axis=0)
+    pts = planner.metric.points_of(lo[0] - 1.0, hi[0] + 1.0, lo[1] - 1.0, hi[1] + 1.0)
+    if not inside(ahead[:, 0], ahead[:, 1], pts, reg).any():
+        return target, 0
+    ex = [regions.exits(p, pts, reg) for p in ahead]
+    end_ex = regions.exits(q + passing.LOOK_AHEAD * v, pts, reg)
+    goals, sides, ends = [], [], []
+    for side in (1, -1):
+        g = passing.exit_goal(ahead, pts, reg, side, ex)
+        if g is not None:
+            goals.append(g)
+            sides.append(side)
+            ends.append(end_ex[0] if len(end_ex) == 1 or side > 0 else end_ex[-1])
+    if not goals:
+        return target, 0
+    costs = [planner.route_cost(x[:2], g) + planner.route_cost(g, e)
+             for g, e in zip(goals, ends)]
+    best = int(np.argmin(costs))
+    if last_side in sides and passing.keeps_old(costs[best], costs[sides.index(last_side)]):
+        best = sides.index(last_side)
+    return goals[best], sides[best]
+
+
+def test_passing_goal_is_the_formula():
+    """Targets on and near the singular rows, moving along them: goal and side exactly."""
+    rng = np.random.default_rng(15)
+    new = RoutePlanner(CFG, 2.0, 3.0, regions=REG)
+    sides = set()
+    for it in range(150):
+        row = rng.choice([-1.0, 1.0]) * np.pi / 4 + rng.uniform(-0.15, 0.15)
+        if it % 4 == 0:                   # between the rows: the target itself
+            row = rng.uniform(-0.3, 0.3)
+        target = np.array([rng.uniform(-3.0, 3.0), row])
+        v = np.array([rng.choice([-1.0, 1.0]) * rng.uniform(0.2, 1.2), rng.normal(0.0, 0.1)])
+        x = np.concatenate([target + rng.normal(scale=0.4, size=2), rng.normal(size=2)])
+        last = int(rng.choice([-1, 0, 1]))
+        got = passing.passing_goal(x, target, v, new, REG, last)
+        want = ref_passing_goal(x, target, v, RoutePlanner(CFG, 2.0, 3.0, regions=REG), REG,
+                                last)
+        assert np.array_equal(got[0], want[0]) and got[1] == want[1], it
+        sides.add(got[1])
+    assert sides == {-1, 0, 1}

@@ -97,8 +97,10 @@ def passing_goal(x: np.ndarray, target: np.ndarray, v: np.ndarray, planner: Rout
     pts = planner.metric.points_of(lo[0] - 1.0, hi[0] + 1.0, lo[1] - 1.0, hi[1] + 1.0)
     if not inside(ahead[:, 0], ahead[:, 1], pts, regions).any():
         return target, 0
-    ex = exits_many(ahead, pts, regions)             # once for both sides
-    end_ex = exits(q + LOOK_AHEAD * v, pts, regions)
+    # once for both sides, with the target LOOK_AHEAD on (``exits_many`` is ``exits`` of
+    # each place, however many are asked)
+    ex = exits_many(np.vstack([ahead, q + LOOK_AHEAD * v]), pts, regions)
+    end_ex = ex.pop()
     goals, sides, ends = [], [], []
     for side in (1, -1):
         g = exit_goal(ahead, pts, regions, side, ex)

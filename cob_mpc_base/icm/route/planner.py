@@ -110,17 +110,18 @@ class RoutePlanner:
             return Attachment(cell.nodes, costs)
         return Attachment(cell.nodes, np.where(self.grid.alive[cell.nodes], costs, np.inf))
 
-    def _attach(self, points: Sequence, extra: Sequence = ()):
+    def _attach(self, points: Sequence, extra: Sequence = (), keys: Optional[list] = None):
         """
         Return the attachments of points (cached) and (cost, steering) of ``extra`` segments.
 
         The ``_attachment`` of each point not cached and the ``extra`` segments (p0, p1),
-        each as if costed alone (``Metric.segments``' ``alone``), in one batch.
+        each as if costed alone (``Metric.segments``' ``alone``), in one batch. ``keys``:
+        the points' ``_key``, if already known.
         """
-        have, todo, keys = {}, {}, []
-        for q in points:
-            k = self._key(q)
-            keys.append(k)
+        have, todo = {}, {}
+        if keys is None:
+            keys = [self._key(q) for q in points]
+        for q, k in zip(points, keys):
             hit = self._attached.get(k)
             if hit is not None:
                 have[k] = hit
@@ -218,10 +219,13 @@ class RoutePlanner:
         """
         found, todo = {}, {}
         keys = []
+        last, ks = None, None
         for start, goal in pairs:
             s = (float(start[0]), float(start[1]))
+            if s != last:                # (the key of a start asked again is not recomputed)
+                last, ks = s, self._key(s)
             g = nearest_rep(goal, s)
-            kc = self._key(s) + self._key(g)
+            kc = ks + self._key(g)
             keys.append(kc)
             if kc in found or kc in todo:
                 continue
@@ -232,11 +236,12 @@ class RoutePlanner:
                 todo[kc] = (s, g)
         if todo:
             near = [self._near(s, g) for s, g in todo.values()]
-            points = []
-            for s, g in todo.values():
-                points += (s, g)
+            points, pkeys = [], []
+            for kc, sg in todo.items():
+                points += sg
+                pkeys += (kc[:2], kc[2:])
             atts, (c, st) = self._attach(
-                points, [sg for sg, nr in zip(todo.values(), near) if nr])
+                points, [sg for sg, nr in zip(todo.values(), near) if nr], pkeys)
             c, st = iter(c.tolist()), iter(st.tolist())
             groups = {}                  # start (rounded) -> the questions from it
             for i, kc in enumerate(todo):
