@@ -154,3 +154,31 @@ def test_passing_goal_is_the_formula():
         assert np.array_equal(got[0], want[0]) and got[1] == want[1], it
         sides.add(got[1])
     assert sides == {-1, 0, 1}
+
+
+def test_inside_point_by_point_is_the_broadcast(monkeypatch):
+    """A few points and many places: the same answer as all points in one broadcast."""
+    rng = np.random.default_rng(16)
+    q = _boundary_samples(rng, 300)
+    cases = []
+    for _ in range(100):
+        pts = PTS[rng.choice(len(PTS), int(rng.integers(1, regions.INSIDE_LOOP + 1)),
+                             replace=False)]
+        k = rng.choice(len(q), int(rng.integers(regions.INSIDE_LOOP_SAMPLES, 200)))
+        cases.append((q[k, 0], q[k, 1], pts))
+    got = [inside(a, b, p, REG) for a, b, p in cases]
+    monkeypatch.setattr(regions, 'INSIDE_LOOP', 0)
+    want = [inside(a, b, p, REG) for a, b, p in cases]
+    assert all(np.array_equal(g, w) for g, w in zip(got, want))
+    assert sum(int(w.any()) for w in want) > 20 and not all(w.all() for w in want)
+
+
+def test_pairs_table_read_is_the_table_read_pair_by_pair():
+    rng = np.random.default_rng(17)
+    p = RoutePlanner(CFG, 2.0, 3.0, regions=REG)
+    for _ in range(40):
+        pairs = _pairs(rng, int(rng.integers(2, 6)))
+        a_s = [p._attachment(s) for s, _ in pairs]
+        a_g = [p._attachment(g) for _, g in pairs]
+        assert p._through_pairs(a_s, a_g) == \
+            [p._through_table(a, b) for a, b in zip(a_s, a_g)]

@@ -171,6 +171,24 @@ class RoutePlanner:
         return [Through(v, nsl[k // m], int(g.nodes[k % m]))
                 for v, k, g in zip(vals, best, att_gs)]
 
+    def _through_pairs(self, att_ss: List[Attachment], att_gs: List[Attachment]
+                       ) -> List[Through]:
+        """Return ``_through_table`` of each (start, goal) attachment pair: the same arithmetic."""
+        if len(att_gs) == 1:
+            return [self._through_table(att_ss[0], att_gs[0])]
+        ns = np.array([a.nodes for a in att_ss])                    # (P, 16)
+        cs = np.array([a.costs for a in att_ss])
+        ng = np.array([a.nodes for a in att_gs])
+        cg = np.array([a.costs for a in att_gs])
+        total = cs[:, :, None] + self.grid.dist[ns[:, :, None], ng[:, None, :]] + \
+            cg[:, None, :]
+        m = total.shape[2]
+        flat = total.reshape(len(att_gs), -1)
+        best = flat.argmin(axis=1).tolist()
+        vals = flat.min(axis=1).tolist()                       # = flat[i, best[i]]
+        return [Through(v, int(a.nodes[k // m]), int(g.nodes[k % m]))
+                for v, k, a, g in zip(vals, best, att_ss, att_gs)]
+
     # ------------------------------------------------------------ costs
     def _near(self, start, goal) -> bool:
         """Tell whether the goal is near enough for the straight segment to count."""
@@ -215,7 +233,7 @@ class RoutePlanner:
         As ``route_costs``, for questions from several starts at once: the attachments not
         cached and the straight segments that count (goal within NEAR_GOAL grid steps; a
         farther one's cost is not used) in one batch of the metric, then one read of the
-        table per start.
+        table for all questions (``_through_pairs``).
         """
         found, todo = {}, {}
         keys = []
@@ -243,14 +261,7 @@ class RoutePlanner:
             atts, (c, st) = self._attach(
                 points, [sg for sg, nr in zip(todo.values(), near) if nr], pkeys)
             c, st = iter(c.tolist()), iter(st.tolist())
-            groups = {}                  # start (rounded) -> the questions from it
-            for i, kc in enumerate(todo):
-                groups.setdefault(kc[:2], []).append(i)
-            tables = [None] * len(todo)
-            for idx in groups.values():
-                for i, tab in zip(idx, self._through_tables(atts[2 * idx[0]],
-                                                            [atts[2 * i + 1] for i in idx])):
-                    tables[i] = tab
+            tables = self._through_pairs(atts[0::2], atts[1::2])
             for kc, (s, g), tab, nr in zip(todo, todo.values(), tables, near):
                 cost = tab.cost
                 if nr:

@@ -29,6 +29,8 @@ import numpy as np
 REGION_WEIGHT = 10.0     # rad of steering per rad travelled inside a region (a route's toll)
 EXIT_EPS = 1e-6          # rad: an exit lies this far beyond the region's boundary
 EXIT_ROUNDS = 8          # an exit that lands in a further region moves on, this many times
+INSIDE_LOOP = 10         # inside: up to this many points one by one ...
+INSIDE_LOOP_SAMPLES = 32  # ... for at least this many places (else all in one broadcast)
 
 
 class Regions(NamedTuple):
@@ -52,6 +54,16 @@ def inside(phi: np.ndarray, theta: np.ndarray, points: np.ndarray, reg: Regions)
     theta = np.asarray(theta, dtype=float)
     if not len(points):
         return np.zeros(phi.shape, dtype=bool)
+    if len(points) <= INSIDE_LOOP and len(phi) >= INSIDE_LOOP_SAMPLES:
+        # a few points, many places (the toll's): point by point, a running minimum of the
+        # same distances (numpy's minimum over a short axis costs more than the arithmetic)
+        m = None
+        for p0, p1 in points[:, :2].tolist():
+            dp = (phi - p0) / reg.a
+            dt = (theta - p1) / reg.b
+            d2 = dp * dp + dt * dt
+            m = d2 if m is None else np.minimum(m, d2, out=m)
+        return m < reg.radius * reg.radius
     dp = (phi[:, None] - points[None, :, 0]) / reg.a
     dt = (theta[:, None] - points[None, :, 1]) / reg.b
     return (dp * dp + dt * dt).min(axis=1) < reg.radius * reg.radius
