@@ -122,22 +122,25 @@ def exits_many(qs: np.ndarray, points: np.ndarray, reg: Regions) -> List[List[np
     half = reg.b * np.sqrt(np.maximum(0.0, r2 - dp2))                       # (S, M)
     dt0 = (q1[:, None] - points[None, :, 1]) / reg.b
     start_in = (dp2 + dt0 * dt0).min(axis=1) < r2
-    found = {}
-    for up in (True, False):
-        t = q1.copy()
-        done = ~start_in
-        for _ in range(EXIT_ROUNDS):
-            dt = (t[:, None] - points[None, :, 1]) / reg.b
-            hit = dp2 + dt * dt < r2
-            done = done | ~hit.any(axis=1)
-            if done.all():
-                break
-            if up:
-                step = np.where(hit, points[None, :, 1] + half, -np.inf).max(axis=1) + EXIT_EPS
-            else:
-                step = np.where(hit, points[None, :, 1] - half, np.inf).min(axis=1) - EXIT_EPS
-            t = np.where(done, t, step)
-        found[up] = (t, done)         # (as ``_exit``: the place after the last round unchecked)
+    # both sides in one set of rounds: the search down is the search up mirrored in theta
+    # (t -> -t, the points' theta -> -theta: the same distances, negated steps), exactly
+    n = len(qs)
+    pp = np.empty((2 * n, len(points)))
+    pp[:n] = points[None, :, 1]
+    pp[n:] = -points[None, :, 1]
+    dp2, half = np.concatenate([dp2, dp2]), np.concatenate([half, half])
+    t = np.concatenate([q1, -q1])
+    done = np.concatenate([~start_in, ~start_in])
+    for _ in range(EXIT_ROUNDS):
+        dt = (t[:, None] - pp) / reg.b
+        hit = dp2 + dt * dt < r2
+        done = done | ~hit.any(axis=1)
+        if done.all():
+            break
+        step = np.where(hit, pp + half, -np.inf).max(axis=1) + EXIT_EPS
+        t = np.where(done, t, step)
+    # (as ``_exit``: the place after the last round unchecked)
+    found = {True: (t[:n], done[:n]), False: (-t[n:], done[n:])}
     out = []
     for i in range(len(qs)):
         if not start_in[i]:
