@@ -146,6 +146,9 @@ def test_passing_goal_is_the_formula():
             row = rng.uniform(-0.3, 0.3)
         target = np.array([rng.uniform(-3.0, 3.0), row])
         v = np.array([rng.choice([-1.0, 1.0]) * rng.uniform(0.2, 1.2), rng.normal(0.0, 0.1)])
+        if it % 8 == 4:                   # between the rows, moving towards one
+            target[1] = rng.uniform(-0.2, 0.2)
+            v[1] = rng.choice([-1.0, 1.0]) * rng.uniform(0.3, 0.5)
         x = np.concatenate([target + rng.normal(scale=0.4, size=2), rng.normal(size=2)])
         last = int(rng.choice([-1, 0, 1]))
         got = passing.passing_goal(x, target, v, new, REG, last)
@@ -182,3 +185,15 @@ def test_pairs_table_read_is_the_table_read_pair_by_pair():
         a_g = [p._attachment(g) for _, g in pairs]
         assert p._through_pairs(a_s, a_g) == \
             [p._through_table(a, b) for a, b in zip(a_s, a_g)]
+
+
+def test_exits_with_inside_are_exits_and_inside():
+    rng = np.random.default_rng(18)
+    q = _boundary_samples(rng, 200)
+    for _ in range(100):
+        qs = q[rng.choice(len(q), int(rng.integers(1, 14)))]
+        ex, within = regions.exits_inside(qs, PTS, REG)
+        assert np.array_equal(within, inside(qs[:, 0], qs[:, 1], PTS, REG))
+        one = [regions.exits(p, PTS, REG) for p in qs]
+        assert all(len(a) == len(b) and all(np.array_equal(u, w) for u, w in zip(a, b))
+                   for a, b in zip(ex, one))

@@ -9,6 +9,7 @@ itself where it and its motion along the row stay outside every region, else its
 or below the regions, on the side whose route is cheaper (doc/design.md, section 7.7).
 """
 
+import functools
 import math
 from typing import List, Optional, Tuple
 
@@ -16,7 +17,7 @@ import numpy as np
 
 from .metric import nearest_rep
 from .planner import RoutePlanner
-from .regions import exits, exits_many, inside, Regions
+from .regions import exits, exits_inside, inside, Regions
 from .replan import keeps_old
 from ..hold import HOLD_MOVE, HOLD_PERIODS
 
@@ -89,17 +90,21 @@ def passing_goal(x: np.ndarray, target: np.ndarray, v: np.ndarray, planner: Rout
     by ``replan.REPLAN_MARGIN``.
     """
     q = np.array([float(target[0]), float(target[1])])
-    # the places along its motion in phi, at its own theta (along the row it passes)
-    tau = np.concatenate([np.linspace(0.0, LOOK_AHEAD, LOOK_SAMPLES),
-                          -np.linspace(0.0, LOOK_BEHIND, LOOK_SAMPLES)[1:]])
-    ahead = np.column_stack([q[0] + tau * v[0], np.full(len(tau), q[1])])
-    lo, hi = ahead.min(axis=0), ahead.max(axis=0)
-    pts = planner.metric.points_of(lo[0] - 1.0, hi[0] + 1.0, lo[1] - 1.0, hi[1] + 1.0)
-    if not inside(ahead[:, 0], ahead[:, 1], pts, regions).any():
+    # the places along its motion in phi, at its own theta (along the row it passes), and
+    # the target LOOK_AHEAD on
+    tau = _tau(LOOK_AHEAD, LOOK_BEHIND, LOOK_SAMPLES)
+    places = np.empty((len(tau) + 1, 2))
+    places[:-1, 0] = q[0] + tau * v[0]
+    places[:-1, 1] = q[1]
+    places[-1] = q + LOOK_AHEAD * v
+    ahead = places[:-1]
+    phi = ahead[:, 0]
+    pts = planner.metric.points_of(phi.min() - 1.0, phi.max() + 1.0, q[1] - 1.0, q[1] + 1.0)
+    # the exits of every place at once, for both sides (``exits_many`` is ``exits`` of each
+    # place, however many are asked), and whether each lies inside a region (``inside``)
+    ex, within = exits_inside(places, pts, regions)
+    if not within[:-1].any():
         return target, 0
-    # once for both sides, with the target LOOK_AHEAD on (``exits_many`` is ``exits`` of
-    # each place, however many are asked)
-    ex = exits_many(np.vstack([ahead, q + LOOK_AHEAD * v]), pts, regions)
     end_ex = ex.pop()
     goals, sides, ends = [], [], []
     for side in (1, -1):
@@ -123,6 +128,15 @@ def passing_goal(x: np.ndarray, target: np.ndarray, v: np.ndarray, planner: Rout
         if keeps_old(costs[best], costs[keep]):
             best = keep
     return goals[best], sides[best]
+
+
+@functools.lru_cache(maxsize=8)
+def _tau(ahead: float, behind: float, samples: int) -> np.ndarray:
+    """Return the times of the places along the motion: ahead, then behind (read-only)."""
+    tau = np.concatenate([np.linspace(0.0, ahead, samples),
+                          -np.linspace(0.0, behind, samples)[1:]])
+    tau.flags.writeable = False
+    return tau
 
 
 def exit_goal(ahead: np.ndarray, pts: np.ndarray, regions: Regions, side: int,

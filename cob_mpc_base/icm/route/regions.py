@@ -22,7 +22,7 @@ penalises and, by the margin, outside the potentials' own regions (the potential
 there).
 """
 
-from typing import Callable, List, NamedTuple, Optional
+from typing import Callable, List, NamedTuple, Optional, Tuple
 
 import numpy as np
 
@@ -113,15 +113,21 @@ def exits_many(qs: np.ndarray, points: np.ndarray, reg: Regions) -> List[List[np
     Every target's rounds run side by side (a target whose exit is found stays where it
     is), with the same arithmetic per target as ``exits``.
     """
+    return exits_inside(qs, points, reg)[0]
+
+
+def exits_inside(qs: np.ndarray, points: np.ndarray, reg: Regions
+                 ) -> Tuple[List[List[np.ndarray]], np.ndarray]:
+    """Return ``exits_many`` of qs (S, 2) and ``inside`` of each of them (S,) bool."""
     qs = np.asarray(qs, dtype=float)
     if not len(points):
-        return [[q.copy()] for q in qs]
+        return [[q.copy()] for q in qs], np.zeros(len(qs), dtype=bool)
     q0, q1 = qs[:, 0], qs[:, 1]
     r2 = reg.radius * reg.radius
     dp2 = ((q0[:, None] - points[None, :, 0]) / reg.a) ** 2
     half = reg.b * np.sqrt(np.maximum(0.0, r2 - dp2))                       # (S, M)
     dt0 = (q1[:, None] - points[None, :, 1]) / reg.b
-    start_in = (dp2 + dt0 * dt0).min(axis=1) < r2
+    start_in = (dp2 + dt0 * dt0).min(axis=1) < r2        # ``inside`` (x ** 2 is x * x)
     # both sides in one set of rounds: the search down is the search up mirrored in theta
     # (t -> -t, the points' theta -> -theta: the same distances, negated steps), exactly
     n = len(qs)
@@ -148,7 +154,7 @@ def exits_many(qs: np.ndarray, points: np.ndarray, reg: Regions) -> List[List[np
             continue
         e = [np.array([q0[i], found[up][0][i]]) for up in (True, False) if found[up][1][i]]
         out.append(e or [np.array([q0[i], q1[i]])])
-    return out
+    return out, start_in
 
 
 def toll(phi: np.ndarray, theta: np.ndarray, steps: np.ndarray, reg: Regions,
