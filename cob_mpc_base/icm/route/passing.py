@@ -9,6 +9,7 @@ itself where it and its motion along the row stay outside every region, else its
 or below the regions, on the side whose route is cheaper (doc/design.md, section 7.7).
 """
 
+import functools
 import math
 from typing import List, Optional, Tuple
 
@@ -16,7 +17,7 @@ import numpy as np
 
 from .metric import nearest_rep
 from .planner import RoutePlanner
-from .regions import exits, exits_many, inside, Regions
+from .regions import exits, exits_inside, inside, Regions
 from .replan import keeps_old
 from ..hold import HOLD_MOVE, HOLD_PERIODS
 
@@ -89,16 +90,22 @@ def passing_goal(x: np.ndarray, target: np.ndarray, v: np.ndarray, planner: Rout
     by ``replan.REPLAN_MARGIN``.
     """
     q = np.array([float(target[0]), float(target[1])])
-    # the places along its motion in phi, at its own theta (along the row it passes)
-    tau = np.concatenate([np.linspace(0.0, LOOK_AHEAD, LOOK_SAMPLES),
-                          -np.linspace(0.0, LOOK_BEHIND, LOOK_SAMPLES)[1:]])
-    ahead = np.column_stack([q[0] + tau * v[0], np.full(len(tau), q[1])])
-    lo, hi = ahead.min(axis=0), ahead.max(axis=0)
-    pts = planner.metric.points_of(lo[0] - 1.0, hi[0] + 1.0, lo[1] - 1.0, hi[1] + 1.0)
-    if not inside(ahead[:, 0], ahead[:, 1], pts, regions).any():
+    # the places along its motion in phi, at its own theta (along the row it passes), and
+    # the target LOOK_AHEAD on
+    tau = _tau(LOOK_AHEAD, LOOK_BEHIND, LOOK_SAMPLES)
+    places = np.empty((len(tau) + 1, 2))
+    places[:-1, 0] = q[0] + tau * v[0]
+    places[:-1, 1] = q[1]
+    places[-1] = q + LOOK_AHEAD * v
+    ahead = places[:-1]
+    phi = ahead[:, 0]
+    pts = planner.metric.points_of(phi.min() - 1.0, phi.max() + 1.0, q[1] - 1.0, q[1] + 1.0)
+    # the exits of every place at once, for both sides (``exits_many`` is ``exits`` of each
+    # place, however many are asked), and whether each lies inside a region (``inside``)
+    ex, within = exits_inside(places, pts, regions)
+    if not within[:-1].any():
         return target, 0
-    ex = exits_many(ahead, pts, regions)             # once for both sides
-    end_ex = exits(q + LOOK_AHEAD * v, pts, regions)
+    end_ex = ex.pop()
     goals, sides, ends = [], [], []
     for side in (1, -1):
         g = exit_goal(ahead, pts, regions, side, ex)
@@ -109,17 +116,27 @@ def passing_goal(x: np.ndarray, target: np.ndarray, v: np.ndarray, planner: Rout
         ends.append(end_ex[0] if len(end_ex) == 1 or side > 0 else end_ex[-1])
     if not goals:
         return target, 0
-    # the routes from the state to both goals in one batch (``route_costs`` is bit for bit
-    # the same for each goal however many are asked), then each goal's way on along its side
-    c_to = planner.route_costs(x[:2], np.array(goals)).tolist()
-    costs = [c + float(planner.route_costs(g, e[None])[0])
-             for c, g, e in zip(c_to, goals, ends)]
+    # the routes from the state to both goals and each goal's way on along its side, in one
+    # batch (``route_costs_pairs`` is bit for bit ``route_cost`` of each question)
+    s = (float(x[0]), float(x[1]))
+    c = planner.route_costs_pairs([(s, g) for g in goals] +
+                                  [(g, e) for g, e in zip(goals, ends)]).tolist()
+    costs = [a + b for a, b in zip(c[:len(goals)], c[len(goals):])]
     best = int(np.argmin(costs))
     if last_side in sides:
         keep = sides.index(last_side)
         if keeps_old(costs[best], costs[keep]):
             best = keep
     return goals[best], sides[best]
+
+
+@functools.lru_cache(maxsize=8)
+def _tau(ahead: float, behind: float, samples: int) -> np.ndarray:
+    """Return the times of the places along the motion: ahead, then behind (read-only)."""
+    tau = np.concatenate([np.linspace(0.0, ahead, samples),
+                          -np.linspace(0.0, behind, samples)[1:]])
+    tau.flags.writeable = False
+    return tau
 
 
 def exit_goal(ahead: np.ndarray, pts: np.ndarray, regions: Regions, side: int,

@@ -110,17 +110,18 @@ class RoutePlanner:
             return Attachment(cell.nodes, costs)
         return Attachment(cell.nodes, np.where(self.grid.alive[cell.nodes], costs, np.inf))
 
-    def _attach(self, points: Sequence, extra: Sequence = ()):
+    def _attach(self, points: Sequence, extra: Sequence = (), keys: Optional[list] = None):
         """
         Return the attachments of points (cached) and (cost, steering) of ``extra`` segments.
 
         The ``_attachment`` of each point not cached and the ``extra`` segments (p0, p1),
-        each as if costed alone (``Metric.segments``' ``alone``), in one batch.
+        each as if costed alone (``Metric.segments``' ``alone``), in one batch. ``keys``:
+        the points' ``_key``, if already known.
         """
-        have, todo, keys = {}, {}, []
-        for q in points:
-            k = self._key(q)
-            keys.append(k)
+        have, todo = {}, {}
+        if keys is None:
+            keys = [self._key(q) for q in points]
+        for q, k in zip(points, keys):
             hit = self._attached.get(k)
             if hit is not None:
                 have[k] = hit
@@ -170,6 +171,24 @@ class RoutePlanner:
         return [Through(v, nsl[k // m], int(g.nodes[k % m]))
                 for v, k, g in zip(vals, best, att_gs)]
 
+    def _through_pairs(self, att_ss: List[Attachment], att_gs: List[Attachment]
+                       ) -> List[Through]:
+        """Return ``_through_table`` of each (start, goal) attachment pair: the same arithmetic."""
+        if len(att_gs) == 1:
+            return [self._through_table(att_ss[0], att_gs[0])]
+        ns = np.array([a.nodes for a in att_ss])                    # (P, 16)
+        cs = np.array([a.costs for a in att_ss])
+        ng = np.array([a.nodes for a in att_gs])
+        cg = np.array([a.costs for a in att_gs])
+        total = cs[:, :, None] + self.grid.dist[ns[:, :, None], ng[:, None, :]] + \
+            cg[:, None, :]
+        m = total.shape[2]
+        flat = total.reshape(len(att_gs), -1)
+        best = flat.argmin(axis=1).tolist()
+        vals = flat.min(axis=1).tolist()                       # = flat[i, best[i]]
+        return [Through(v, int(a.nodes[k // m]), int(g.nodes[k % m]))
+                for v, k, a, g in zip(vals, best, att_ss, att_gs)]
+
     # ------------------------------------------------------------ costs
     def _near(self, start, goal) -> bool:
         """Tell whether the goal is near enough for the straight segment to count."""
@@ -198,16 +217,31 @@ class RoutePlanner:
         Return ``route_cost`` from one start to each of goals (G, 2), bit for bit.
 
         Repeated questions are answered from a cache; the others are costed with one batch
-        of the metric (the attachments not cached and the straight segments to the goals,
-        which are kept for ``plan``: it usually follows for one of them) and one read of
-        the table for all goals.
+        of the metric (the attachments not cached and the straight segments to the goals
+        near enough to count, which are kept for ``plan``: it usually follows for one of
+        them) and one read of the table for all goals (``route_costs_pairs``).
         """
         start = np.asarray(start, dtype=float)
         s = (float(start[0]), float(start[1]))
-        ks = self._key(start)
+        return self.route_costs_pairs(
+            [(s, g) for g in (goals.tolist() if isinstance(goals, np.ndarray) else goals)])
+
+    def route_costs_pairs(self, pairs: Sequence) -> np.ndarray:
+        """
+        Return ``route_cost`` of each (start, goal) of ``pairs``, bit for bit, in one batch.
+
+        As ``route_costs``, for questions from several starts at once: the attachments not
+        cached and the straight segments that count (goal within NEAR_GOAL grid steps; a
+        farther one's cost is not used) in one batch of the metric, then one read of the
+        table for all questions (``_through_pairs``).
+        """
         found, todo = {}, {}
         keys = []
-        for goal in (goals.tolist() if isinstance(goals, np.ndarray) else goals):
+        last, ks = None, None
+        for start, goal in pairs:
+            s = (float(start[0]), float(start[1]))
+            if s != last:                # (the key of a start asked again is not recomputed)
+                last, ks = s, self._key(s)
             g = nearest_rep(goal, s)
             kc = ks + self._key(g)
             keys.append(kc)
@@ -217,16 +251,24 @@ class RoutePlanner:
             if hit is not None:
                 found[kc] = hit
             else:
-                todo[kc] = g
+                todo[kc] = (s, g)
         if todo:
-            goals = list(todo.values())
-            (a_s, *a_gs), (c, st) = self._attach([s] + goals, [(s, g) for g in goals])
-            tables = self._through_tables(a_s, a_gs)
-            for kc, g, tab, ci, si in zip(todo, goals, tables, c.tolist(), st.tolist()):
-                _put(self._straight, s + g, (ci, si), COST_CACHE)
-                found[kc] = _put(self._costs, kc,
-                                 min(tab.cost, ci) if self._near(s, g) else tab.cost,
-                                 COST_CACHE)
+            near = [self._near(s, g) for s, g in todo.values()]
+            points, pkeys = [], []
+            for kc, sg in todo.items():
+                points += sg
+                pkeys += (kc[:2], kc[2:])
+            atts, (c, st) = self._attach(
+                points, [sg for sg, nr in zip(todo.values(), near) if nr], pkeys)
+            c, st = iter(c.tolist()), iter(st.tolist())
+            tables = self._through_pairs(atts[0::2], atts[1::2])
+            for kc, (s, g), tab, nr in zip(todo, todo.values(), tables, near):
+                cost = tab.cost
+                if nr:
+                    ci = next(c)
+                    _put(self._straight, s + g, (ci, next(st)), COST_CACHE)
+                    cost = min(cost, ci)
+                found[kc] = _put(self._costs, kc, cost, COST_CACHE)
         return np.array([found[k] for k in keys], dtype=float)
 
     # ------------------------------------------------------------ routes

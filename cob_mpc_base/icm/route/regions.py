@@ -22,13 +22,15 @@ penalises and, by the margin, outside the potentials' own regions (the potential
 there).
 """
 
-from typing import Callable, List, NamedTuple, Optional
+from typing import Callable, List, NamedTuple, Optional, Tuple
 
 import numpy as np
 
 REGION_WEIGHT = 10.0     # rad of steering per rad travelled inside a region (a route's toll)
 EXIT_EPS = 1e-6          # rad: an exit lies this far beyond the region's boundary
 EXIT_ROUNDS = 8          # an exit that lands in a further region moves on, this many times
+INSIDE_LOOP = 10         # inside: up to this many points one by one ...
+INSIDE_LOOP_SAMPLES = 32  # ... for at least this many places (else all in one broadcast)
 
 
 class Regions(NamedTuple):
@@ -52,6 +54,16 @@ def inside(phi: np.ndarray, theta: np.ndarray, points: np.ndarray, reg: Regions)
     theta = np.asarray(theta, dtype=float)
     if not len(points):
         return np.zeros(phi.shape, dtype=bool)
+    if len(points) <= INSIDE_LOOP and len(phi) >= INSIDE_LOOP_SAMPLES:
+        # a few points, many places (the toll's): point by point, a running minimum of the
+        # same distances (numpy's minimum over a short axis costs more than the arithmetic)
+        m = None
+        for p0, p1 in points[:, :2].tolist():
+            dp = (phi - p0) / reg.a
+            dt = (theta - p1) / reg.b
+            d2 = dp * dp + dt * dt
+            m = d2 if m is None else np.minimum(m, d2, out=m)
+        return m < reg.radius * reg.radius
     dp = (phi[:, None] - points[None, :, 0]) / reg.a
     dt = (theta[:, None] - points[None, :, 1]) / reg.b
     return (dp * dp + dt * dt).min(axis=1) < reg.radius * reg.radius
@@ -101,31 +113,40 @@ def exits_many(qs: np.ndarray, points: np.ndarray, reg: Regions) -> List[List[np
     Every target's rounds run side by side (a target whose exit is found stays where it
     is), with the same arithmetic per target as ``exits``.
     """
+    return exits_inside(qs, points, reg)[0]
+
+
+def exits_inside(qs: np.ndarray, points: np.ndarray, reg: Regions
+                 ) -> Tuple[List[List[np.ndarray]], np.ndarray]:
+    """Return ``exits_many`` of qs (S, 2) and ``inside`` of each of them (S,) bool."""
     qs = np.asarray(qs, dtype=float)
     if not len(points):
-        return [[q.copy()] for q in qs]
+        return [[q.copy()] for q in qs], np.zeros(len(qs), dtype=bool)
     q0, q1 = qs[:, 0], qs[:, 1]
     r2 = reg.radius * reg.radius
     dp2 = ((q0[:, None] - points[None, :, 0]) / reg.a) ** 2
     half = reg.b * np.sqrt(np.maximum(0.0, r2 - dp2))                       # (S, M)
     dt0 = (q1[:, None] - points[None, :, 1]) / reg.b
-    start_in = (dp2 + dt0 * dt0).min(axis=1) < r2
-    found = {}
-    for up in (True, False):
-        t = q1.copy()
-        done = ~start_in
-        for _ in range(EXIT_ROUNDS):
-            dt = (t[:, None] - points[None, :, 1]) / reg.b
-            hit = dp2 + dt * dt < r2
-            done = done | ~hit.any(axis=1)
-            if done.all():
-                break
-            if up:
-                step = np.where(hit, points[None, :, 1] + half, -np.inf).max(axis=1) + EXIT_EPS
-            else:
-                step = np.where(hit, points[None, :, 1] - half, np.inf).min(axis=1) - EXIT_EPS
-            t = np.where(done, t, step)
-        found[up] = (t, done)         # (as ``_exit``: the place after the last round unchecked)
+    start_in = (dp2 + dt0 * dt0).min(axis=1) < r2        # ``inside`` (x ** 2 is x * x)
+    # both sides in one set of rounds: the search down is the search up mirrored in theta
+    # (t -> -t, the points' theta -> -theta: the same distances, negated steps), exactly
+    n = len(qs)
+    pp = np.empty((2 * n, len(points)))
+    pp[:n] = points[None, :, 1]
+    pp[n:] = -points[None, :, 1]
+    dp2, half = np.concatenate([dp2, dp2]), np.concatenate([half, half])
+    t = np.concatenate([q1, -q1])
+    done = np.concatenate([~start_in, ~start_in])
+    for _ in range(EXIT_ROUNDS):
+        dt = (t[:, None] - pp) / reg.b
+        hit = dp2 + dt * dt < r2
+        done = done | ~hit.any(axis=1)
+        if done.all():
+            break
+        step = np.where(hit, pp + half, -np.inf).max(axis=1) + EXIT_EPS
+        t = np.where(done, t, step)
+    # (as ``_exit``: the place after the last round unchecked)
+    found = {True: (t[:n], done[:n]), False: (-t[n:], done[n:])}
     out = []
     for i in range(len(qs)):
         if not start_in[i]:
@@ -133,7 +154,7 @@ def exits_many(qs: np.ndarray, points: np.ndarray, reg: Regions) -> List[List[np
             continue
         e = [np.array([q0[i], found[up][0][i]]) for up in (True, False) if found[up][1][i]]
         out.append(e or [np.array([q0[i], q1[i]])])
-    return out
+    return out, start_in
 
 
 def toll(phi: np.ndarray, theta: np.ndarray, steps: np.ndarray, reg: Regions,
@@ -148,5 +169,22 @@ def toll(phi: np.ndarray, theta: np.ndarray, steps: np.ndarray, reg: Regions,
         return np.zeros(0)
     mp = 0.5 * (phi[1:] + phi[:-1])
     mt = 0.5 * (theta[1:] + theta[:-1])
-    pts = points_of(float(mp.min()), float(mp.max()), float(mt.min()), float(mt.max()))
+    box = (float(mp.min()), float(mp.max()), float(mt.min()), float(mt.max()))
+    pts = near_box(points_of(*box), *box, reg)
     return np.where(inside(mp, mt, pts, reg), reg.weight * steps, 0.0)
+
+
+def near_box(points: np.ndarray, phi_lo: float, phi_hi: float, theta_lo: float,
+             theta_hi: float, reg: Regions) -> np.ndarray:
+    """
+    Return the points (M, 2+) whose region may reach into a box; ``inside`` is unchanged.
+
+    A point is left out only when its normalised distance from the box, computed with a
+    margin of 1e-9 of the radius, is at least the radius: no place in the box lies inside
+    its region, so it is never the point ``inside`` finds a place inside of.
+    """
+    if len(points) < 2:
+        return points
+    gp = np.maximum(np.maximum(phi_lo - points[:, 0], points[:, 0] - phi_hi), 0.0) / reg.a
+    gt = np.maximum(np.maximum(theta_lo - points[:, 1], points[:, 1] - theta_hi), 0.0) / reg.b
+    return points[gp * gp + gt * gt < (reg.radius * (1.0 + 1e-9)) ** 2]
