@@ -253,6 +253,11 @@ def test_a_latched_estop_holds_a_controller_that_starts_later(ros):
         durability=DurabilityPolicy.TRANSIENT_LOCAL))
     estop.publish(Bool(data=True))                        # before the controller exists
     pub, js = start_pair(ros)
+    # the history comes when the controller's subscription has matched the publisher, which
+    # may be after its cmd_vel subscription did: it holds from when it has the message on
+    ctrl = next(p for p in ros.procs if p.name == 'mpc_controller')
+    wait_until(lambda: 'emergency stop: drive rates 0' in ctrl.output(), 15.0,
+               'the latched emergency stop to reach the controller')
     drive(ros, pub, [((0.3, 0.0, 0.0), 1.5)])
     ros.wait_for_messages(jc, 10, what='joint_command')    # the holds go on regardless
     _, _, rates = joint_arrays(jc.msgs())
