@@ -17,7 +17,7 @@ from nav_msgs.msg import Odometry
 import numpy as np
 import pytest
 from ros_helpers import (check_joint_commands, DRIVE, joint_arrays, JOINTS, odom_arrays, pause,
-                         RosTest, STEER, TEST_CONTROLLER, twist, wait_until)
+                         RosTest, stamp_s, STEER, TEST_CONTROLLER, twist, wait_until)
 from sensor_msgs.msg import JointState
 
 GEOMETRY, LIMITS = default_config().geometry, default_config().limits
@@ -61,16 +61,20 @@ def test_startup_aligns_wheels_before_any_drive_motion(ros):
     aligned = np.flatnonzero(misaligned < 0.05)
     assert len(aligned) and aligned[0] > 0, 'never aligned'
     t_aligned = t_js[aligned[0]]
+    # what the controller had sent before the plant sent its first aligned state, by their
+    # stamps (receive times of two topics at a client the machine holds up do not compare)
+    s_aligned = stamp_s(js.msgs()[aligned[0]])
+    before = [m for m in jc.msgs() if stamp_s(m) < s_aligned]
     assert np.abs(steer[aligned[0]] - steer[0]).max() > 0.3       # the wheels turned
     # until aligned the wheels are commanded to turn on the spot: drive = f * steer rate
     # (coupling compensated), no rolling; the plant follows with its lag, the base stays
 
     def rolling(sr, dr):
         return GEOMETRY.radius * (dr - GEOMETRY.f * sr)
-    _, _, cmd_rates = joint_arrays(jc.msgs(until=t_aligned))
+    _, _, cmd_rates = joint_arrays(before)
     assert len(cmd_rates) > 10
     assert np.abs(rolling(cmd_rates[:, :4], cmd_rates[:, 4:])).max() < 1e-9
-    _, pose = odom_arrays(gt.msgs(until=t_aligned))[:2]
+    _, pose = odom_arrays([m for m in gt.msgs() if stamp_s(m) < s_aligned])[:2]
     assert np.hypot(*(pose[-1, :2] - pose[0, :2])) < 0.005
     # no wheel is commanded against another, then or later (rigid-body fit of the commands)
     _, cmd_pos, cmd_rates = joint_arrays(jc.msgs())
@@ -81,7 +85,7 @@ def test_startup_aligns_wheels_before_any_drive_motion(ros):
     # through the plant model (a stalled process makes the real plant carry a setpoint on
     # or get two at once: that is the machine, not the node). While aligning it turns the
     # wheels on the spot; then and later its wheels do not fight (its own lag adds a little)
-    n_align = len(jc.msgs(until=t_aligned))
+    n_align = len(before)
     sim = Plant(GEOMETRY, LIMITS, dt=0.01, delay=0.01, steer=start)
     roll, tw_sim, fight = [], [], []
     for k, (p, v) in enumerate(zip(cmd_pos, cmd_rates)):
