@@ -44,6 +44,7 @@ from rclpy.parameter import Parameter
 ROOT = Path(__file__).resolve().parents[1]
 PARAMS_FILE = ROOT / 'config' / 'cob3.yaml'
 POLL_S = 0.005               # polling interval of wait_until
+RECORD_DEPTH = 1000          # queue of a recording: seconds of a 100 Hz topic
 START_TIMEOUT = 15.0         # processes up and endpoints matched
 
 WHEELS = ('fl', 'bl', 'br', 'fr')
@@ -264,11 +265,16 @@ class RosTest:
         return rc
 
     # ------------------------------------------------------------ topics
-    def record(self, topic, msg_type) -> Recording:
-        """Subscribe with default QoS (depth 10) and record receive times and messages."""
+    def record(self, topic, msg_type, depth: int = RECORD_DEPTH) -> Recording:
+        """
+        Subscribe (reliable, volatile) and record receive times and messages.
+
+        The queue is deep: a client the machine holds up for a while still gets every
+        message afterwards (with depth 10 a 100 Hz topic lost what came in 0.1 s).
+        """
         rec = Recording()
         self.node.create_subscription(msg_type, topic,
-                                      lambda m: rec.append((time.monotonic(), m)), 10)
+                                      lambda m: rec.append((time.monotonic(), m)), depth)
         return rec
 
     def publisher(self, topic, msg_type):

@@ -131,7 +131,7 @@ class Relay:
     def __init__(self, ros):
         self.mode, self.k = 'pass', 0
         self.pub = ros.publisher('joint_states', JointState)
-        ros.node.create_subscription(JointState, 'plant_joint_states', self.on_msg, 10)
+        ros.node.create_subscription(JointState, 'plant_joint_states', self.on_msg, 1000)
 
     def malformed(self, m):
         """One of several kinds of broken message, derived from a good one."""
