@@ -86,12 +86,16 @@ def test_mock_plant_killed_and_restarted_mid_motion(ros):
     measured = pos[0, :4]
     wait_until(lambda: 'joint_states lost' in ctrl.output(), 5.0, 'the warning')
     pause(1.0)
-    lost = jc.msgs(t_last + JS_TIMEOUT + 0.045)
+    # judged on the stamps (send times, the system clock): when the recording took a
+    # message depends on the test process, held up on a loaded machine
+    s_last = stamp_s(js[-1][1])
+    cmds = [m for _, m in list(jc)]                          # one snapshot: jc grows
+    lost = [m for m in cmds if stamp_s(m) >= s_last + JS_TIMEOUT + 0.045]
     check_joint_commands(jc.msgs(t_last - 1.0))
     # braking from the first period after the timeout on, in the limits, to rest; the
     # steering held where it was
     d = drive(lost)
-    cruise = drive(jc.msgs(t_last - 0.3, t_last)).min()
+    cruise = drive([m for m in cmds if s_last - 0.3 <= stamp_s(m) <= s_last]).min()
     assert d[0] < cruise - 0.5 * DRIVE_ACC * 0.02, (d[0], cruise)
     assert np.all(np.diff(d) <= 1e-9), 'drives speed up without feedback'
     speed = np.linalg.norm(np.asarray(CMD) * W)
