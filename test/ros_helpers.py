@@ -370,6 +370,13 @@ def odom_arrays(msgs):
     return t, pose, tw
 
 
+def reached(rec, cmd, t_end, tol=0.02):
+    """Assert the true twist over the last 0.5 s before t_end is the command."""
+    _, _, tw = odom_arrays(rec.msgs(t_end - 0.5, t_end))
+    assert len(tw) > 10, f'only {len(tw)} ground truth messages'
+    assert np.abs(tw.mean(axis=0) - np.asarray(cmd)).max() < tol, (tw.mean(axis=0), cmd)
+
+
 def on_time(t_samples, t_setpoints, period: float = PERIOD, settle: float = 0.25,
             sample_period: float = 0.01, late: float = 2.5, gap: float = 3.0) -> np.ndarray:
     """

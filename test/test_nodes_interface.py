@@ -18,7 +18,7 @@ from nav_msgs.msg import Odometry
 import numpy as np
 import pytest
 from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
-from ros_helpers import (check_joint_commands, executable, joint_arrays, odom_arrays, pause,
+from ros_helpers import (check_joint_commands, executable, joint_arrays, pause, reached,
                          RosTest, stamp_s, START_TIMEOUT, TEST_CONTROLLER, twist, wait_until)
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
@@ -28,13 +28,6 @@ from sensor_msgs.msg import JointState
 def ros(tmp_path):
     with RosTest(tmp_path) as r:
         yield r
-
-
-def reached(rec, cmd, t_end, tol=0.02):
-    """Assert the true twist over the last 0.5 s before t_end is the command."""
-    _, _, tw = odom_arrays(rec.msgs(t_end - 0.5, t_end))
-    assert len(tw) > 10, f'only {len(tw)} ground truth messages'
-    assert np.abs(tw.mean(axis=0) - np.asarray(cmd)).max() < tol, (tw.mean(axis=0), cmd)
 
 
 @pytest.mark.timeout(60)

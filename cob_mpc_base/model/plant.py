@@ -156,6 +156,37 @@ class SetpointInput:
         return roll
 
 
+def fit_twist(steer, srate, drate, ax, ay, f: float, radius: float, e: float) -> tuple:
+    """
+    Return the least-squares twist of the wheels and its residual: vx, vy, w, rms [m/s].
+
+    Scalar Python over lists of floats (steer angles, steer and drive rates, steering axis
+    positions ``ax``, ``ay``), the same fit as ``kinematics.rigid_fit``: each contact point
+    (the axis plus the caster offset ``e`` across the heading) moves at the wheel's rolling
+    speed ``radius * (drate - f * srate)`` along its heading (``f`` the coupling).
+    """
+    n = len(steer)
+    scx = scy = srr = sbx = sby = sm = 0.0
+    fit = []
+    for st, sr, dr, px, py in zip(steer, srate, drate, ax, ay):
+        cb, sb = math.cos(st), math.sin(st)
+        vc = radius * (dr - f * sr)
+        cx, cy = px + e * sb, py - e * cb
+        bx, by = vc * cb, vc * sb
+        fit.append((cx, cy, bx, by))
+        scx += cx
+        scy += cy
+        srr += cx * cx + cy * cy
+        sbx += bx
+        sby += by
+        sm += cx * by - cy * bx
+    w = (sm - (scx * sby - scy * sbx) / n) / (srr - (scx * scx + scy * scy) / n)
+    vx = (sbx + scy * w) / n
+    vy = (sby - scx * w) / n
+    res = sum([(vx - w * cy - bx) ** 2 + (vy + w * cx - by) ** 2 for cx, cy, bx, by in fit])
+    return vx, vy, w, math.sqrt(res / n)
+
+
 class Plant(SetpointInput):
     """The wheel modules and the base they carry."""
 
@@ -229,13 +260,11 @@ class Plant(SetpointInput):
         ds, dd = lim.steer_acc * dt, lim.drive_acc * dt
         half_dt = 0.5 * dt
         f, radius, e = self._f, g.radius, g.offset
-        n = g.n
-        scx = scy = srr = sbx = sby = sm = 0.0
-        steer, srate, dpos, drate, fit = [], [], [], [], []
+        steer, srate, dpos, drate = [], [], [], []
         # clipping written as conditionals: the same values as min(max(v, -m), m), cheaper
-        for sc, src, rl, st0, sr0, dp0, dr0, ax, ay in zip(
+        for sc, src, rl, st0, sr0, dp0, dr0 in zip(
                 s_cmd, sr_cmd, roll, self._steer, self._steer_rate,
-                self._drive_pos, self._drive_rate, self._ax, self._ay):
+                self._drive_pos, self._drive_rate):
             drc = rl + f * src
             err = sc + src * lead - st0
             err = 0.0 if err != err else (err + pi) % two_pi - pi
@@ -251,25 +280,11 @@ class Plant(SetpointInput):
             srate.append(sr)
             dpos.append(dp0 + half_dt * (dr0 + dr))
             drate.append(dr)
-            cb, sb = math.cos(st), math.sin(st)
-            vc = radius * (dr - f * sr)
-            cx, cy = ax + e * sb, ay - e * cb
-            bx, by = vc * cb, vc * sb
-            fit.append((cx, cy, bx, by))
-            scx += cx
-            scy += cy
-            srr += cx * cx + cy * cy
-            sbx += bx
-            sby += by
-            sm += cx * by - cy * bx
         self._steer, self._steer_rate, self._drive_pos, self._drive_rate = \
             steer, srate, dpos, drate
-        # least-squares twist, as kinematics.rigid_fit
-        w = (sm - (scx * sby - scy * sbx) / n) / (srr - (scx * scx + scy * scy) / n)
-        vx = (sbx + scy * w) / n
-        vy = (sby - scx * w) / n
-        res = sum([(vx - w * cy - bx) ** 2 + (vy + w * cx - by) ** 2 for cx, cy, bx, by in fit])
-        self._twist, self.residual = [vx, vy, w], math.sqrt(res / n)
+        vx, vy, w, self.residual = fit_twist(steer, srate, drate, self._ax, self._ay,
+                                             f, radius, e)
+        self._twist = [vx, vy, w]
         # odometry.integrate_pose, on lists
         x, y, yaw = self._pose
         mid = yaw + 0.5 * w * dt

@@ -35,7 +35,7 @@ import numpy as np
 
 from .floor import floor_figures
 from .mjcf import build_mjcf, PhysicsParams, SENSORS
-from ..plant import SetpointInput
+from ..plant import fit_twist, SetpointInput
 from ...config import Geometry, Limits
 
 COMMAND_INTERFACES = ('joint_state', 'velocity')
@@ -300,30 +300,9 @@ class MujocoPlant(SetpointInput):
         wz = qvel[5]
         cy, sy = math.cos(yaw), math.sin(yaw)
         self._twist = [cy * vx_w + sy * vy_w, -sy * vx_w + cy * vy_w, wz]
-        self.residual = self._fit_residual(qs, vs, self._drive_rate)
-
-    def _fit_residual(self, steer, srate, drate) -> float:
-        g, n = self.g, self.g.n
-        f, radius, e = g.f, g.radius, g.offset
-        scx = scy = srr = sbx = sby = sm = 0.0
-        fit = []
-        for st, sr, dr, ax, ay in zip(steer, srate, drate, self._ax, self._ay):
-            cb, sb = math.cos(st), math.sin(st)
-            vc = radius * (dr - f * sr)
-            cx, cy = ax + e * sb, ay - e * cb
-            bx, by = vc * cb, vc * sb
-            fit.append((cx, cy, bx, by))
-            scx += cx
-            scy += cy
-            srr += cx * cx + cy * cy
-            sbx += bx
-            sby += by
-            sm += cx * by - cy * bx
-        w = (sm - (scx * sby - scy * sbx) / n) / (srr - (scx * scx + scy * scy) / n)
-        vx = (sbx + scy * w) / n
-        vy = (sby - scx * w) / n
-        res = sum([(vx - w * cy - bx) ** 2 + (vy + w * cx - by) ** 2 for cx, cy, bx, by in fit])
-        return math.sqrt(res / n)
+        g = self.g
+        self.residual = fit_twist(qs, vs, self._drive_rate, self._ax, self._ay,
+                                  g.f, g.radius, g.offset)[3]
 
     @property
     def steer(self) -> np.ndarray:
