@@ -34,6 +34,7 @@ from ros_helpers import fault_source, pause, RosTest, stamp_s  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 
 PERIOD = 0.02
+PHASES = ('unloaded', 'one_core_loaded')
 
 
 def figures(stamps, receive):
@@ -47,8 +48,8 @@ def figures(stamps, receive):
             'load_average': load_average()}
 
 
-def run(duration, controller, tmp, baseline=None):
-    """Measure both phases; return the figures."""
+def run(duration, controller, tmp, baseline=None, phases=PHASES):
+    """Measure the phases (unloaded, one core loaded); return the figures."""
     out = {}
     with RosTest(tmp) as ros:
         jc = ros.record('joint_command', JointState)
@@ -60,7 +61,7 @@ def run(duration, controller, tmp, baseline=None):
         fault_source(ros, 'twist', '--rate', 50, '--twist', 0.25, 0.0, 0.1, '--sweep', 0.5,
                      name='cmd_vel')
         ros.wait_for_messages(jc, 100, timeout=30.0, what='joint_command')
-        for phase in ('unloaded', 'one_core_loaded'):
+        for phase in phases:
             spinner = start_spinner(ros) if phase != 'unloaded' else None
             n0, b0 = len(jc), len(bc)
             pause(duration)
@@ -82,11 +83,16 @@ def main(argv=None):
     ap.add_argument('--controller', default='mpc_route')
     ap.add_argument('--baseline', default=None, metavar='DIR',
                     help='also time mpc_controller from this checkout (same inputs)')
+    ap.add_argument('--phases', default=','.join(PHASES),
+                    help='the phases to run, comma-separated (default: both)')
     ap.add_argument('--json', default=None)
     a = ap.parse_args(argv)
+    phases = tuple(p for p in a.phases.split(',') if p)
+    if not phases or set(phases) - set(PHASES):
+        ap.error(f'--phases: a comma-separated choice of {", ".join(PHASES)}')
     t0 = time.monotonic()
     with tempfile.TemporaryDirectory() as tmp:
-        f = run(a.duration, a.controller, tmp, a.baseline)
+        f = run(a.duration, a.controller, tmp, a.baseline, phases)
     for phase, s in f.items():
         print(f'{phase:25s} cycles {s["cycles"]:6d}  period error median '
               f'{s["period_error_median_ms"]:.2f} ms  p99 {s["period_error_p99_ms"]:.2f} ms  '
