@@ -10,9 +10,11 @@ are known.
 import dataclasses
 
 from cob_mpc_base.config import config_from_dict, default_config, STEER_RATE_BUDGET
+from cob_mpc_base.evaluation import commands as cm
 from cob_mpc_base.evaluation import scenarios as sc
 from cob_mpc_base.evaluation.metrics import fighting, figures, guarded, steer_jerk_rms
-from cob_mpc_base.icm.registry import make_icm_controller
+from cob_mpc_base.icm import registry
+from cob_mpc_base.icm.registry import make_icm_controller, ROUTE_STEER_LIMIT
 from cob_mpc_base.sim.closed_loop import hold_schedule, simulate
 import numpy as np
 import pytest
@@ -40,8 +42,11 @@ def test_replace_with_either_name():
 @pytest.mark.parametrize('budget', [2.0, 0.0])
 def test_every_controller_but_the_papers_gets_the_same_budget(budget):
     cfg = CFG.replace(steer_rate_budget=budget)
-    for name in ('pf', 'mpc', 'mpc_route'):
+    for name in ('pf', 'mpc'):
         assert make_icm_controller(cfg, name).steer_rate_budget == (budget or None)
+    # the route within it to its own limit
+    want = min(budget, ROUTE_STEER_LIMIT) if budget else None
+    assert make_icm_controller(cfg, 'mpc_route').steer_rate_budget == want
     assert make_icm_controller(cfg, 'mpc_paper').steer_rate_budget is None
     with pytest.raises(ValueError):
         make_icm_controller(cfg, 'per_wheel')          # not an ICM controller
@@ -104,3 +109,31 @@ def test_the_route_plans_at_the_budget_where_that_is_lower():
     assert route.planner.kappa == pytest.approx(0.5 * ROUTE_STEER_RATE / route.speed)
     off = CFG.replace(steer_rate_budget=0.0)
     assert make_icm_controller(off, 'mpc_route').steer_rate == ROUTE_STEER_RATE
+
+
+@pytest.mark.parametrize('budget, limit', [
+    (STEER_RATE_BUDGET, min(STEER_RATE_BUDGET, ROUTE_STEER_LIMIT)),
+    (0.5 * ROUTE_STEER_LIMIT, 0.5 * ROUTE_STEER_LIMIT),       # the budget below the limit
+    (ROUTE_STEER_LIMIT + 1.0, ROUTE_STEER_LIMIT),
+    (0.0, None),                                               # off stays off
+])
+def test_the_route_is_held_to_its_own_limit_within_the_budget(budget, limit):
+    cfg = CFG.replace(steer_rate_budget=budget)
+    route = make_icm_controller(cfg, 'mpc_route')
+    assert route.steer_rate_budget == limit
+    if limit is not None:
+        assert registry.route_steer_limit(cfg) == limit
+        # below the rate it plans at, or the budget itself where that is lower
+        assert limit <= registry.route_steer_rate(cfg)
+
+
+def test_the_routes_limit_holds_where_its_peaks_came_from_a_singular_point():
+    # a noisy held target near a singular point: without the limit the route's wheels
+    # steered at 3.57 rad/s there (the ICM moving fast close to the point), at the budget
+    run = cm.make_kind('noisy', 3, CFG)
+    events, _, _ = run.sim_inputs()
+    log = simulate(CFG, events, duration=run.duration, controller='mpc_route')
+    peak = float(np.abs(log.steer_rate).max())
+    assert ROUTE_STEER_LIMIT < 0.9 * CFG.steer_rate_budget       # the test means something
+    assert peak <= 1.01 * ROUTE_STEER_LIMIT, peak
+    assert figures(log)['limit_violations'] == 0
