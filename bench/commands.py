@@ -10,6 +10,11 @@ each bound holds on, and (with ``--steps-budget``) the held targets at an equal 
 
     python bench/commands.py [--kinds sweep,noisy,teleop] [--files 5] [--held-out 2]
                              [--budget B|none] [--steps-budget 2.0] [--json FILE]
+
+``--seeds`` runs the given seeds instead (e.g. files kept for checking only);
+``--route-limit L`` and ``--route-rate R`` run ``mpc_route`` held to L rad/s (its steering
+limit within the budget) or planned at R rad/s, for the route's trade-off between steering
+and tracking (``--controllers pf,mpc_route --steps-budget 0`` for that alone).
 """
 
 import argparse
@@ -22,6 +27,7 @@ from cob_mpc_base.config import default_config
 from cob_mpc_base.evaluation import commands as cm
 from cob_mpc_base.evaluation.metrics import figures
 from cob_mpc_base.evaluation.tradeoff import parse_budget, slowest
+from cob_mpc_base.icm import registry
 from cob_mpc_base.sim.closed_loop import simulate
 from cob_mpc_base.tools.compare import check_moving, machine
 
@@ -155,6 +161,11 @@ def main(argv=None) -> int:
     ap.add_argument('--budget', default=None, help='B or none (default: the configured one)')
     ap.add_argument('--steps-budget', type=float, default=2.0)
     ap.add_argument('--controllers', default=','.join(CONTROLLERS))
+    ap.add_argument('--seeds', help='comma-separated seeds instead of --files/--held-out')
+    ap.add_argument('--route-limit', type=float, metavar='L',
+                    help=f'mpc_route steering limit [rad/s] (default {registry.ROUTE_STEER_LIMIT})')
+    ap.add_argument('--route-rate', type=float, metavar='R',
+                    help='rate mpc_route plans at [rad/s] (default: min(own, budget))')
     ap.add_argument('--json', help='write the results here')
     ap.add_argument('--from-json', metavar='FILE',
                     help='print the tables of an earlier --json run, run nothing')
@@ -166,17 +177,25 @@ def main(argv=None) -> int:
         if 'steps' in doc:
             print('\n' + steps_markdown(doc['steps']), end='')
         return 0
+    if a.route_limit is not None:
+        registry.ROUTE_STEER_LIMIT = a.route_limit
+    if a.route_rate is not None:
+        registry.route_steer_rate = lambda cfg: a.route_rate
     cfg = default_config()
     if a.budget is not None:
         cfg = cfg.replace(steer_rate_budget=parse_budget(a.budget))
     budget = cfg.steer_rate_budget or None
     controllers = [c for c in a.controllers.split(',') if c]
     seeds = list(range(a.files)) + list(range(HELD_OUT_SEED, HELD_OUT_SEED + a.held_out))
+    if a.seeds:
+        seeds = [int(s) for s in a.seeds.split(',') if s]
 
     def say(s):
         print(s, file=sys.stderr, flush=True)
     t0 = time.perf_counter()
-    doc = {'budget': budget, 'seeds': seeds, 'kinds': {}, 'machine': machine()}
+    doc = {'budget': budget, 'seeds': seeds, 'kinds': {}, 'machine': machine(),
+           'route_limit': registry.route_steer_limit(cfg) if budget else None,
+           'route_rate': registry.route_steer_rate(cfg)}
     for kind in [k for k in a.kinds.split(',') if k]:
         res = run_kind(cfg, kind, seeds, controllers, say)
         doc['kinds'][kind] = {'summary': summarise(res, controllers, budget, kind),
