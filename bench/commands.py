@@ -163,7 +163,8 @@ def main(argv=None) -> int:
     ap.add_argument('--controllers', default=','.join(CONTROLLERS))
     ap.add_argument('--seeds', help='comma-separated seeds instead of --files/--held-out')
     ap.add_argument('--route-limit', type=float, metavar='L',
-                    help=f'mpc_route steering limit [rad/s] (default {registry.ROUTE_STEER_LIMIT})')
+                    help='mpc_route steering limit [rad/s] '
+                    f'(default {registry.ROUTE_STEER_LIMIT})')
     ap.add_argument('--route-rate', type=float, metavar='R',
                     help='rate mpc_route plans at [rad/s] (default: min(own, budget))')
     ap.add_argument('--json', help='write the results here')
