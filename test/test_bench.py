@@ -66,3 +66,21 @@ def test_physics_split_adds_up_and_finds_the_creep_floor(tmp_path):
     assert sum(pf['per_wheel']) == pytest.approx(pf['total'], abs=1e-3)
     assert pf['long'] + pf['lat'] == pytest.approx(pf['total'], rel=0.02)   # tilt aside
     assert pf['cruise_W'] == pytest.approx(pf['floor_motion_W'], rel=0.2)
+
+
+def test_commands_benchmark_runs_the_route_at_a_given_limit(tmp_path):
+    """bench/commands.py: --seeds and --route-limit, the limit held and recorded."""
+    out = tmp_path / 'commands.json'
+    done = subprocess.run([sys.executable, str(ROOT / 'bench' / 'commands.py'), '--kinds',
+                           'sweep', '--seeds', '0', '--controllers', 'pf,mpc_route',
+                           '--steps-budget', '0', '--route-limit', '1.5', '--json', str(out)],
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    doc = json.loads(out.read_text())
+    assert doc['seeds'] == [0] and doc['route_limit'] == 1.5 and doc['route_rate'] == 2.0
+    files = doc['kinds']['sweep']['files']['0']
+    assert set(files) == {'pf', 'mpc_route'}
+    # the route held to 1.5 rad/s by the desaturation; PF at the budget's 3.6 is not
+    assert files['mpc_route']['max_steer_rate'] <= 1.5 * 1.01
+    assert files['pf']['max_steer_rate'] > 2.0
+    assert files['mpc_route']['limit_violations'] == 0
