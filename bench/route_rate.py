@@ -4,7 +4,9 @@ The route's planning rate against the steering budget: ``cob_mpc_compare`` with 
 
 Runs ``cob_mpc_compare`` (all its arguments) with the route planned at one of:
 ``min`` (the default: min(2.0 rad/s, budget)), ``budget`` (at the budget itself) or
-``share:F`` (F x budget). With ``--budgets`` it gives the trade-off of each rule.
+``share:F`` (F x budget). With ``--budgets`` it gives the trade-off of each rule. The
+route is still held to its steering limit (``registry.ROUTE_STEER_LIMIT``, or the budget
+where that is lower) whatever it plans at; ``bench/commands.py --route-limit L`` varies that.
 
     python bench/route_rate.py min --budgets 1,2,3,3.6 --controllers pf,mpc_route --out DIR
     python bench/route_rate.py budget --budgets 1,2,3,3.6 --controllers pf,mpc_route --out DIR
