@@ -15,12 +15,16 @@ Reported (and checked with ``--check``, exit 1 on a miss):
 - odometry against the plant's true pose: the largest position error per metre travelled
   over windows of ``--odom-window`` s (from the true pose at the window's start);
 - growth: the median time per cycle and the resident memory over the first and the last
-  10 000 cycles (ratio last / first).
+  10 000 cycles (ratio last / first), the resident memory after every 10 000 cycles, and
+  how full the route's bounded caches of grid cells are then (``route_cells_cached``: the
+  4 x 4 node neighbourhoods of the cells the ICM visited, 4096 per grid at most, kept for
+  the planner; they fill while the ICM winds round the extended space, then hold steady).
 
     python bench/soak.py [--cycles 180000] [--controller mpc_route] [--seed 1] [--json FILE]
 """
 
 import argparse
+import gc
 import json
 import math
 from pathlib import Path
@@ -29,6 +33,7 @@ import sys
 import time
 
 from cob_mpc_base.config import default_config
+from cob_mpc_base.icm.route.grid import Grid
 from cob_mpc_base.model import kinematics as kin
 from cob_mpc_base.model.odometry import Odometry
 from cob_mpc_base.model.plant import Plant
@@ -67,6 +72,11 @@ def segments(rng):
         yield kind, p, n
 
 
+def route_cells_cached() -> int:
+    """Return how many grid cells the route's grids hold in their caches (0 without)."""
+    return sum(o.cells_cached() for o in gc.get_objects() if isinstance(o, Grid))
+
+
 def run(cycles, controller, seed, odom_window, noise=(0.002, 0.02)):
     """Run the soak; return the figures."""
     cfg = default_config().replace(controller=controller)
@@ -81,7 +91,7 @@ def run(cycles, controller, seed, odom_window, noise=(0.002, 0.02)):
     last = np.zeros(2 * g.n)
     violations = nonfinite = 0
     worst_res = 0.0
-    times, rss = np.empty(cycles), []          # preallocated: the bench's own memory flat
+    times, rss, cells = np.empty(cycles), [], []  # preallocated: the bench's own memory flat
     odo_err, travelled = [], 0.0
     win_start = None
     gen = segments(rng)
@@ -144,6 +154,7 @@ def run(cycles, controller, seed, odom_window, noise=(0.002, 0.02)):
             win_start = (plant.t, plant.pose.copy(), odo.pose.copy(), travelled)
         if k % WINDOW == 0 or k == cycles - 1:
             rss.append(rss_mb())
+            cells.append(route_cells_cached())
     first, lastw = times[:WINDOW].tolist(), times[-WINDOW:].tolist()
     return {
         'cycles': cycles, 'simulated_s': cycles * dt, 'controller': controller, 'seed': seed,
@@ -158,6 +169,8 @@ def run(cycles, controller, seed, odom_window, noise=(0.002, 0.02)):
         'cycle_time_growth': statistics.median(lastw) / statistics.median(first),
         'rss_mb_first': rss[1] if len(rss) > 1 else rss[0], 'rss_mb_last': rss[-1],
         'rss_growth_mb': rss[-1] - (rss[1] if len(rss) > 1 else rss[0]),
+        'rss_mb_windows': [round(v, 2) for v in rss],
+        'route_cells_cached': cells,
         'machine': machine(),
     }
 

@@ -23,6 +23,7 @@ from ...config import Geometry
 from ...model.twist_space import singular_points, TWO_PI
 
 GRID_N_PHI = 48          # grid points per 2 pi of phi (theta rows: half as many)
+CELL_CACHE = 4096        # cells whose node neighbourhoods ``around`` keeps (bounded memory)
 _STENCIL = ((1, 0), (0, 1), (1, 1), (1, -1), (1, 2), (2, 1), (1, -2), (2, -1))
 _DJ = np.repeat(np.arange(-1, 3), 4)
 _DK = np.tile(np.arange(-1, 3), 4)
@@ -46,7 +47,7 @@ class Grid:
         if n_phi % 2:
             raise ValueError('n_phi must be even')
         self.n_phi, self.m = n_phi, n_phi // 2
-        self._cells = functools.lru_cache(maxsize=4096)(self._cell)
+        self._cells = functools.lru_cache(maxsize=CELL_CACHE)(self._cell)
         self.h = TWO_PI / n_phi
         self.metric = Metric(geom, kappa, regions=regions)
         j, k = np.meshgrid(np.arange(self.n_phi), np.arange(self.m), indexing='ij')
@@ -101,6 +102,10 @@ class Grid:
         """Return the 4 x 4 grid nodes around q (2,) (positions in q's representation)."""
         return self._cells(int(math.floor(q[0] / self.h)),
                            int(math.floor((q[1] + math.pi / 2) / self.h - 0.5)))
+
+    def cells_cached(self) -> int:
+        """Return how many cells ``around`` keeps (a bounded cache: CELL_CACHE at most)."""
+        return self._cells.cache_info().currsize
 
     def _cell(self, j0: int, k0: int) -> Cell:
         """Return the ``around`` answer of grid cell (j0, k0)."""
