@@ -43,6 +43,7 @@ POINT_WINDOW = 1.2       # rad: points further than this (+ their region) from t
 DEADBAND = 0.06          # rad: a target move below this keeps the route (the stick's jitter) ...
 QUIET = 25               # ... unless the target had not changed for this many cycles (clean step)
 SLOW_RHO = 0.03          # m/s: a command slower than this keeps the route (its direction is noise)
+CORNER_PASS = 0.03       # rad: the ICM this close to a corner of its route has passed it
 
 
 class PointWindow(NamedTuple):
@@ -135,6 +136,7 @@ class RouteMpc(Mpc):
         self._way_s = np.zeros(1)
         self._since_plan = 0
         self._s0 = 0.0
+        self._passed = 0.0
         self._ref = None
         self._ref_key = None
         self._vview = None
@@ -209,6 +211,7 @@ class RouteMpc(Mpc):
         self._way_s = np.zeros(len(pts))
         np.cumsum(np.hypot(d[:, 0], d[:, 1]), out=self._way_s[1:])
         self._s0 = 0.0
+        self._passed = 0.0
         self._fresh = True
         self.plan_ms = 1e3 * (time.perf_counter() - t0)
 
@@ -332,6 +335,14 @@ class RouteMpc(Mpc):
         The search starts a little behind the last projection, so the state never jumps to
         a later part of the route that happens to pass close by. Up to SCALAR_SEGMENTS
         segments in plain floats (``ProfileData.project``), beyond with numpy (``project``).
+
+        Corners: the ICM within CORNER_PASS of the next corner of its route has passed it,
+        and the projection never goes back behind a corner passed. At a sharp corner (a turn
+        of more than a right angle) the nearest point of the route is otherwise still on the
+        segment before it while the ICM already moves along the one after it (it cuts the
+        corner, or a potential keeps it just short of it): its projection then moves back,
+        the reference returns to the segment before, and the ICM wobbles at the corner with
+        the reference flipping every cycle.
         """
         p = self.profile
         if len(p.s) < 2:
@@ -342,7 +353,14 @@ class RouteMpc(Mpc):
         hit = None
         if len(p.s) - 1 - lo <= SCALAR_SEGMENTS and lo < len(p.s) - 1:
             hit = pd.project(lo, float(x[0]), float(x[1]))
-        self._s0, dist = hit if hit is not None else project(p, lo, x)
+        s0, dist = hit if hit is not None else project(p, lo, x)
+        self._s0 = s0 if s0 > self._passed else self._passed
+        ws = self._way_s
+        k = bisect.bisect_right(ws, self._s0 + 1e-9)        # the next waypoint ahead
+        if 0 < k < len(ws) - 1:
+            c = self.route.points[k]
+            if math.hypot(float(c[0]) - float(x[0]), float(c[1]) - float(x[1])) < CORNER_PASS:
+                self._s0 = self._passed = float(ws[k])
         return dist
 
     def _profile_data(self) -> ProfileData:
