@@ -6,7 +6,7 @@ from cob_mpc_base.config import default_config
 from cob_mpc_base.evaluation.metrics import reversals
 from cob_mpc_base.evaluation.scenarios import design_points
 from cob_mpc_base.icm.mpc.controller import Mpc
-from cob_mpc_base.icm.mpc.paper import costates
+from cob_mpc_base.icm.mpc.paper import costates, input_costates
 from cob_mpc_base.icm.pf import PotentialField
 from cob_mpc_base.icm.potentials import faded_radii, potential, potential_value, residuals
 from cob_mpc_base.model.twist_space import singular_copies, singular_points
@@ -81,6 +81,21 @@ def test_gradient_and_costates_match_finite_differences():
     _, bl = costates(mpc.costs, 0)
     dH = mpc.costs.r * U + np.concatenate([bl[:, 0], bl[:, 1]])
     np.testing.assert_allclose(dH, fd, rtol=1e-5, atol=1e-7)
+
+
+@pytest.mark.parametrize('seed', range(6))
+def test_input_costates_are_the_costate_loop_bit_for_bit(seed):
+    """The loop-free costates of the paper's step equal the readable backward loop exactly."""
+    mpc = Mpc(CFG, paper=True)
+    rng = np.random.default_rng(seed)
+    x = np.r_[BL_PLUS + rng.normal(0.0, 0.3, 2), rng.normal(0.0, 2.0, 2)]
+    target = BL_PLUS + rng.normal(0.0, 1.5, 2)          # far targets saturate the reference
+    U = rng.normal(0.0, 4.0, 2 * CFG.mpc.horizon)
+    mpc.cost(x, target, U)
+    _, bl = costates(mpc.costs, 0)
+    fast = input_costates(mpc.costs, 0)
+    np.testing.assert_array_equal(fast, np.concatenate([bl[:, 0], bl[:, 1]]))
+    assert fast.shape == (2 * CFG.mpc.horizon,) and np.abs(fast).max() > 0.0
 
 
 class PositionTracking(Mpc):

@@ -38,6 +38,24 @@ def costates(costs: CostModel, i: int = 0) -> Tuple[np.ndarray, np.ndarray]:
     return lam, bl
 
 
+def input_costates(costs: CostModel, i: int = 0) -> np.ndarray:
+    """
+    Return B' lambda_{k+1} of ``costates`` in the flat layout (2N,), without its loop.
+
+    The same sums in the same order: the position costates are the reversed running sums
+    of dL/dp, the rate costates those of dL/dv + dt lambda_p,k+1 (add.accumulate adds
+    one term at a time, as the loop does), so the result is ``costates``' bl bit for bit,
+    columns (phi 0..N-1, theta 0..N-1), in about a tenth of the numpy calls.
+    """
+    gp, gv = costs.gradient_z(i)
+    dt = costs.hor.dt
+    lp = gp.T[:, ::-1].cumsum(axis=1)[:, ::-1]            # (2, N) lambda_p,k+1
+    w = gv.T.copy()
+    w[:, :-1] += dt * lp[:, 1:]                             # dL/dv_k + dt lambda_p,k+2
+    lv = w[:, ::-1].cumsum(axis=1)[:, ::-1]
+    return (0.5 * dt * dt * lp + dt * lv).ravel()
+
+
 def solve_pmp(costs: CostModel, start: np.ndarray, step: float, iterations: int
               ) -> Solution:
     """Return the solution after ``iterations`` PMP gradient steps K = step from start."""
@@ -47,8 +65,7 @@ def solve_pmp(costs: CostModel, start: np.ndarray, step: float, iterations: int
     J = float(costs.evaluate(U[None])[0])
     hist = [J]
     for _ in range(iterations):
-        _, bl = costates(costs, 0)
-        dH = costs.r * U + np.concatenate([bl[:, 0], bl[:, 1]])
+        dH = costs.r * U + input_costates(costs, 0)
         U = U - step * dH
         J = float(costs.evaluate(U[None])[0])
         hist.append(J)
