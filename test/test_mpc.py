@@ -98,6 +98,31 @@ def test_input_costates_are_the_costate_loop_bit_for_bit(seed):
     assert fast.shape == (2 * CFG.mpc.horizon,) and np.abs(fast).max() > 0.0
 
 
+@pytest.mark.parametrize('seed', range(8))
+def test_flat_gradient_is_the_readable_gradient_bit_for_bit(seed):
+    """``gradient_flat`` equals ``gradient_z`` exactly: saturated, linear, potentials, route."""
+    rng = np.random.default_rng(seed)
+    x = np.r_[BL_PLUS + rng.normal(0.0, 0.3, 2), rng.normal(0.0, 2.0, 2)]
+    target = BL_PLUS + rng.normal(0.0, 1.5 if seed % 2 else 0.05, 2)
+    U = rng.normal(0.0, 4.0, 2 * CFG.mpc.horizon)
+    for mpc in (Mpc(CFG, paper=True), PositionTracking(CFG), StatePositionTracking(CFG)):
+        mpc.cost(x, target, np.stack([rng.normal(0.0, 4.0, U.size), U]))
+        for i in (0, 1):
+            gp, gv = mpc.costs.gradient_z(i)
+            fp, fv = mpc.costs.gradient_flat(i)
+            np.testing.assert_array_equal(fp, np.concatenate([gp[:, 0], gp[:, 1]]))
+            np.testing.assert_array_equal(fv, np.concatenate([gv[:, 0], gv[:, 1]]))
+
+
+def test_flat_gradient_cases_are_reached():
+    """The bit-for-bit test above meets a saturated reference with active potentials."""
+    mpc = Mpc(CFG, paper=True)
+    x = np.r_[BL_PLUS + [0.25, -0.1], 1.0, 0.5]
+    mpc.cost(x, np.array([3.0, -1.0]), np.zeros(2 * CFG.mpc.horizon))
+    assert mpc.costs.last.inv is not None and mpc.costs.last.inv[0].min() < 1.0
+    assert mpc.costs.potential_active(0) is not None
+
+
 class PositionTracking(Mpc):
     """A reference independent of the prediction plus a position term (as the route's)."""
 

@@ -368,6 +368,45 @@ class CostModel:
             gp = gp + self.refs.w_rep * (last.Z[i, :2 * n] - self.refs.pref_flat)
         return gp.reshape(2, n).T, qev.reshape(2, n).T
 
+    def gradient_flat(self, i: int):
+        """
+        Return dJ/dp and dJ/dv of ``gradient_z`` in the flat layout (2N,) each, row i.
+
+        The same numbers as ``gradient_z`` bit for bit (a test holds it to it), in fewer
+        numpy calls: a saturated own reference's term is formed from the kept v_eq as one
+        (2, 2, N) array instead of dv_d/dp (N, 2, 2) and its four slices (each entry by the
+        same products in the same order as ``reference_jacobian``); the rest is
+        ``gradient_z``'s.
+        """
+        last = self.last
+        if last.jac is not None or last.veq is None or last.inv is None:
+            gp, gv = self.gradient_z(i)
+            return gp.T.ravel(), gv.T.ravel()
+        inv = last.inv[i]
+        if inv.min() >= 1.0:
+            gp, gv = self.gradient_z(i)
+            return gp.T.ravel(), gv.T.ravel()
+        n = self.n
+        qev = self.q_rep * last.ev[i]
+        v2 = last.veq[i].reshape(2, n)
+        s = np.minimum(inv, 1.0)
+        k = np.where(inv < 1.0, s ** 3 / self.rdot2, 0.0)
+        # O[a, b] = (k v_a) v_b - [a = b] s, times gain_b: dv_d/dp[:, b, a] of the Jacobian
+        O = (k * v2)[:, None, :] * v2[None, :, :]
+        O[0, 0] -= s
+        O[1, 1] -= s
+        O *= self.gain[None, :, None]
+        P = O * qev.reshape(2, 1, n)
+        gp = -(P[0] + P[1]).ravel()
+        act = self.potential_active(i)
+        if act is not None:
+            k, _, e, ep, et = act
+            gp = gp + np.concatenate([np.bincount(k, 2.0 * e * ep, minlength=n),
+                                      np.bincount(k, 2.0 * e * et, minlength=n)])
+        if self.pref is not None:
+            gp = gp + self.refs.w_rep * (last.Z[i, :2 * n] - self.refs.pref_flat)
+        return gp, qev
+
     def gradient(self, U: np.ndarray, i: int = 0) -> np.ndarray:
         """Return dJ/dU at the row i of the last evaluation (condensed chain rule)."""
         gp, gv = self.gradient_z(i)

@@ -47,11 +47,11 @@ def input_costates(costs: CostModel, i: int = 0) -> np.ndarray:
     one term at a time, as the loop does), so the result is ``costates``' bl bit for bit,
     columns (phi 0..N-1, theta 0..N-1), in about a tenth of the numpy calls.
     """
-    gp, gv = costs.gradient_z(i)
-    dt = costs.hor.dt
-    lp = gp.T[:, ::-1].cumsum(axis=1)[:, ::-1]            # (2, N) lambda_p,k+1
-    w = gv.T.copy()
-    w[:, :-1] += dt * lp[:, 1:]                             # dL/dv_k + dt lambda_p,k+2
+    gp, gv = costs.gradient_flat(i)
+    n, dt = costs.n, costs.hor.dt
+    lp = gp.reshape(2, n)[:, ::-1].cumsum(axis=1)[:, ::-1]      # (2, N) lambda_p,k+1
+    w = gv.reshape(2, n).copy()
+    w[:, :-1] += dt * lp[:, 1:]                                 # dL/dv_k + dt lambda_p,k+2
     lv = w[:, ::-1].cumsum(axis=1)[:, ::-1]
     return (0.5 * dt * dt * lp + dt * lv).ravel()
 
