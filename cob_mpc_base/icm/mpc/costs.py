@@ -391,12 +391,12 @@ class CostModel:
         v2 = last.veq[i].reshape(2, n)
         s = np.minimum(inv, 1.0)
         k = np.where(inv < 1.0, s ** 3 / self.rdot2, 0.0)
-        # O[a, b] = (k v_a) v_b - [a = b] s, times gain_b: dv_d/dp[:, b, a] of the Jacobian
-        O = (k * v2)[:, None, :] * v2[None, :, :]
-        O[0, 0] -= s
-        O[1, 1] -= s
-        O *= self.gain[None, :, None]
-        P = O * qev.reshape(2, 1, n)
+        # W[a, b] = (k v_a) v_b - [a = b] s, times gain_b: dv_d/dp[:, b, a] of the Jacobian
+        W = (k * v2)[:, None, :] * v2[None, :, :]
+        W[0, 0] -= s
+        W[1, 1] -= s
+        W *= self.gain[None, :, None]
+        P = W * qev.reshape(2, 1, n)
         gp = -(P[0] + P[1]).ravel()
         act = self.potential_active(i)
         if act is not None:
