@@ -322,6 +322,51 @@ def test_cost_is_the_readable_formula(case):
         assert row == pytest.approx(expect, rel=1e-11, abs=1e-12)
 
 
+def test_potential_points_are_the_window_and_stay_the_same_objects():
+    """
+    The points near the motion and their radii are the readable selection, kept as objects.
+
+    Along a sweep of the target (and targets on a singular point, whose region is left
+    out), each answer equals the window of ``points_near`` with ``faded_radii`` recomputed
+    here; the points come back as the same object while the window stays, and the radii
+    too while their values stay (the solver keeps what it derives from them).
+    """
+    from cob_mpc_base.icm.mpc.controller import POINT_WINDOW, WINDOW_STEP
+    m = CFG.mpc
+    mpc = Mpc(CFG)
+    rng = np.random.default_rng(11)
+    last, same_pts, same_r0 = None, 0, 0
+    last_x, last_t = np.zeros(2), np.zeros(2)
+    for i in range(600):
+        x = np.r_[rng.uniform(-4.0, 4.0, 2), 0.0, 0.0]
+        if i % 3:
+            x[:2] = last_x + rng.normal(0.0, 0.02, 2)
+        target = x[:2] + rng.normal(0.0, 0.3 if i % 2 else 0.0, 2)
+        if i % 50 == 0:
+            target = mpc.points_near(x[0], x[0])[0, :2].copy()      # on a singular point
+        if i % 5 == 0 and last is not None:
+            target = last_t                                         # the same answer again
+        last_x, last_t = x[:2].copy(), target
+        pts, r0 = mpc.potential_points(x, target)
+        lo = math.floor(min(x[0], target[0]) / WINDOW_STEP) * WINDOW_STEP
+        hi = math.ceil(max(x[0], target[0]) / WINDOW_STEP) * WINDOW_STEP
+        w = POINT_WINDOW + m.a * m.r0
+        ref = mpc.points_near(lo, hi)[:, :2]
+        ref = ref[(ref[:, 0] > lo - w) & (ref[:, 0] < hi + w)]
+        rt = np.sqrt(((target[0] - ref[:, 0]) / m.a) ** 2 + ((target[1] - ref[:, 1]) / m.b) ** 2)
+        ref_r0 = faded_radii(m.r0, rt, m.fade)
+        keep = ref_r0 > 1e-9
+        assert np.array_equal(pts, ref[keep]) and np.array_equal(r0, ref_r0[keep])
+        if last is not None and last[2] == (lo, hi, True) and keep.all():
+            assert pts is last[0]
+            same_pts += 1
+            if np.array_equal(r0, last[1]):
+                assert r0 is last[1]
+                same_r0 += 1
+        last = (pts, r0, (lo, hi, bool(keep.all())))
+    assert same_pts > 100 and same_r0 > 50
+
+
 def inside_a_region(mpc, Z):
     """Tell whether a predicted position of rows Z (B, 4N) lies inside a prepared region."""
     n = mpc.n

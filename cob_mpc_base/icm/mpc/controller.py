@@ -106,6 +106,7 @@ class Mpc(IcmController):
         self.costs = CostModel(m, self.horizon, None if own else self.velocity_reference)
         self.solver = GaussNewton(self.costs, m.max_iterations, m.tolerance)
         self._points_of = (None, None)     # (key, (points, r0)) of ``potential_points``
+        self._window_of = (None, None, None)        # ((lo, hi), points_near's, the window's)
         self.hold = TargetHold()
         self._protected_of = (None, None, None)     # (points, r0 in, r0 out) of ``protect``
         self._protected_full = False                # that r0 out is r0 everywhere
@@ -157,13 +158,22 @@ class Mpc(IcmController):
         key = (lo, hi, float(target[0]), float(target[1]))
         if self._points_of[0] == key:
             return self._points_of[1]
-        pts = self.points_near(lo, hi)[:, :2]
-        w = POINT_WINDOW + m.a * m.r0
-        pts = pts[(pts[:, 0] > lo - w) & (pts[:, 0] < hi + w)]
+        src = self.points_near(lo, hi)
+        wkey, wsrc, pts = self._window_of
+        if wkey != (lo, hi) or wsrc is not src:     # the window's points, kept per window
+            w = POINT_WINDOW + m.a * m.r0
+            pts = src[:, :2]
+            pts = pts[(pts[:, 0] > lo - w) & (pts[:, 0] < hi + w)]
+            self._window_of = ((lo, hi), src, pts)
         rt = np.sqrt(((target[0] - pts[:, 0]) / m.a) ** 2 + ((target[1] - pts[:, 1]) / m.b) ** 2)
         r0 = faded_radii(m.r0, rt, m.fade)
         keep = r0 > 1e-9           # a target on a singular point: that point's region is gone
-        self._points_of = (key, (pts[keep], r0[keep]))
+        if not keep.all():
+            pts, r0 = pts[keep], r0[keep]
+        last = self._points_of[1]
+        if last is not None and last[0] is pts and np.array_equal(last[1], r0):
+            r0 = last[1]            # the same answer: the same objects (the solver keeps them)
+        self._points_of = (key, (pts, r0))
         return self._points_of[1]
 
     def warm_start(self) -> np.ndarray:
@@ -187,15 +197,16 @@ class Mpc(IcmController):
         ``potential_points`` fades every region at the target; while the target moves
         (``hold``), each point keeps its protection instead, never below what the state
         needs (``potentials.faded_radii`` with the state's distances). The same array
-        object comes back while the answer is the same.
+        object comes back while the answer is the same for the same points (it does not
+        depend on the faded radii r0 handed in).
         """
         if self.hold.held or not len(pts):
             return r0
         m = self.settings
-        last_pts, last_in, last_out = self._protected_of
+        last_pts, _, last_out = self._protected_of
         if self._beyond_every_fade(x, target, pts):
             # fast path: every radius is r0 (below), without the dozen numpy calls
-            if last_pts is pts and last_in is r0 and self._protected_full:
+            if last_pts is pts and self._protected_full:
                 return last_out
             out = np.full(len(pts), float(m.r0))
             self._protected_of, self._protected_full = (pts, r0, out), True
@@ -204,7 +215,7 @@ class Mpc(IcmController):
         rt = np.hypot((target[0] - pts[:, 0]) * ia, (target[1] - pts[:, 1]) * ib)
         rx = np.hypot((x[0] - pts[:, 0]) * ia, (x[1] - pts[:, 1]) * ib)
         out = faded_radii(m.r0, rt, m.fade, rx)
-        if last_pts is pts and last_in is r0 and np.array_equal(out, last_out):
+        if last_pts is pts and np.array_equal(out, last_out):
             return last_out
         self._protected_of = (pts, r0, out)
         self._protected_full = bool((out == m.r0).all())
