@@ -367,6 +367,29 @@ def test_potential_points_are_the_window_and_stay_the_same_objects():
     assert same_pts > 100 and same_r0 > 50
 
 
+@pytest.mark.parametrize('seed', range(4))
+def test_potential_residuals_of_the_evaluation_are_the_per_axis_formula(seed):
+    """The residuals ``evaluate`` forms for both axes at once equal the per-axis ones exactly."""
+    from cob_mpc_base.icm.potentials import R_FLOOR
+    rng = np.random.default_rng(seed)
+    mpc = Mpc(CFG)
+    x = np.r_[BL_PLUS + rng.normal(0.0, 0.1, 2), rng.normal(0.0, 1.0, 2)]
+    U = rng.normal(0.0, 3.0, (5, 2 * mpc.n))
+    J = mpc.cost(x, BL_PLUS + [1.5, -0.3] + rng.normal(0.0, 0.2, 2), U)
+    c, n = mpc.costs, mpc.n
+    last, pts = c.last, c.points
+    assert last.rr is not None, 'the case should reach a region'
+    Z = last.Z
+    dpa = Z[:, :n, None] * c.ia - pts.phi_a
+    dqb = Z[:, n:2 * n, None] * c.ib - pts.theta_b
+    d2 = dpa * dpa + dqb * dqb
+    rr = np.sqrt(np.maximum(d2, R_FLOOR * R_FLOOR))
+    e = np.maximum(1.0 / rr - pts.ir0, 0.0) * c.sk
+    for got, want in ((last.dpa, dpa), (last.dqb, dqb), (last.rr, rr), (last.e, e)):
+        np.testing.assert_array_equal(got, want)
+    np.testing.assert_array_equal(J, (last.X * last.X) @ c.refs.wvec + (e * e).sum(axis=(1, 2)))
+
+
 def inside_a_region(mpc, Z):
     """Tell whether a predicted position of rows Z (B, 4N) lies inside a prepared region."""
     n = mpc.n

@@ -66,6 +66,7 @@ class PointSet(NamedTuple):
     ir0: np.ndarray          # (M,) 1 / r0
     r0sq: np.ndarray         # (M,) r0^2
     boxes: list              # [(phi_lo, phi_hi, theta_lo, theta_hi)] of each region
+    scaled: np.ndarray       # (1, 2, 1, M) (phi / a, theta / b): both axes in one array
 
     def meets_a_box(self, alo: float, ahi: float, blo: float, bhi: float) -> bool:
         """Tell whether the box [alo, ahi] x [blo, bhi] in (phi, theta) meets a region's box."""
@@ -89,11 +90,13 @@ class PointSet(NamedTuple):
 
 def point_set(pts: np.ndarray, r0: np.ndarray, a: float, b: float) -> PointSet:
     """Return the ``PointSet`` of points (M, 2) with radii r0 (M,) in the ellipse (a, b)."""
-    return PointSet(pts=pts, r0=r0, phi_a=pts[:, 0] * (1.0 / a), theta_b=pts[:, 1] * (1.0 / b),
+    phi_a, theta_b = pts[:, 0] * (1.0 / a), pts[:, 1] * (1.0 / b)
+    return PointSet(pts=pts, r0=r0, phi_a=phi_a, theta_b=theta_b,
                     ir0=1.0 / r0, r0sq=r0 * r0,
                     boxes=[(p - a * r, p + a * r, t - b * r, t + b * r)
                            for p, t, r in zip(pts[:, 0].tolist(), pts[:, 1].tolist(),
-                                              r0.tolist())])
+                                              r0.tolist())],
+                    scaled=np.stack([phi_a, theta_b])[None, :, None, :])
 
 
 class References(NamedTuple):
@@ -151,6 +154,7 @@ class CostModel:
         self.r = float(m.r_input)
         self.sk = float(np.sqrt(m.k_rep))
         self.ia, self.ib = 1.0 / m.a, 1.0 / m.b
+        self._iab = np.array([self.ia, self.ib])[None, :, None, None]
         self.sq_rows = np.repeat(np.sqrt(qv), n)[:, None]
         self.g_rep = np.repeat(self.gain, n)
         self.q_rep = np.repeat(qv, n)
@@ -245,7 +249,8 @@ class CostModel:
             if self.reference is None:
                 # the own reference (``velocity_reference``) in the flat layout
                 veq = (self.tgt_rep - P) * self.g_rep
-                sq = veq[:, :n] * veq[:, :n] + veq[:, n:] * veq[:, n:]
+                vv = veq * veq
+                sq = vv[:, :n] + vv[:, n:]
                 if sq.max() <= self.rdot2:
                     vd = veq
                 else:
@@ -266,10 +271,11 @@ class CostModel:
         dpa = dqb = rr = None
         pts = self.points
         if pts.boxes and not self.skip_pot and pts.near(P, n):
-            # the residuals of ``potentials.residuals``, in units of a and b
-            dpa = Z[:, :n, None] * self.ia - pts.phi_a        # (B, N, M)
-            dqb = Z[:, n:n2, None] * self.ib - pts.theta_b
-            d2 = dpa * dpa + dqb * dqb
+            # the residuals of ``potentials.residuals``, in units of a and b: both axes
+            # at once, d[:, 0] = phi / a - phi_i / a and d[:, 1] the same of theta
+            d = P.reshape(-1, 2, n, 1) * self._iab - pts.scaled      # (B, 2, N, M)
+            dpa, dqb = d[:, 0], d[:, 1]                              # (B, N, M) each
+            d2 = (d * d).sum(axis=1)                # dpa^2 + dqb^2 (a sum of two terms)
             if (d2 < pts.r0sq).any():
                 rr = np.sqrt(np.maximum(d2, R_FLOOR * R_FLOOR))
                 e = np.maximum(1.0 / rr - pts.ir0, 0.0) * self.sk   # > 0 inside r0_i
