@@ -114,6 +114,20 @@ def test_flat_gradient_is_the_readable_gradient_bit_for_bit(seed):
             np.testing.assert_array_equal(fv, np.concatenate([gv[:, 0], gv[:, 1]]))
 
 
+@pytest.mark.parametrize('seed', range(6))
+def test_saturated_jacobian_is_the_entry_by_entry_formula_bit_for_bit(seed):
+    """dv_d/dp as one (2, 2, N) array equals the four entries written out, exactly."""
+    rng = np.random.default_rng(seed)
+    mpc = Mpc(CFG)
+    x = np.r_[rng.normal(0.0, 1.0, 2), rng.normal(0.0, 2.0, 2)]
+    mpc.cost(x, x[:2] + rng.normal(0.0, 2.0, 2), rng.normal(0.0, 4.0, (3, 2 * mpc.n)))
+    for i in range(3):
+        kind, D = mpc.costs.reference_jacobian(i)
+        assert kind == 'full'
+        np.testing.assert_array_equal(D, mpc.costs.reference_jacobian_entries(i))
+        np.testing.assert_array_equal(mpc.costs.saturated_jacobian(i).transpose(2, 0, 1), D)
+
+
 def test_flat_gradient_cases_are_reached():
     """The bit-for-bit test above meets a saturated reference with active potentials."""
     mpc = Mpc(CFG, paper=True)

@@ -311,8 +311,8 @@ class CostModel:
         kind 'lin': the own reference unsaturated all along the horizon (dv_d/dp = -diag
         gain); 'zero': a reference independent of the prediction (all zeros); 'full': any
         other (the array; for the own reference the Jacobian of ``velocity_reference``,
-        written out from the kept v_eq). The first two make the Gauss-Newton matrix a
-        constant.
+        written out from the kept v_eq: ``saturated_jacobian``, as a view). The first two
+        make the Gauss-Newton matrix a constant.
         """
         last = self.last
         if last.jac is not None:
@@ -322,9 +322,39 @@ class CostModel:
             return 'zero', None
         if last.inv is None:
             return 'lin', None
+        W = self.saturated_jacobian(i)
+        if W is None:
+            return 'lin', None
+        return 'full', W.transpose(2, 0, 1)
+
+    def saturated_jacobian(self, i: int) -> Optional[np.ndarray]:
+        """
+        Return dv_d/dp of the own saturated reference at row i as W (2, 2, N), or None.
+
+        W[a, b] = dv_d,a/dp_b = ((k v_a) v_b - [a = b] s) gain_b, k = s^3 / rdot_max^2
+        where it saturates (else 0), s = min(1, rdot_max / |v_eq|); None where the
+        reference is unsaturated along the whole horizon (then it is -diag gain). One
+        array for all four entries, each by the same products in the same order as the
+        entry-by-entry ``reference_jacobian_entries`` (a test holds them equal bit for
+        bit). The own reference only (``last.veq`` and ``last.inv`` kept).
+        """
+        last = self.last
         inv = last.inv[i]
         if inv.min() >= 1.0:
-            return 'lin', None
+            return None
+        v2 = last.veq[i].reshape(2, self.n)
+        s = np.minimum(inv, 1.0)
+        k = np.where(inv < 1.0, s ** 3 / self.rdot2, 0.0)
+        W = (k * v2)[:, None, :] * v2[None, :, :]
+        W[0, 0] -= s
+        W[1, 1] -= s
+        W *= self.gain[None, :, None]
+        return W
+
+    def reference_jacobian_entries(self, i: int) -> np.ndarray:
+        """Return ``saturated_jacobian``'s dv_d/dp (N, 2, 2) entry by entry (readable)."""
+        last = self.last
+        inv = last.inv[i]
         n = self.n
         vp, vt = last.veq[i, :n], last.veq[i, n:]
         s = np.minimum(inv, 1.0)
@@ -335,7 +365,7 @@ class CostModel:
         D[:, 0, 1] = k * vp * vt * g1
         D[:, 1, 0] = k * vt * vp * g0
         D[:, 1, 1] = (k * vt * vt - s) * g1
-        return 'full', D
+        return D
 
     def potential_active(self, i: int):
         """Return (k, m, e, de/dphi, de/dtheta) of the active potential residuals at row i."""
@@ -379,30 +409,20 @@ class CostModel:
         Return dJ/dp and dJ/dv of ``gradient_z`` in the flat layout (2N,) each, row i.
 
         The same numbers as ``gradient_z`` bit for bit (a test holds it to it), in fewer
-        numpy calls: a saturated own reference's term is formed from the kept v_eq as one
-        (2, 2, N) array instead of dv_d/dp (N, 2, 2) and its four slices (each entry by the
-        same products in the same order as ``reference_jacobian``); the rest is
-        ``gradient_z``'s.
+        numpy calls: a saturated own reference's term is formed from
+        ``saturated_jacobian``'s (2, 2, N) array in one product instead of from four
+        slices of dv_d/dp (N, 2, 2); the rest is ``gradient_z``'s.
         """
         last = self.last
-        if last.jac is not None or last.veq is None or last.inv is None:
-            gp, gv = self.gradient_z(i)
-            return gp.T.ravel(), gv.T.ravel()
-        inv = last.inv[i]
-        if inv.min() >= 1.0:
+        W = None
+        if last.jac is None and last.veq is not None and last.inv is not None:
+            W = self.saturated_jacobian(i)
+        if W is None:
             gp, gv = self.gradient_z(i)
             return gp.T.ravel(), gv.T.ravel()
         n = self.n
         qev = self.q_rep * last.ev[i]
-        v2 = last.veq[i].reshape(2, n)
-        s = np.minimum(inv, 1.0)
-        k = np.where(inv < 1.0, s ** 3 / self.rdot2, 0.0)
-        # W[a, b] = (k v_a) v_b - [a = b] s, times gain_b: dv_d/dp[:, b, a] of the Jacobian
-        W = (k * v2)[:, None, :] * v2[None, :, :]
-        W[0, 0] -= s
-        W[1, 1] -= s
-        W *= self.gain[None, :, None]
-        P = W * qev.reshape(2, 1, n)
+        P = W * qev.reshape(2, 1, n)            # P[a, b] = dv_d,a/dp_b q_a ev_a
         gp = -(P[0] + P[1]).ravel()
         act = self.potential_active(i)
         if act is not None:
