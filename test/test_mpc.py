@@ -402,6 +402,16 @@ def test_potential_residuals_of_the_evaluation_are_the_per_axis_formula(seed):
     for got, want in ((last.dpa, dpa), (last.dqb, dqb), (last.rr, rr), (last.e, e)):
         np.testing.assert_array_equal(got, want)
     np.testing.assert_array_equal(J, (last.X * last.X) @ c.refs.wvec + (e * e).sum(axis=(1, 2)))
+    for i in range(len(U)):                 # the active residuals' partials, axis by axis
+        k, m = np.nonzero(e[i])
+        r = rr[i, k, m]
+        gg = np.where(r > R_FLOOR, -c.sk / (r * r * r), 0.0)
+        got = c.potential_active(i)
+        assert got is not None or not k.size
+        if got is not None:
+            for a, b in zip(got, (k, m, e[i, k, m], gg * dpa[i, k, m] * c.ia,
+                                  gg * dqb[i, k, m] * c.ib)):
+                np.testing.assert_array_equal(a, b)
 
 
 def inside_a_region(mpc, Z):

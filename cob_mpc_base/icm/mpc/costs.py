@@ -119,7 +119,7 @@ class Evaluation:
     evaluation would cost more than some evaluations): read it before the next one.
     """
 
-    __slots__ = ('Z', 'X', 'ev', 'jac', 'veq', 'inv', 'dpa', 'dqb', 'rr', 'e')
+    __slots__ = ('Z', 'X', 'ev', 'jac', 'veq', 'inv', 'd', 'dpa', 'dqb', 'rr', 'e')
 
     def __init__(self):
         self.Z = None          # (B, 4N) the predictions
@@ -128,6 +128,7 @@ class Evaluation:
         self.jac = None        # (B, N, 2, 2) a subclass reference's dv_d/dp, or None
         self.veq = None        # (B, 2N) the own reference's v_eq, or None
         self.inv = None        # (B, N) rdot_max / |v_eq| if it saturates somewhere, or None
+        self.d = None          # (B, 2, N, M) dpa and dqb in one array, or None
         self.dpa = None        # (B, N, M) (phi - phi_i) / a if a region is near, or None
         self.dqb = None        # (B, N, M) (theta - theta_i) / b, or None
         self.rr = None         # (B, N, M) floored distances if a point is inside, or None
@@ -155,6 +156,7 @@ class CostModel:
         self.sk = float(np.sqrt(m.k_rep))
         self.ia, self.ib = 1.0 / m.a, 1.0 / m.b
         self._iab = np.array([self.ia, self.ib])[None, :, None, None]
+        self._iab2 = self._iab[0, :, :, 0]                      # (2, 1)
         self.sq_rows = np.repeat(np.sqrt(qv), n)[:, None]
         self.g_rep = np.repeat(self.gain, n)
         self.q_rep = np.repeat(qv, n)
@@ -268,7 +270,7 @@ class CostModel:
         ev = X[:, n2:2 * n2] if self.pref is not None else X[:, :n2]
         cost = (X * X) @ refs.wvec
         e = self._no_e
-        dpa = dqb = rr = None
+        d = dpa = dqb = rr = None
         pts = self.points
         if pts.boxes and not self.skip_pot and pts.near(P, n):
             # the residuals of ``potentials.residuals``, in units of a and b: both axes
@@ -282,7 +284,7 @@ class CostModel:
                 cost = cost + (e * e).sum(axis=(1, 2))
         last = self.last
         last.Z, last.X, last.ev, last.jac, last.veq, last.inv = Z, X, ev, jac, veq, inv
-        last.dpa, last.dqb, last.rr, last.e = dpa, dqb, rr, e
+        last.d, last.dpa, last.dqb, last.rr, last.e = d, dpa, dqb, rr, e
         return cost
 
     def out_of_reach(self, J: float) -> bool:
@@ -378,8 +380,9 @@ class CostModel:
             return None
         r = last.rr[i, k, m]
         gg = np.where(r > R_FLOOR, -self.sk / (r * r * r), 0.0)
-        return k, m, ei[k, m], gg * last.dpa[i, k, m] * self.ia, \
-            gg * last.dqb[i, k, m] * self.ib
+        # (gg dpa / a, gg dqb / b) of the active residuals, both axes in one product
+        g2 = gg * last.d[i][:, k, m] * self._iab2
+        return k, m, ei[k, m], g2[0], g2[1]
 
     def gradient_z(self, i: int):
         """Return dJ/dp (N, 2) and dJ/dv (N, 2) at row i of the last evaluation."""
