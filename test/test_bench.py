@@ -23,6 +23,7 @@ def test_replay_benchmark_reports_each_controller(tmp_path):
         assert f['realtime_factor_min'] <= f['realtime_factor_median'] \
             <= f['realtime_factor_max'], c
         assert f['realtime_factor_median'] > 1.0 and f['us_per_cycle_median'] > 0.0
+        assert f['realtime_factor_cpu_median'] > 1.0     # CPU time <= wall time, roughly
         assert f['limit_violations'] == 0 and f['nonfinite'] == 0
         assert f['ticks'] == 1475                  # 27.5 s of commands + 2 s tail at 50 Hz
     assert doc['controllers']['mpc_route']['time_vs_first'] == 1.0
