@@ -6,7 +6,7 @@ from cob_mpc_base.config import default_config
 from cob_mpc_base.evaluation.metrics import reversals
 from cob_mpc_base.evaluation.scenarios import design_points
 from cob_mpc_base.icm.mpc.controller import Mpc
-from cob_mpc_base.icm.mpc.paper import costates
+from cob_mpc_base.icm.mpc.paper import costates, input_costates
 from cob_mpc_base.icm.pf import PotentialField
 from cob_mpc_base.icm.potentials import faded_radii, potential, potential_value, residuals
 from cob_mpc_base.model.twist_space import singular_copies, singular_points
@@ -81,6 +81,60 @@ def test_gradient_and_costates_match_finite_differences():
     _, bl = costates(mpc.costs, 0)
     dH = mpc.costs.r * U + np.concatenate([bl[:, 0], bl[:, 1]])
     np.testing.assert_allclose(dH, fd, rtol=1e-5, atol=1e-7)
+
+
+@pytest.mark.parametrize('seed', range(6))
+def test_input_costates_are_the_costate_loop_bit_for_bit(seed):
+    """The loop-free costates of the paper's step equal the readable backward loop exactly."""
+    mpc = Mpc(CFG, paper=True)
+    rng = np.random.default_rng(seed)
+    x = np.r_[BL_PLUS + rng.normal(0.0, 0.3, 2), rng.normal(0.0, 2.0, 2)]
+    target = BL_PLUS + rng.normal(0.0, 1.5, 2)          # far targets saturate the reference
+    U = rng.normal(0.0, 4.0, 2 * CFG.mpc.horizon)
+    mpc.cost(x, target, U)
+    _, bl = costates(mpc.costs, 0)
+    fast = input_costates(mpc.costs, 0)
+    np.testing.assert_array_equal(fast, np.concatenate([bl[:, 0], bl[:, 1]]))
+    assert fast.shape == (2 * CFG.mpc.horizon,) and np.abs(fast).max() > 0.0
+
+
+@pytest.mark.parametrize('seed', range(8))
+def test_flat_gradient_is_the_readable_gradient_bit_for_bit(seed):
+    """``gradient_flat`` equals ``gradient_z`` exactly: saturated, linear, potentials, route."""
+    rng = np.random.default_rng(seed)
+    x = np.r_[BL_PLUS + rng.normal(0.0, 0.3, 2), rng.normal(0.0, 2.0, 2)]
+    target = BL_PLUS + rng.normal(0.0, 1.5 if seed % 2 else 0.05, 2)
+    U = rng.normal(0.0, 4.0, 2 * CFG.mpc.horizon)
+    for mpc in (Mpc(CFG, paper=True), PositionTracking(CFG), StatePositionTracking(CFG)):
+        mpc.cost(x, target, np.stack([rng.normal(0.0, 4.0, U.size), U]))
+        for i in (0, 1):
+            gp, gv = mpc.costs.gradient_z(i)
+            fp, fv = mpc.costs.gradient_flat(i)
+            np.testing.assert_array_equal(fp, np.concatenate([gp[:, 0], gp[:, 1]]))
+            np.testing.assert_array_equal(fv, np.concatenate([gv[:, 0], gv[:, 1]]))
+
+
+@pytest.mark.parametrize('seed', range(6))
+def test_saturated_jacobian_is_the_entry_by_entry_formula_bit_for_bit(seed):
+    """dv_d/dp as one (2, 2, N) array equals the four entries written out, exactly."""
+    rng = np.random.default_rng(seed)
+    mpc = Mpc(CFG)
+    x = np.r_[rng.normal(0.0, 1.0, 2), rng.normal(0.0, 2.0, 2)]
+    mpc.cost(x, x[:2] + rng.normal(0.0, 2.0, 2), rng.normal(0.0, 4.0, (3, 2 * mpc.n)))
+    for i in range(3):
+        kind, D = mpc.costs.reference_jacobian(i)
+        assert kind == 'full'
+        np.testing.assert_array_equal(D, mpc.costs.reference_jacobian_entries(i))
+        np.testing.assert_array_equal(mpc.costs.saturated_jacobian(i).transpose(2, 0, 1), D)
+
+
+def test_flat_gradient_cases_are_reached():
+    """The bit-for-bit test above meets a saturated reference with active potentials."""
+    mpc = Mpc(CFG, paper=True)
+    x = np.r_[BL_PLUS + [0.25, -0.1], 1.0, 0.5]
+    mpc.cost(x, np.array([3.0, -1.0]), np.zeros(2 * CFG.mpc.horizon))
+    assert mpc.costs.last.inv is not None and mpc.costs.last.inv[0].min() < 1.0
+    assert mpc.costs.potential_active(0) is not None
 
 
 class PositionTracking(Mpc):
@@ -280,6 +334,84 @@ def test_cost_is_the_readable_formula(case):
         if ref is not None:
             expect += 0.5 * float((ref[1] * (hor[:, :2] - ref[0]) ** 2).sum())
         assert row == pytest.approx(expect, rel=1e-11, abs=1e-12)
+
+
+def test_potential_points_are_the_window_and_stay_the_same_objects():
+    """
+    The points near the motion and their radii are the readable selection, kept as objects.
+
+    Along a sweep of the target (and targets on a singular point, whose region is left
+    out), each answer equals the window of ``points_near`` with ``faded_radii`` recomputed
+    here; the points come back as the same object while the window stays, and the radii
+    too while their values stay (the solver keeps what it derives from them).
+    """
+    from cob_mpc_base.icm.mpc.controller import POINT_WINDOW, WINDOW_STEP
+    m = CFG.mpc
+    mpc = Mpc(CFG)
+    rng = np.random.default_rng(11)
+    last, same_pts, same_r0 = None, 0, 0
+    last_x, last_t = np.zeros(2), np.zeros(2)
+    for i in range(600):
+        x = np.r_[rng.uniform(-4.0, 4.0, 2), 0.0, 0.0]
+        if i % 3:
+            x[:2] = last_x + rng.normal(0.0, 0.02, 2)
+        target = x[:2] + rng.normal(0.0, 0.3 if i % 2 else 0.0, 2)
+        if i % 50 == 0:
+            target = mpc.points_near(x[0], x[0])[0, :2].copy()      # on a singular point
+        if i % 5 == 0 and last is not None:
+            target = last_t                                         # the same answer again
+        last_x, last_t = x[:2].copy(), target
+        pts, r0 = mpc.potential_points(x, target)
+        lo = math.floor(min(x[0], target[0]) / WINDOW_STEP) * WINDOW_STEP
+        hi = math.ceil(max(x[0], target[0]) / WINDOW_STEP) * WINDOW_STEP
+        w = POINT_WINDOW + m.a * m.r0
+        ref = mpc.points_near(lo, hi)[:, :2]
+        ref = ref[(ref[:, 0] > lo - w) & (ref[:, 0] < hi + w)]
+        rt = np.sqrt(((target[0] - ref[:, 0]) / m.a) ** 2 + ((target[1] - ref[:, 1]) / m.b) ** 2)
+        ref_r0 = faded_radii(m.r0, rt, m.fade)
+        keep = ref_r0 > 1e-9
+        assert np.array_equal(pts, ref[keep]) and np.array_equal(r0, ref_r0[keep])
+        if last is not None and last[2] == (lo, hi, True) and keep.all():
+            assert pts is last[0]
+            same_pts += 1
+            if np.array_equal(r0, last[1]):
+                assert r0 is last[1]
+                same_r0 += 1
+        last = (pts, r0, (lo, hi, bool(keep.all())))
+    assert same_pts > 100 and same_r0 > 50
+
+
+@pytest.mark.parametrize('seed', range(4))
+def test_potential_residuals_of_the_evaluation_are_the_per_axis_formula(seed):
+    """The residuals ``evaluate`` forms for both axes at once equal the per-axis ones exactly."""
+    from cob_mpc_base.icm.potentials import R_FLOOR
+    rng = np.random.default_rng(seed)
+    mpc = Mpc(CFG)
+    x = np.r_[BL_PLUS + rng.normal(0.0, 0.1, 2), rng.normal(0.0, 1.0, 2)]
+    U = rng.normal(0.0, 3.0, (5, 2 * mpc.n))
+    J = mpc.cost(x, BL_PLUS + [1.5, -0.3] + rng.normal(0.0, 0.2, 2), U)
+    c, n = mpc.costs, mpc.n
+    last, pts = c.last, c.points
+    assert last.rr is not None, 'the case should reach a region'
+    Z = last.Z
+    dpa = Z[:, :n, None] * c.ia - pts.phi_a
+    dqb = Z[:, n:2 * n, None] * c.ib - pts.theta_b
+    d2 = dpa * dpa + dqb * dqb
+    rr = np.sqrt(np.maximum(d2, R_FLOOR * R_FLOOR))
+    e = np.maximum(1.0 / rr - pts.ir0, 0.0) * c.sk
+    for got, want in ((last.dpa, dpa), (last.dqb, dqb), (last.rr, rr), (last.e, e)):
+        np.testing.assert_array_equal(got, want)
+    np.testing.assert_array_equal(J, (last.X * last.X) @ c.refs.wvec + (e * e).sum(axis=(1, 2)))
+    for i in range(len(U)):                 # the active residuals' partials, axis by axis
+        k, m = np.nonzero(e[i])
+        r = rr[i, k, m]
+        gg = np.where(r > R_FLOOR, -c.sk / (r * r * r), 0.0)
+        got = c.potential_active(i)
+        assert got is not None or not k.size
+        if got is not None:
+            for a, b in zip(got, (k, m, e[i, k, m], gg * dpa[i, k, m] * c.ia,
+                                  gg * dqb[i, k, m] * c.ib)):
+                np.testing.assert_array_equal(a, b)
 
 
 def inside_a_region(mpc, Z):
