@@ -66,6 +66,7 @@ class PointSet(NamedTuple):
     ir0: np.ndarray          # (M,) 1 / r0
     r0sq: np.ndarray         # (M,) r0^2
     boxes: list              # [(phi_lo, phi_hi, theta_lo, theta_hi)] of each region
+    scaled: np.ndarray       # (1, 2, 1, M) (phi / a, theta / b): both axes in one array
 
     def meets_a_box(self, alo: float, ahi: float, blo: float, bhi: float) -> bool:
         """Tell whether the box [alo, ahi] x [blo, bhi] in (phi, theta) meets a region's box."""
@@ -89,11 +90,13 @@ class PointSet(NamedTuple):
 
 def point_set(pts: np.ndarray, r0: np.ndarray, a: float, b: float) -> PointSet:
     """Return the ``PointSet`` of points (M, 2) with radii r0 (M,) in the ellipse (a, b)."""
-    return PointSet(pts=pts, r0=r0, phi_a=pts[:, 0] * (1.0 / a), theta_b=pts[:, 1] * (1.0 / b),
+    phi_a, theta_b = pts[:, 0] * (1.0 / a), pts[:, 1] * (1.0 / b)
+    return PointSet(pts=pts, r0=r0, phi_a=phi_a, theta_b=theta_b,
                     ir0=1.0 / r0, r0sq=r0 * r0,
                     boxes=[(p - a * r, p + a * r, t - b * r, t + b * r)
                            for p, t, r in zip(pts[:, 0].tolist(), pts[:, 1].tolist(),
-                                              r0.tolist())])
+                                              r0.tolist())],
+                    scaled=np.stack([phi_a, theta_b])[None, :, None, :])
 
 
 class References(NamedTuple):
@@ -116,7 +119,7 @@ class Evaluation:
     evaluation would cost more than some evaluations): read it before the next one.
     """
 
-    __slots__ = ('Z', 'X', 'ev', 'jac', 'veq', 'inv', 'dpa', 'dqb', 'rr', 'e')
+    __slots__ = ('Z', 'X', 'ev', 'jac', 'veq', 'inv', 'd', 'dpa', 'dqb', 'rr', 'e')
 
     def __init__(self):
         self.Z = None          # (B, 4N) the predictions
@@ -125,6 +128,7 @@ class Evaluation:
         self.jac = None        # (B, N, 2, 2) a subclass reference's dv_d/dp, or None
         self.veq = None        # (B, 2N) the own reference's v_eq, or None
         self.inv = None        # (B, N) rdot_max / |v_eq| if it saturates somewhere, or None
+        self.d = None          # (B, 2, N, M) dpa and dqb in one array, or None
         self.dpa = None        # (B, N, M) (phi - phi_i) / a if a region is near, or None
         self.dqb = None        # (B, N, M) (theta - theta_i) / b, or None
         self.rr = None         # (B, N, M) floored distances if a point is inside, or None
@@ -151,6 +155,8 @@ class CostModel:
         self.r = float(m.r_input)
         self.sk = float(np.sqrt(m.k_rep))
         self.ia, self.ib = 1.0 / m.a, 1.0 / m.b
+        self._iab = np.array([self.ia, self.ib])[None, :, None, None]
+        self._iab2 = self._iab[0, :, :, 0]                      # (2, 1)
         self.sq_rows = np.repeat(np.sqrt(qv), n)[:, None]
         self.g_rep = np.repeat(self.gain, n)
         self.q_rep = np.repeat(qv, n)
@@ -245,7 +251,8 @@ class CostModel:
             if self.reference is None:
                 # the own reference (``velocity_reference``) in the flat layout
                 veq = (self.tgt_rep - P) * self.g_rep
-                sq = veq[:, :n] * veq[:, :n] + veq[:, n:] * veq[:, n:]
+                vv = veq * veq
+                sq = vv[:, :n] + vv[:, n:]
                 if sq.max() <= self.rdot2:
                     vd = veq
                 else:
@@ -263,20 +270,21 @@ class CostModel:
         ev = X[:, n2:2 * n2] if self.pref is not None else X[:, :n2]
         cost = (X * X) @ refs.wvec
         e = self._no_e
-        dpa = dqb = rr = None
+        d = dpa = dqb = rr = None
         pts = self.points
         if pts.boxes and not self.skip_pot and pts.near(P, n):
-            # the residuals of ``potentials.residuals``, in units of a and b
-            dpa = Z[:, :n, None] * self.ia - pts.phi_a        # (B, N, M)
-            dqb = Z[:, n:n2, None] * self.ib - pts.theta_b
-            d2 = dpa * dpa + dqb * dqb
+            # the residuals of ``potentials.residuals``, in units of a and b: both axes
+            # at once, d[:, 0] = phi / a - phi_i / a and d[:, 1] the same of theta
+            d = P.reshape(-1, 2, n, 1) * self._iab - pts.scaled      # (B, 2, N, M)
+            dpa, dqb = d[:, 0], d[:, 1]                              # (B, N, M) each
+            d2 = (d * d).sum(axis=1)                # dpa^2 + dqb^2 (a sum of two terms)
             if (d2 < pts.r0sq).any():
                 rr = np.sqrt(np.maximum(d2, R_FLOOR * R_FLOOR))
                 e = np.maximum(1.0 / rr - pts.ir0, 0.0) * self.sk   # > 0 inside r0_i
                 cost = cost + (e * e).sum(axis=(1, 2))
         last = self.last
         last.Z, last.X, last.ev, last.jac, last.veq, last.inv = Z, X, ev, jac, veq, inv
-        last.dpa, last.dqb, last.rr, last.e = dpa, dqb, rr, e
+        last.d, last.dpa, last.dqb, last.rr, last.e = d, dpa, dqb, rr, e
         return cost
 
     def out_of_reach(self, J: float) -> bool:
@@ -305,8 +313,8 @@ class CostModel:
         kind 'lin': the own reference unsaturated all along the horizon (dv_d/dp = -diag
         gain); 'zero': a reference independent of the prediction (all zeros); 'full': any
         other (the array; for the own reference the Jacobian of ``velocity_reference``,
-        written out from the kept v_eq). The first two make the Gauss-Newton matrix a
-        constant.
+        written out from the kept v_eq: ``saturated_jacobian``, as a view). The first two
+        make the Gauss-Newton matrix a constant.
         """
         last = self.last
         if last.jac is not None:
@@ -316,9 +324,39 @@ class CostModel:
             return 'zero', None
         if last.inv is None:
             return 'lin', None
+        W = self.saturated_jacobian(i)
+        if W is None:
+            return 'lin', None
+        return 'full', W.transpose(2, 0, 1)
+
+    def saturated_jacobian(self, i: int) -> Optional[np.ndarray]:
+        """
+        Return dv_d/dp of the own saturated reference at row i as W (2, 2, N), or None.
+
+        W[a, b] = dv_d,a/dp_b = ((k v_a) v_b - [a = b] s) gain_b, k = s^3 / rdot_max^2
+        where it saturates (else 0), s = min(1, rdot_max / |v_eq|); None where the
+        reference is unsaturated along the whole horizon (then it is -diag gain). One
+        array for all four entries, each by the same products in the same order as the
+        entry-by-entry ``reference_jacobian_entries`` (a test holds them equal bit for
+        bit). The own reference only (``last.veq`` and ``last.inv`` kept).
+        """
+        last = self.last
         inv = last.inv[i]
         if inv.min() >= 1.0:
-            return 'lin', None
+            return None
+        v2 = last.veq[i].reshape(2, self.n)
+        s = np.minimum(inv, 1.0)
+        k = np.where(inv < 1.0, s ** 3 / self.rdot2, 0.0)
+        W = (k * v2)[:, None, :] * v2[None, :, :]
+        W[0, 0] -= s
+        W[1, 1] -= s
+        W *= self.gain[None, :, None]
+        return W
+
+    def reference_jacobian_entries(self, i: int) -> np.ndarray:
+        """Return ``saturated_jacobian``'s dv_d/dp (N, 2, 2) entry by entry (readable)."""
+        last = self.last
+        inv = last.inv[i]
         n = self.n
         vp, vt = last.veq[i, :n], last.veq[i, n:]
         s = np.minimum(inv, 1.0)
@@ -329,7 +367,7 @@ class CostModel:
         D[:, 0, 1] = k * vp * vt * g1
         D[:, 1, 0] = k * vt * vp * g0
         D[:, 1, 1] = (k * vt * vt - s) * g1
-        return 'full', D
+        return D
 
     def potential_active(self, i: int):
         """Return (k, m, e, de/dphi, de/dtheta) of the active potential residuals at row i."""
@@ -342,8 +380,9 @@ class CostModel:
             return None
         r = last.rr[i, k, m]
         gg = np.where(r > R_FLOOR, -self.sk / (r * r * r), 0.0)
-        return k, m, ei[k, m], gg * last.dpa[i, k, m] * self.ia, \
-            gg * last.dqb[i, k, m] * self.ib
+        # (gg dpa / a, gg dqb / b) of the active residuals, both axes in one product
+        g2 = gg * last.d[i][:, k, m] * self._iab2
+        return k, m, ei[k, m], g2[0], g2[1]
 
     def gradient_z(self, i: int):
         """Return dJ/dp (N, 2) and dJ/dv (N, 2) at row i of the last evaluation."""
@@ -367,6 +406,35 @@ class CostModel:
         if self.pref is not None:
             gp = gp + self.refs.w_rep * (last.Z[i, :2 * n] - self.refs.pref_flat)
         return gp.reshape(2, n).T, qev.reshape(2, n).T
+
+    def gradient_flat(self, i: int):
+        """
+        Return dJ/dp and dJ/dv of ``gradient_z`` in the flat layout (2N,) each, row i.
+
+        The same numbers as ``gradient_z`` bit for bit (a test holds it to it), in fewer
+        numpy calls: a saturated own reference's term is formed from
+        ``saturated_jacobian``'s (2, 2, N) array in one product instead of from four
+        slices of dv_d/dp (N, 2, 2); the rest is ``gradient_z``'s.
+        """
+        last = self.last
+        W = None
+        if last.jac is None and last.veq is not None and last.inv is not None:
+            W = self.saturated_jacobian(i)
+        if W is None:
+            gp, gv = self.gradient_z(i)
+            return gp.T.ravel(), gv.T.ravel()
+        n = self.n
+        qev = self.q_rep * last.ev[i]
+        P = W * qev.reshape(2, 1, n)            # P[a, b] = dv_d,a/dp_b q_a ev_a
+        gp = -(P[0] + P[1]).ravel()
+        act = self.potential_active(i)
+        if act is not None:
+            k, _, e, ep, et = act
+            gp = gp + np.concatenate([np.bincount(k, 2.0 * e * ep, minlength=n),
+                                      np.bincount(k, 2.0 * e * et, minlength=n)])
+        if self.pref is not None:
+            gp = gp + self.refs.w_rep * (last.Z[i, :2 * n] - self.refs.pref_flat)
+        return gp, qev
 
     def gradient(self, U: np.ndarray, i: int = 0) -> np.ndarray:
         """Return dJ/dU at the row i of the last evaluation (condensed chain rule)."""
