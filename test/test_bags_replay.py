@@ -7,9 +7,11 @@ Oracles, none of them a snapshot of the current output:
 - steady-state tracking: the plant is kinematic and the setpoints describe one rigid motion,
   so once a feasible command has been held long enough the base moves exactly as commanded.
   Bound: within TRACK_TOL = 0.01 m/s (twist weighted by d_max, ~1 % of the wheel speed limit)
-  from SETTLE_S = 1.5 s after the command changed. Why 1.5 s: the ICM moves at most about
-  pi/2 rad at <= rdot_max = 2.3 rad/s (~0.7 s) while the overdamped rho filter (poles -5.5 and
-  -14.5 1/s) settles to 1 % in ~0.85 s; measured worst case 3e-3 m/s;
+  from SETTLE_S = 1.75 s after the command changed. Why 1.75 s: the default controller holds
+  the wheels' steering to its limit of 1.8 rad/s, so a wheel that turns by pi/2 (from rest
+  into a pure rotation) needs ~0.87 s, and the overdamped rho filter (poles -5.5 and
+  -14.5 1/s) settles to 1 % in ~0.85 s; measured: the rotation from rest is within the bound
+  after 1.56 s (1.44 s with the route steering at 2.0 rad/s);
 - after the last command the base comes to rest: the cmd_vel timeout (0.2 s), then the
   overdamped rho filter brings even 0.9 m/s below REST_TOL = 1e-3 m/s within STOP_S = 1.5 s
   (slowest pole 5.5 1/s: 0.9 * exp(-5.5 * 1.5) ~ 2.4e-4, times the double-pole overshoot factor);
@@ -32,7 +34,7 @@ from sensor_msgs.msg import JointState
 BAGS = Path(__file__).resolve().parent / 'data' / 'bags'
 NAMES = ['straight', 'rotate', 'singular', 'stop_and_go', 'reverse', 'straight_ros1.bag',
          'neato_person_follower']
-SETTLE_S, TRACK_TOL, REST_TOL, STOP_S = 1.5, 0.01, 1e-3, 1.5
+SETTLE_S, TRACK_TOL, REST_TOL, STOP_S = 1.75, 0.01, 1e-3, 1.5
 
 
 @pytest.fixture(scope='module')
