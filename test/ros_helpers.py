@@ -427,11 +427,19 @@ def check_joint_commands(msgs, steer_rate=STEER_RATE, drive_rate=DRIVE_RATE,
         acc = np.abs(np.diff(rates, axis=0)) / steps[:, None]
         assert acc[:, :4].max() <= steer_acc * 1.01, acc[:, :4].max()
         assert acc[:, 4:].max() <= drive_acc * 1.01, acc[:, 4:].max()
-        # steer targets move as their rates say (trapezoid rule): no jumps of the targets
+        # steer targets move as their rates say (trapezoid rule): no jumps of the targets.
+        # Across a gap of several periods (a tick the machine held up catches up the periods
+        # that passed and sends the last one) the rates in between are not seen: changing
+        # at most at the acceleration limit, they move the target by up to
+        # STEER_ACC * T**2 / 4 more or less than the trapezoid of the two ends over T
         moved = np.diff(steer, axis=0)
         expected = 0.5 * (rates[1:, :4] + rates[:-1, :4]) * steps[:, None]
-        jump = np.abs(moved - expected).max()
-        assert jump < STEER_JUMP_TOL, f'steer target jumped by {jump:.3f} rad beyond its rate'
+        excess = np.abs(moved - expected).max(axis=1)
+        unseen = np.where(steps > 1.5 * PERIOD, steer_acc * steps ** 2 / 4, 0.0)
+        k = int(np.argmax(excess - unseen))
+        assert excess[k] - unseen[k] < STEER_JUMP_TOL, \
+            f'steer target jumped by {excess[k]:.3f} rad beyond its rate ' \
+            f'(over {steps[k] / PERIOD:.0f} periods, at stamp {t[k + 1]:.3f} s)'
     return t, steer, rates
 
 

@@ -61,44 +61,44 @@ def test_startup_aligns_wheels_before_any_drive_motion(ros):
     aligned = np.flatnonzero(misaligned < 0.05)
     assert len(aligned) and aligned[0] > 0, 'never aligned'
     t_aligned = t_js[aligned[0]]
-    # what the controller had sent before the plant sent its first aligned state, by their
-    # stamps (receive times of two topics at a client the machine holds up do not compare)
-    s_aligned = stamp_s(js.msgs()[aligned[0]])
-    before = [m for m in jc.msgs() if stamp_s(m) < s_aligned]
     assert np.abs(steer[aligned[0]] - steer[0]).max() > 0.3       # the wheels turned
-    # until aligned the wheels are commanded to turn on the spot: drive = f * steer rate
-    # (coupling compensated), no rolling; the plant follows with its lag, the base stays
+    # The plant's own motion, in simulated time: the commands received, one per period,
+    # through the plant model (a stalled process makes the real plant carry a setpoint on,
+    # get two at once or publish late: that is the machine, not the node). Until the
+    # modelled wheels are aligned the wheels are commanded to turn on the spot: drive =
+    # f * steer rate (coupling compensated), no rolling; the plant follows with its lag and
+    # the base stays; then and later its wheels do not fight (its own lag adds a little)
 
     def rolling(sr, dr):
         return GEOMETRY.radius * (dr - GEOMETRY.f * sr)
-    _, _, cmd_rates = joint_arrays(before)
-    assert len(cmd_rates) > 10
-    assert np.abs(rolling(cmd_rates[:, :4], cmd_rates[:, 4:])).max() < 1e-9
-    _, pose = odom_arrays([m for m in gt.msgs() if stamp_s(m) < s_aligned])[:2]
-    assert np.hypot(*(pose[-1, :2] - pose[0, :2])) < 0.005
-    # no wheel is commanded against another, then or later (rigid-body fit of the commands)
     _, cmd_pos, cmd_rates = joint_arrays(jc.msgs())
-    cmd_residual = [forward(GEOMETRY, p[:4], v[:4], v[4:])[1] for p, v in
-                    zip(cmd_pos, cmd_rates)]
-    assert max(cmd_residual) < 1e-6, 'commands fight each other'
-    # the plant's own motion, in simulated time: the commands received, one per period,
-    # through the plant model (a stalled process makes the real plant carry a setpoint on
-    # or get two at once: that is the machine, not the node). While aligning it turns the
-    # wheels on the spot; then and later its wheels do not fight (its own lag adds a little)
-    n_align = len(before)
     sim = Plant(GEOMETRY, LIMITS, dt=0.01, delay=0.01, steer=start)
-    roll, tw_sim, fight = [], [], []
+    roll, tw_sim, fight, n_align = [], [], [], None
     for k, (p, v) in enumerate(zip(cmd_pos, cmd_rates)):
+        if n_align is None and icm_from_steer(GEOMETRY, sim.steer)[2] < 0.05:
+            n_align = k                   # commands sent before the modelled wheels aligned
         sim.command(p[:4], v[:4], v[4:])
         for _ in range(2):
             st = sim.step()
             fight.append(st.residual)
-            if k < n_align:
+            if n_align is None:
                 roll.append(np.abs(rolling(st.steer_rate, st.drive_rate)).max())
                 tw_sim.append(np.abs(st.twist[:2]).max())
+    assert n_align is not None and n_align > 10, n_align
+    assert np.abs(rolling(cmd_rates[:n_align, :4], cmd_rates[:n_align, 4:])).max() < 1e-9
     assert max(roll) < 0.04                        # m/s: the plant lags the steer commands
     assert max(tw_sim) < 0.02
     assert max(fight) < 0.02, 'wheels fought each other'                    # m/s
+    # the real base did not move before the first command that rolls (by their stamps:
+    # receive times of two topics at a client the machine holds up do not compare)
+    rolls = np.abs(rolling(cmd_rates[:, :4], cmd_rates[:, 4:])).max(axis=1) > 1e-9
+    s_roll = stamp_s(jc.msgs()[int(np.argmax(rolls))])
+    _, pose = odom_arrays([m for m in gt.msgs() if stamp_s(m) < s_roll])[:2]
+    assert np.hypot(*(pose[-1, :2] - pose[0, :2])) < 0.005
+    # no wheel is commanded against another, then or later (rigid-body fit of the commands)
+    cmd_residual = [forward(GEOMETRY, p[:4], v[:4], v[4:])[1] for p, v in
+                    zip(cmd_pos, cmd_rates)]
+    assert max(cmd_residual) < 1e-6, 'commands fight each other'
     _, _, tw = odom_arrays(gt.sent(t_end - 0.5, t_end))
     assert np.abs(tw.mean(axis=0) - cmd).max() < 0.02
     assert t_aligned < t_end - 2.0
