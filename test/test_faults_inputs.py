@@ -2,14 +2,16 @@
 mpc_controller against bad command and feedback sources, each a separate process over DDS.
 
 A second, conflicting cmd_vel publisher; a 2 kHz cmd_vel burst; a joint_states flood of
-another driver's joints beside the good feedback; out-of-order and duplicate stamps in
-stamped mode. Oracles: the limits and the joint_command convention (check_joint_commands),
-all wheels on one ICM in every setpoint, the control loop's period (50 Hz, none missed
-beyond a loaded machine's hiccups), a CPU share that stays bounded, nothing queued up (the
-command stops within cmd_vel_timeout of the last message), and the commanded twist itself.
+another driver's joints beside the good feedback; bytes on joint_states that are no
+JointState; out-of-order and duplicate stamps in stamped mode. Oracles: the limits and the
+joint_command convention (check_joint_commands), all wheels on one ICM in every setpoint,
+the control loop's period (50 Hz, none missed beyond a loaded machine's hiccups), a CPU
+share that stays bounded, nothing queued up (the command stops within cmd_vel_timeout of
+the last message), and the commanded twist itself.
 (Long versions, 30 s and more, are in bench/faults.py.)
 """
 
+import struct
 import time
 
 from cob_mpc_base.config import default_config
@@ -17,8 +19,10 @@ from cob_mpc_base.model.kinematics import forward
 from nav_msgs.msg import Odometry
 import numpy as np
 import pytest
+from rclpy.serialization import serialize_message
 from ros_helpers import (check_joint_commands, cpu_seconds, D_MAX, fault_source, joint_arrays,
-                         odom_arrays, pause, RosTest, stamp_s, TEST_CONTROLLER, wait_until)
+                         JOINTS, odom_arrays, pause, RosTest, stamp_s, TEST_CONTROLLER,
+                         wait_until)
 from sensor_msgs.msg import JointState
 
 G = default_config().geometry
@@ -224,3 +228,48 @@ def test_stamped_out_of_order_messages_do_not_take_over(ros):
     t0 = jc[-1][0]
     settle(gt, (0.2, 0.0, 0.0))
     check_joint_commands(jc.msgs(t0))
+
+
+def broken_joint_states(k: int) -> bytes:
+    """Return serialized bytes that name the base's joints but are no JointState (k-th)."""
+    m = JointState()
+    m.name = list(JOINTS)
+    m.position, m.velocity = [0.5] * 8, [100.0] * 8
+    good = bytearray(serialize_message(m))
+    if k % 3 == 0:                      # truncated after the positions
+        return bytes(good[:len(good) - 80])
+    if k % 3 == 1:                      # a velocity length that points beyond the end
+        i = len(good) - 4 - 8 * 8 - 4 - 8   # effort length, velocities, their length, pad
+        i = good.rindex(struct.pack('<I', 8), 0, i + 8)
+        good[i:i + 4] = struct.pack('<I', 1 << 28)
+        return bytes(good)
+    return b'\x00\x01\x00\x00' + JOINTS[k % 8].encode() * 3    # the names, nothing else
+
+
+@pytest.mark.timeout(60)
+def test_malformed_joint_states_bytes_are_dropped_beside_the_good_feedback(ros):
+    """
+    Bytes on joint_states that are no JointState: each dropped with a warning, never a crash.
+
+    A broken publisher (here the test's own, publishing raw bytes that hold the base's joint
+    names: truncated, with a length that lies, or garbage) beside the plant's good feedback:
+    the base goes on following the command within the limits, and the node says why it
+    drops the messages.
+    """
+    ctrl, jc, gt = start(ros)
+    cmd = fault_source(ros, 'twist', '--rate', 50, '--twist', 0.2, 0.0, 0.0, name='cmd_vel')
+    settle(gt, (0.2, 0.0, 0.0))
+    pub = ros.publisher('joint_states', JointState)
+    ros.wait_for_subscriber(pub, count=1)
+    t0, k = jc[-1][0], iter(range(10 ** 6))
+    ros.stream(pub, lambda: broken_joint_states(next(k)), 2.0, rate=100.0)
+    t1 = jc[-1][0]
+    ros.stop(cmd)
+    msgs = jc.msgs(t0, t1)
+    check_joint_commands(msgs)
+    loop_ok(jc, t0, t1)
+    assert ctrl.alive()
+    wait_until(lambda: 'dropping malformed joint_states: truncated' in ctrl.output(), 5.0,
+               'the warning')
+    _, _, tw = odom_arrays(gt.sent(t1 - 0.5, t1))
+    assert np.linalg.norm((tw.mean(axis=0) - (0.2, 0.0, 0.0)) * W) < 0.03

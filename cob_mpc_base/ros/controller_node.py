@@ -32,11 +32,12 @@ Behaviour at the edges (each one tested in test/test_nodes_*.py):
   resets the controller to the measured steer angles, and the core aligns wheels that
   disagree with one ICM before any drive motion.
 - ``joint_states`` stale (older than ``joint_state_timeout``) or only malformed (wrong
-  lengths, unknown or missing joint names, non-finite values; extra joints are fine): the
-  controller runs with ``feedback_ok=False``, i.e. brings the base to rest within the limits
-  and holds the steering. Malformed messages are dropped one by one, so a bad publisher
-  beside a good one does not make the good feedback look stale. Messages that hold none of
-  the base's joints (an arm, a torso) are not for this node: ignored, without a warning.
+  lengths, unknown or missing joint names, non-finite values, bytes that are no JointState;
+  extra joints are fine): the controller runs with ``feedback_ok=False``, i.e. brings the
+  base to rest within the limits and holds the steering. Malformed messages are dropped one
+  by one, so a bad publisher beside a good one does not make the good feedback look stale.
+  Messages that hold none of the base's joints (an arm, a torso) are not for this node:
+  ignored, without a warning.
   When good feedback returns with the base at rest, the controller restarts from the
   measured angles.
 - ``cmd_vel`` with NaN/Inf is ignored (throttled warning); the last good command ages out.
@@ -57,20 +58,18 @@ import math
 from typing import Optional
 
 from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import TransformStamped, Twist, TwistStamped
+from geometry_msgs.msg import Twist, TwistStamped
 from nav_msgs.msg import Odometry as OdometryMsg
 import numpy as np
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.serialization import deserialize_message
-from rclpy.time import Time
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool, Float64MultiArray
 from std_srvs.srv import Empty
 
-from . import common
+from . import cdr, common
 from .controller_diagnostics import diagnostics_message
 from .controller_params import (NODE_NAME, OUTPUT_MODES, OWN_BY_NAME, OWN_PARAMS,  # noqa: F401
                                 USAGE)
@@ -136,7 +135,7 @@ class ControllerNode(Node):
         self.fb_steer = np.zeros(self.n)
         self.fb_rates = np.zeros(self.n), np.zeros(self.n)   # measured steer, drive rates
         self.fb_stamp: Optional[float] = None    # header stamp [s] of the last joint_states
-        self.fb_stamp_msg = None                 # the same stamp as a message (exact)
+        self.fb_stamp_msg = None                 # the same stamp as (sec, nanosec), exact
         self.odom_due = False                    # joint_states integrated, odom not yet sent
         # what was sent
         self.last_steer: Optional[np.ndarray] = None   # last steer targets (planned)
@@ -161,27 +160,32 @@ class ControllerNode(Node):
             Bool, 'emergency_stop',
             QoSProfile(depth=ESTOP_DEPTH, reliability=ReliabilityPolicy.RELIABLE,
                        durability=DurabilityPolicy.TRANSIENT_LOCAL))
-        self.joint_set = frozenset(self.joints)
         # a message that holds one of these joints holds its name's bytes (CDR strings)
         self.joint_bytes = tuple(j.encode() for j in self.joints)
+        self.js_reader = cdr.JointStateReader(self.joints, common.JointStateError)
+        self._steer_bounds = (None, ())     # (geometry, per wheel (lowest, highest) angle)
+        # the outputs are published serialized (ros/cdr.py): what does not change from one
+        # period to the next is encoded once
         if self.mode == 'forward_controllers':
             self.steer_pub = self.create_publisher(
                 Float64MultiArray, self.own['steer_command_topic'], QOS_DEPTH)
             self.drive_pub = self.create_publisher(
                 Float64MultiArray, self.own['drive_command_topic'], QOS_DEPTH)
             self.command_pubs = (self.steer_pub, self.drive_pub)
+            self._array_encoder = cdr.Float64ArrayEncoder(self.n)
         else:
             self.cmd_pub = self.create_publisher(JointState, 'joint_command', QOS_DEPTH)
             self.command_pubs = (self.cmd_pub,)
-            self._command_msg = JointState(name=list(self.joints))
+            self._command_encoder = cdr.JointStateEncoder(self.joints, 2 * self.n, 2 * self.n)
             self._nan_drive = [math.nan] * self.n
             self._nan_positions = [math.nan] * (2 * self.n)
         self.odom_pub = self.create_publisher(OdometryMsg, 'odom', QOS_DEPTH)
-        self._odom_msg = OdometryMsg()
+        self._odom_encoder = cdr.OdometryEncoder('', '')
+        self._pose_cov = ((), [])               # (diagonal, covariance) last encoded
         self.tf_pub = None
         if TFMessage is not None:
             self.tf_pub = self.create_publisher(TFMessage, '/tf', QOS_DEPTH)
-            self._tf_msg = TFMessage(transforms=[TransformStamped()])
+            self._tf_encoder = cdr.TransformEncoder('', '')
         elif self.own['publish_tf']:
             self.get_logger().warning('tf2_msgs cannot be imported: running without TF '
                                       '(no odom -> base_link on /tf)')
@@ -289,15 +293,19 @@ class ControllerNode(Node):
         inbox = self.inbox
         for m, rx in inbox.take(self.estop_sub):
             self._on_estop(m, receive_time_ns(rx, now_ns, system) * 1e-9)
-        joint_bytes = self.joint_bytes
+        joint_bytes, read = self.joint_bytes, self.js_reader.read
         for raw, rx in inbox.take(self.js_sub):
             # none of the base's joint names in it: another part of the robot (arm, torso),
-            # dropped before it is deserialized (a flood of them costs little)
+            # dropped before it is decoded (a flood of them costs little)
             if not any(b in raw for b in joint_bytes):
                 continue
-            m = deserialize_message(raw, JointState)
-            if not self.joint_set.isdisjoint(m.name):
-                self._on_joint_states(m, receive_time_ns(rx, now_ns, system))
+            try:
+                sample = read(raw)      # None: none of the base's joints (ros/cdr.py)
+            except (common.JointStateError, cdr.CdrError) as e:
+                self._drop_joint_states(e)
+                continue
+            if sample is not None:
+                self._on_joint_states(sample, receive_time_ns(rx, now_ns, system))
         on_command = self._on_stamped_command if self.stamped else self._on_command
         for m, rx in inbox.take(self.cmd_sub):
             on_command(m, receive_time_ns(rx, now_ns, system) * 1e-9)
@@ -321,30 +329,44 @@ class ControllerNode(Node):
                 f'ignoring non-finite cmd_vel {v}; the last good command times out after '
                 f'{self.cfg.cmd_vel_timeout} s', throttle_duration_sec=WARN_PERIOD)
 
-    def _on_joint_states(self, msg: JointState, received_ns: int) -> None:
-        """Take one joint_states message that holds some of the base's joints."""
-        try:
-            pos, vel = common.read_joint_state(msg, self.joints)
-            if not (np.all(np.isfinite(pos)) and np.all(np.isfinite(vel))):
-                raise common.JointStateError('non-finite values')
-            g = self.cfg.geometry
-            common.check_steer_range(pos[:self.n], g.steer_lower, g.steer_upper)
-        except common.JointStateError as e:
-            self.stats['malformed_js'] += 1
-            self.get_logger().warning(f'dropping malformed joint_states: {e}',
-                                      throttle_duration_sec=WARN_PERIOD)
-            return
+    def _drop_joint_states(self, e: Exception) -> None:
+        self.stats['malformed_js'] += 1
+        self.get_logger().warning(f'dropping malformed joint_states: {e}',
+                                  throttle_duration_sec=WARN_PERIOD)
+
+    def _steer_out_of_range(self, steer) -> Optional[str]:
+        """Say what is wrong if a steer angle is outside its range (``check_steer_range``)."""
+        g = self.cfg.geometry
+        if self._steer_bounds[0] is not g:
+            m = common.STEER_RANGE_MARGIN
+            self._steer_bounds = g, tuple(zip((g.steer_lower - m).tolist(),
+                                              (g.steer_upper + m).tolist()))
+        for i, (s, (lo, hi)) in enumerate(zip(steer, self._steer_bounds[1])):
+            if not (lo <= s <= hi):
+                return (f'steer angle {s:.6g} rad of wheel {i} outside its joint range '
+                        f'[{float(g.steer_lower[i]):.6g}, {float(g.steer_upper[i]):.6g}]')
+        return None
+
+    def _on_joint_states(self, js: cdr.JointSample, received_ns: int) -> None:
+        """Take one joint_states message that holds the base's joints (numbers unchecked)."""
         n = self.n
+        if not (cdr.all_finite(js.position) and cdr.all_finite(js.velocity)):
+            self._drop_joint_states('non-finite values')
+            return
+        problem = self._steer_out_of_range(js.position[:n])
+        if problem:
+            self._drop_joint_states(problem)
+            return
+        pos, vel = np.array(js.position), np.array(js.velocity)
         now = received_ns * 1e-9
         self.gate.feedback(now)
         self.fb_steer = pos[:n]
         self.fb_rates = vel[:n], vel[n:]
-        stamp_msg = msg.header.stamp
-        stamp = stamp_msg.sec + 1e-9 * stamp_msg.nanosec
+        stamp_msg = js.sec, js.nanosec
+        stamp = js.sec + 1e-9 * js.nanosec
         if stamp <= 0.0:                  # unstamped: the receive time
             stamp = now
-            stamp_msg = Time(nanoseconds=received_ns,
-                             clock_type=self.get_clock().clock_type).to_msg()
+            stamp_msg = cdr.stamp_of_ns(received_ns)
         dt = 0.0 if self.fb_stamp is None else stamp - self.fb_stamp
         if not 0.0 < dt <= ODOM_MAX_GAP:  # first, repeated, reordered or after a long gap
             dt = 0.0
@@ -520,26 +542,23 @@ class ControllerNode(Node):
         self.last_steer, self.last_sr, self.last_dr = steer, sr, dr
         if self.mode == 'forward_controllers':
             values = sr if self.own['steer_interface'] == 'velocity' else steer
-            self.steer_pub.publish(Float64MultiArray(data=[float(x) for x in values]))
-            self.drive_pub.publish(Float64MultiArray(data=[float(x) for x in dr]))
+            self.steer_pub.publish(self._array_encoder.encode(_floats(values)))
+            self.drive_pub.publish(self._array_encoder.encode(_floats(dr)))
             return
-        # one message, reused: names and frame once, the rest set here every period
-        m = self._command_msg
-        m.header.stamp = stamp
+        # serialized: names and frame encoded once, stamp and numbers here every period
         if self.mode == 'joint_state_velocity':
-            m.position = self._nan_positions
+            position = self._nan_positions
         else:
-            m.position = [float(x) for x in steer] + self._nan_drive
-        m.velocity = [float(x) for x in sr] + [float(x) for x in dr]
-        self.cmd_pub.publish(m)
+            position = _floats(steer) + self._nan_drive
+        self.cmd_pub.publish(self._command_encoder.encode(*stamp, position,
+                                                          _floats(sr) + _floats(dr)))
 
     def _stamp(self):
-        """Return the stamp of this period's setpoints: the grid time of the tick."""
+        """Return the stamp (sec, nanosec) of this period's setpoints: the tick's grid time."""
         grid, self.grid_time = self.grid_time, None
         if grid is None:                  # not from a tick (the final hold): the clock
-            return self.get_clock().now().to_msg()
-        return Time(nanoseconds=int(round(grid * 1e9)),
-                    clock_type=self.get_clock().clock_type).to_msg()
+            return cdr.stamp_of_ns(self.get_clock().now().nanoseconds)
+        return cdr.stamp_of_ns(int(round(grid * 1e9)))
 
     def _publish_odom(self) -> None:
         """Publish odom (and the odom -> base_link transform), stamped with the joint states."""
@@ -547,26 +566,28 @@ class ControllerNode(Node):
         od = self.odometry
         stamp = self.fb_stamp_msg
         frame, child = self.own['odom_frame'], self.own['base_frame']
+        x, y, yaw = od.pose.tolist()
+        q = common.quaternion_from_yaw(yaw)
         if self.own['publish_odom']:
             p = self.own['pose_covariance_diagonal']
+            if self._pose_cov[0] != p:
+                self._pose_cov = list(p), common.diagonal_covariance(p)
             t = list(self.own['twist_covariance_diagonal'])
             r2 = od.residual * od.residual
             t[0] += r2
             t[1] += r2
             t[5] += r2 / self.cfg.geometry.d_max ** 2
-            self.odom_pub.publish(common.fill_odometry_msg(
-                self._odom_msg, stamp, frame, child, od.pose, od.twist,
-                common.diagonal_covariance(p), common.diagonal_covariance(t)))
+            enc = self._odom_encoder
+            if (enc.frame_id, enc.child_frame_id) != (frame, child):
+                enc = self._odom_encoder = cdr.OdometryEncoder(frame, child)
+            self.odom_pub.publish(enc.encode(*stamp, x, y, q, _floats(od.twist),
+                                             self._pose_cov[1],
+                                             common.diagonal_covariance(t)))
         if self.tf_pub is not None and self.own['publish_tf']:
-            tf = self._tf_msg.transforms[0]     # one message, reused
-            tf.header.stamp = stamp
-            tf.header.frame_id = frame
-            tf.child_frame_id = child
-            tf.transform.translation.x = float(od.pose[0])
-            tf.transform.translation.y = float(od.pose[1])
-            q = tf.transform.rotation
-            q.x, q.y, q.z, q.w = common.quaternion_from_yaw(float(od.pose[2]))
-            self.tf_pub.publish(self._tf_msg)
+            enc = self._tf_encoder
+            if (enc.frame_id, enc.child_frame_id) != (frame, child):
+                enc = self._tf_encoder = cdr.TransformEncoder(frame, child)
+            self.tf_pub.publish(enc.encode(*stamp, x, y, q))
 
     # ------------------------------------------------------------ diagnostics
     def _reset_stats(self) -> None:
@@ -579,6 +600,13 @@ class ControllerNode(Node):
     def _diagnostics(self) -> None:
         self.diag_pub.publish(diagnostics_message(self))
         self._reset_stats()
+
+
+def _floats(values) -> list:
+    """Return the values as a list of Python floats (a numpy array or any sequence)."""
+    if isinstance(values, np.ndarray):
+        return values.astype(float, copy=False).tolist()
+    return [float(x) for x in values]
 
 
 def main(argv=None) -> None:
