@@ -27,6 +27,7 @@ from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
 
+from .lean_spin import LeanSpinner
 from .signals import hand_signals_to_rclpy, signal_count, signal_received
 from ..config import coerce, ParamError, ParamSpec
 from ..interface.conventions import quaternion_from_yaw
@@ -351,9 +352,15 @@ def end_process(code: int) -> None:
 
 
 def _spin(node, name: str) -> int:
-    """Spin until a signal (and the node's exit sequence) or an error ends it; exit code."""
+    """
+    Spin until a signal (and the node's exit sequence) or an error ends it; exit code.
+
+    A node with a true ``lean_spin`` attribute (its work is its timers, its inputs taken
+    in them) is spun by ``LeanSpinner``, any other by rclpy's executor.
+    """
     executor = SingleThreadedExecutor()
     executor.add_node(node)
+    spinner = LeanSpinner(executor, node) if getattr(node, 'lean_spin', False) else executor
     request_exit = getattr(node, 'request_exit', None)
     seen, code, exit_started = 0, 0, None
     try:
@@ -374,7 +381,7 @@ def _spin(node, name: str) -> int:
                     node.finish_now()
                     return code
             try:
-                executor.spin_once(timeout_sec=SPIN_TIMEOUT)
+                spinner.spin_once(timeout_sec=SPIN_TIMEOUT)
             except Exception:
                 if request_exit is None:
                     raise

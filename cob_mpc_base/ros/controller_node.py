@@ -108,6 +108,9 @@ def _icm_key(cfg):
 class ControllerNode(Node):
     """ROS 2 wrapper of ``BaseController`` and the command gate."""
 
+    # its work is the tick (inputs taken in it): spun by ros/lean_spin.py, not the executor
+    lean_spin = True
+
     def __init__(self, parameter_overrides=None):
         super().__init__(NODE_NAME, parameter_overrides=parameter_overrides)
         self.cfg = self._config(common.declare(self, PARAMS))
