@@ -6,10 +6,12 @@ The floor a base controller node stands on: minimal rclpy nodes with the same tr
 that keep the latest message, and a 50 Hz timer that publishes an 8-joint JointState on
 ``minimal/joint_command`` and an Odometry on ``minimal/odom`` (what mpc_controller does,
 without any computing). ``take``: the same, but the subscriptions have no callbacks of
-their own: the timer takes the waiting messages itself (one wake-up per period).
-``echo``: republishes each cmd_vel at once on ``cmd_vel_echo`` (the latency floor).
+their own: the timer takes the waiting messages itself (one wake-up per period). ``lean``:
+as ``take``, spun by the controller's lean wait (``cob_mpc_base/ros/lean_spin.py``) instead
+of rclpy's executor. ``echo``: republishes each cmd_vel at once on ``cmd_vel_echo`` (the
+latency floor).
 
-    python bench/minimal_node.py callbacks|take|echo [--ros-args ...]
+    python bench/minimal_node.py callbacks|take|lean|echo [--ros-args ...]
 """
 
 import math
@@ -19,7 +21,7 @@ from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
 import rclpy
 from rclpy.callback_groups import CallbackGroup
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from sensor_msgs.msg import JointState
 
 
@@ -56,7 +58,7 @@ def main(argv=None):
         else:
             jc = node.create_publisher(JointState, 'minimal/joint_command', 10)
             od = node.create_publisher(Odometry, 'minimal/odom', 10)
-            if mode == 'take':
+            if mode in ('take', 'lean'):
                 never = TakenInTick()
                 waiting = [(node.create_subscription(t, n, lambda m: None, 10,
                                                      callback_group=never), key)
@@ -86,7 +88,15 @@ def main(argv=None):
                 o.header.stamp = m.header.stamp
                 od.publish(o)
             node.create_timer(0.02, tick)
-        rclpy.spin(node)
+        if mode == 'lean':
+            from cob_mpc_base.ros.lean_spin import LeanSpinner
+            executor = SingleThreadedExecutor()
+            executor.add_node(node)
+            spinner = LeanSpinner(executor, node)
+            while rclpy.ok():
+                spinner.spin_once(timeout_sec=0.05)
+        else:
+            rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:

@@ -6,7 +6,8 @@ In one run (one ROS domain on this machine): mock_plant (joint_states at 100 Hz)
 publisher at 50 Hz (direction of travel turning, so the controller works every period),
 mpc_controller at 50 Hz, and the minimal nodes of bench/minimal_node.py with the same
 subscriptions, timer and publications (``callbacks``: rclpy's default way; ``take``: the
-timer takes the waiting messages, one wake-up per period). After ``--warmup`` s, the CPU
+timer takes the waiting messages, one wake-up per period; ``lean``: the same, spun by the
+controller's lean wait instead of rclpy's executor). After ``--warmup`` s, the CPU
 time (user + system, /proc) of each over ``--duration`` s is a share of one core; resident
 memory at the end. ``--load`` keeps one core busy meanwhile (a spinning process).
 ``--baseline DIR`` runs a second mpc_controller from another checkout of the package
@@ -82,7 +83,7 @@ def run(duration, warmup, controller, load, tmp, baseline=None):
         nodes = {'mpc_controller': ros.controller(controller=controller)}
         if baseline:
             nodes['baseline_controller'] = start_baseline(ros, baseline, controller)
-        for mode in ('callbacks', 'take'):
+        for mode in ('callbacks', 'take', 'lean'):
             cmd = [sys.executable, str(ROOT / 'bench' / 'minimal_node.py'), mode]
             p = Proc(f'minimal_{mode}', cmd, ros.env, ros.dir / f'minimal_{mode}.log')
             ros.procs.append(p)
