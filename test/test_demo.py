@@ -3,6 +3,7 @@
 import json
 import os
 from pathlib import Path
+import re
 import subprocess
 import sys
 
@@ -27,3 +28,13 @@ def test_demo_drives_the_script_and_reports(tmp_path):
     assert fig['exit_codes'] == {'mock_plant': 0, 'mpc_controller': 0, 'cmd_vel_script': 0}
     assert (out / 'demo.png').stat().st_size > 10_000
     assert (out / 'bag' / 'metadata.yaml').exists()
+    # stopped in reverse order: the controller ends while the plant still sends feedback
+    # (stopping the plant first made it warn "joint_states lost" just before its exit)
+    times = {}
+    for line in (out / 'logs' / 'mpc_controller.log').read_text().splitlines():
+        m = re.match(r'\[\w+\] \[([0-9.]+)\] \[mpc_controller\]: (.*)', line)
+        if m and m.group(2).startswith(('joint_states lost', 'exiting')):
+            times.setdefault(m.group(2).split()[0], []).append(float(m.group(1)))
+    assert 'exiting:' in times, times
+    exiting = times['exiting:'][-1]
+    assert not [t for t in times.get('joint_states', []) if exiting - 0.5 < t <= exiting], times

@@ -128,8 +128,10 @@ def _subscribers(node, topic: str) -> int:
 
 
 def _stop(procs: Dict[str, subprocess.Popen]) -> Dict[str, Optional[int]]:
+    # the last started first: the controller ends while its feedback still runs (stopping
+    # the plant first made it warn "joint_states lost" and hold on stale angles at exit)
     codes = {}
-    for name, p in procs.items():
+    for name, p in reversed(list(procs.items())):
         if p.poll() is None:
             p.send_signal(signal.SIGINT)
             try:
