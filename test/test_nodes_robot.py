@@ -217,20 +217,26 @@ def test_sigint_brakes_within_the_limits_and_ends_with_a_hold(ros):
 
 @pytest.mark.timeout(60)
 def test_second_signal_holds_at_once(ros):
+    # a low drive acceleration limit makes the braking long (about 2 s from 8 rad/s), so
+    # the second signal comes while it still goes on however late a busy machine delivers
+    # the messages or runs this client
     jc = ros.record('joint_command', JointState)
-    pub, js = start_pair(ros, {'cmd_vel_timeout': 5.0})
+    pub, js = start_pair(ros, {'cmd_vel_timeout': 5.0, 'max_drive_acc': 4.0})
     ctrl = [p for p in ros.procs if p.name == 'mpc_controller'][0]
-    ros.stream(pub, twist(0.6, 0.0, 0.0), 2.5)
-    n = len(jc)
+    ros.stream(pub, twist(0.6, 0.0, 0.0), 3.0)
+    top = np.abs(jc.msgs()[-1].velocity[4:]).max()
+    assert top > 7.0, top
     os.kill(ctrl.pid, signal.SIGTERM)
-    wait_until(lambda: len(jc) > n, 2.0, 'braking to start')
+    wait_until(lambda: 'exiting: braking' in ctrl.output(), 5.0, 'braking to start')
     os.kill(ctrl.pid, signal.SIGTERM)
     ros.stop(ctrl, signal.SIGTERM)
-    last = jc.msgs()[-1]
+    msgs = jc.msgs()
+    check_joint_commands(msgs[:-1], drive_acc=4.0)     # braking within the lowered limit
+    last = msgs[-1]
     assert np.abs(np.array(last.velocity)).max() == 0.0
     # it did not brake all the way: the message before the hold still drives
-    _, _, rates = joint_arrays(jc.msgs()[n:])
-    assert len(rates) < int(8.0 / DRIVE_ACC / 0.02)
+    assert np.abs(np.array(msgs[-2].velocity[4:])).max() > 1.0, msgs[-2].velocity
+    assert 'final hold published' in ctrl.output()
 
 
 @pytest.mark.timeout(60)

@@ -4,7 +4,10 @@ Property: random command sequences through the core; the wheels agree with one I
 Every cycle of every sequence, for every ICM controller: the rigid-body fit of the commanded
 wheel velocities has a residual of at most 1e-9 m/s (the steer range is not reached with
 the default joint limits, so nothing is saturated there), and that fitted twist is the one
-the controller reports, (rho, phi, theta) on the twist sphere. Commands of every kind:
+the controller reports, (rho, phi, theta) on the twist sphere. The one exception is the
+desaturation's very last resort (``Output.clamped``: no time scale and no blend keeps the
+hardware limits, so each joint is clamped to what it may do, and the limits win over one
+ICM): there the residual stays below CLAMP_TOL. Commands of every kind:
 steps, sweeps, noise (teleop), huge, non-finite, none (timed out), feedback lost, restarts
 from measured angles. The suite runs a few examples per controller; set
 COB_MPC_PROPERTY_EXAMPLES (bench/property.py does: 10 000) for the long version.
@@ -25,6 +28,7 @@ EXAMPLES = int(os.environ.get('COB_MPC_PROPERTY_EXAMPLES', '25'))
 BASE = default_config()
 G = BASE.geometry
 TOL = 1e-9                     # m/s
+CLAMP_TOL = 1e-3               # m/s: the last resort's residual (joints clamped one by one)
 SETTLE = 1e-4                  # m/s: rho below this snaps to rest (BaseController._settle)
 _CTRL = {}
 
@@ -73,6 +77,9 @@ def check_cycle(out):
     v_c = G.radius * (c.drive_rate - G.f * c.steer_rate)
     tw, res = kin.rigid_fit(G, c.steer, v_c)
     res = float(res)
+    if out.clamped:
+        assert res <= CLAMP_TOL, f'residual {res:.3g} m/s (clamped)'
+        return 0.0
     assert res <= TOL, f'residual {res:.3g} m/s'
     vx, vy, w = (float(x) for x in tw)
     rho = math.sqrt(vx * vx + vy * vy + (w * G.d_max) ** 2)
@@ -125,3 +132,29 @@ def test_the_property_can_fail():
     out.command.steer = out.command.steer + np.array([0.05, 0.0, 0.0, 0.0])
     with pytest.raises(AssertionError, match='residual'):
         check_cycle(out)
+
+
+def test_the_last_resort_clamp_stays_near_one_icm():
+    """
+    A sequence hypothesis found: a huge step, then joystick noise, through ``mpc``.
+
+    The desaturation had to take its last resort (each joint clamped to its limits) in at
+    least one cycle; the commands stay within the limits and within CLAMP_TOL of one ICM,
+    and every other cycle is on one ICM within TOL.
+    """
+    seq = [(('step', (1e6, -1e6, 1e6)), 8), (('noise', (-0.1875, 0.5, 0.078125)), 9)]
+    ctrl = controller('mpc')
+    ctrl.reset(None)
+    rng = np.random.default_rng(44)
+    lim = BASE.limits
+    rate_max = lim.rate_vector(G.n) * (1 + 1e-9)
+    step_max = lim.acc_vector(G.n) * BASE.period * (1 + 1e-9)
+    clamped, last = 0, np.zeros(2 * G.n)
+    for tw, fb, _ in commands(seq, rng):
+        out = ctrl.update(tw, fb)
+        clamped += out.clamped
+        assert check_cycle(out) <= TOL
+        rates = out.command.rates()
+        assert np.all(np.abs(rates) <= rate_max) and np.all(np.abs(rates - last) <= step_max)
+        last = rates
+    assert clamped >= 1

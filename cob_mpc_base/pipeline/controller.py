@@ -55,6 +55,8 @@ class Output:
     limited: bool = False              # the command was scaled down to what the base can do
     info: Dict[str, float] = field(default_factory=dict)
     guarded: bool = False              # a non-finite or over-limit output had to be replaced
+    clamped: bool = False              # the last resort: each joint clamped to its limits,
+    #                                    so the wheels are not exactly on one ICM
 
 
 class BaseController:
@@ -220,7 +222,8 @@ class BaseController:
         return Output(command=cmd, phi=phi, theta=theta, rho=float(self.rho),
                       target=self.target.copy(), scale=float(s), clearance=clr,
                       solve_ms=solve_ms, iterations=res.iterations, cost=float(res.cost),
-                      aligning=False, limited=limited, guarded=self._guarded)
+                      aligning=False, limited=limited, guarded=self._guarded,
+                      clamped=self.desaturation.clamped)
 
     # ------------------------------------------------------------ pieces
     def _clearance(self, phi: float, theta: float) -> float:

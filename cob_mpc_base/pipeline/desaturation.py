@@ -138,6 +138,7 @@ class Desaturation:
         self._steer_limits = g.has_steer_limits
         self._axes = [tuple(p) for p in g.axes.tolist()]
         self.guarded = False       # the last step had to be replaced (blended, or overloaded)
+        self.clamped = False       # ... and each joint clamped on its own (not one ICM)
 
     def desaturate(self, x0: np.ndarray, rho0: float, last: kin.WheelCommand, x1: np.ndarray,
                    r1: float, horizon: Optional[np.ndarray], budget) -> Scaled:
@@ -161,7 +162,7 @@ class Desaturation:
         resort). x1 may be changed in place (the blend).
         """
         dt = self.cfg.period
-        self.guarded = False
+        self.guarded = self.clamped = False
         lim = self.cfg.limits
         steer_cap = min(lim.steer_rate, budget or lim.steer_rate)
         s_cap = self.lookahead_cap(horizon, r1, budget)
@@ -200,6 +201,7 @@ class Desaturation:
             # not even that keeps the hardware limits: the limits are hard, one ICM is not
             # (the very last resort): each joint's rate clamped to what it may do now
             out = Scaled(out.scale, self._clamped(out.command, last))
+            self.clamped = True
         return self._folded(out)
 
     def _clamped(self, cmd: kin.WheelCommand, last: kin.WheelCommand) -> kin.WheelCommand:
