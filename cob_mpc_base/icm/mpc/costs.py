@@ -398,6 +398,12 @@ class CostModel:
             qp, qt = qev[:n], qev[n:]
             gp = -np.concatenate([D[:, 0, 0] * qp + D[:, 1, 0] * qt,
                                   D[:, 0, 1] * qp + D[:, 1, 1] * qt])
+        gp = self._potential_and_pref_terms(gp, i)
+        return gp.reshape(2, n).T, qev.reshape(2, n).T
+
+    def _potential_and_pref_terms(self, gp: np.ndarray, i: int) -> np.ndarray:
+        """Return ``gp`` (dJ/dp, flat (2N,)) plus the active potentials' and pref's terms."""
+        n, last = self.n, self.last
         act = self.potential_active(i)
         if act is not None:
             k, _, e, ep, et = act
@@ -405,7 +411,7 @@ class CostModel:
                                       np.bincount(k, 2.0 * e * et, minlength=n)])
         if self.pref is not None:
             gp = gp + self.refs.w_rep * (last.Z[i, :2 * n] - self.refs.pref_flat)
-        return gp.reshape(2, n).T, qev.reshape(2, n).T
+        return gp
 
     def gradient_flat(self, i: int):
         """
@@ -427,13 +433,7 @@ class CostModel:
         qev = self.q_rep * last.ev[i]
         P = W * qev.reshape(2, 1, n)            # P[a, b] = dv_d,a/dp_b q_a ev_a
         gp = -(P[0] + P[1]).ravel()
-        act = self.potential_active(i)
-        if act is not None:
-            k, _, e, ep, et = act
-            gp = gp + np.concatenate([np.bincount(k, 2.0 * e * ep, minlength=n),
-                                      np.bincount(k, 2.0 * e * et, minlength=n)])
-        if self.pref is not None:
-            gp = gp + self.refs.w_rep * (last.Z[i, :2 * n] - self.refs.pref_flat)
+        gp = self._potential_and_pref_terms(gp, i)
         return gp, qev
 
     def gradient(self, U: np.ndarray, i: int = 0) -> np.ndarray:
