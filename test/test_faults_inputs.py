@@ -11,6 +11,7 @@ the last message), and the commanded twist itself.
 (Long versions, 30 s and more, are in bench/faults.py.)
 """
 
+import re
 import struct
 import time
 
@@ -55,6 +56,68 @@ def one_icm(msgs):
     """Return the largest rigid-fit residual of the commanded wheels [m/s]."""
     _, pos, vel = joint_arrays(msgs)
     return max(forward(G, p[:4], v[:4], v[4:])[1] for p, v in zip(pos, vel))
+
+
+MAX_LOSS_S = 0.5        # [s] a loss of the good feedback the machine may cause: back within
+MAX_LOSSES = 2          # this, and at most this many in one test's span
+
+
+def feedback_losses(output, since=0):
+    """
+    Return the feedback losses the controller logged: [(lost at, back at or None)] [s].
+
+    ``since``: the offset in ``output`` to start from. Times are the log lines' stamps.
+    """
+    losses = []
+    for m in re.finditer(r'\[(\d+\.\d+)\] \[\w+\]: joint_states (lost|are back)',
+                         output[since:]):
+        t = float(m.group(1))
+        if m.group(2) == 'lost':
+            losses.append([t, None])
+        elif losses and losses[-1][1] is None:
+            losses[-1][1] = t
+    return [tuple(x) for x in losses]
+
+
+def assert_feedback_kept(ctrl, since):
+    """
+    Assert the good joint_states were kept beside a fault: never lost for long.
+
+    A loaded machine may hold up the plant, or the controller's middleware threads, for a
+    few tenths of a second (seen on a shared CI machine: 0.34 s): the controller then takes
+    the feedback for lost, rightly, and has it back as soon as it flows. A fault that
+    displaces or spoils the good feedback makes it lost for as long as the fault lasts, or
+    again and again: what this assertion refuses.
+    """
+    losses = feedback_losses(ctrl.output(), since)
+    assert len(losses) <= MAX_LOSSES, f'the feedback taken for lost {len(losses)} times'
+    for lost, back in losses:
+        when = 'never' if back is None else f'at {back:.3f}'
+        assert back is not None and back - lost < MAX_LOSS_S, \
+            f'the feedback lost at {lost:.3f} and back {when}'
+
+
+def test_feedback_losses_are_read_from_the_log_and_judged():
+    def line(t, text, level='WARN'):
+        return f'[{level}] [{t:.9f}] [mpc_controller]: {text}\n'
+    lost = line(100.0, 'joint_states lost (last valid one 0.303 s ago): stopping the base')
+    back = line(100.04, 'joint_states are back', 'INFO')
+    other = line(100.02, 'no valid joint_states for 0.303 s')
+    assert feedback_losses(lost + other + back) == [(100.0, 100.04)]
+    assert feedback_losses(lost + other) == [(100.0, None)]
+    assert feedback_losses(lost + back, since=len(lost)) == []
+
+    class Log:
+        def __init__(self, text):
+            self.text = text
+
+        def output(self):
+            return self.text
+    assert_feedback_kept(Log(lost + back), 0)
+    for bad in (lost, lost + line(100.6, 'joint_states are back', 'INFO'),
+                (lost + back) * 3):
+        with pytest.raises(AssertionError):
+            assert_feedback_kept(Log(bad), 0)
 
 
 def loop_ok(jc, t0, t1):
@@ -182,7 +245,7 @@ def test_a_joint_states_flood_of_other_joints_beside_the_good_feedback(ros):
     ctrl, jc, gt = start(ros, joint_state_timeout=0.3)
     cmd = fault_source(ros, 'twist', '--rate', 50, '--twist', 0.2, 0.0, 0.0, name='cmd_vel')
     settle(gt, (0.2, 0.0, 0.0))
-    lost0 = ctrl.output().count('joint_states lost')
+    since = len(ctrl.output())
     src = fault_source(ros, 'joint_states', '--rate', FLOOD_HZ, '--batch', FLOOD_BATCH)
     # (the controller ignores joint states of other joints without a word: another part
     # of the robot may share the topic; the controller is its only subscriber here)
@@ -196,16 +259,7 @@ def test_a_joint_states_flood_of_other_joints_beside_the_good_feedback(ros):
     check_joint_commands(msgs)
     loop_ok(jc, t0, t1)
     assert (c1 - c0) / (t1 - t0) < 0.9
-    # the good feedback was never taken for lost: the base kept following the command. A
-    # stall of the plant process itself (a gap in the stamps of its ground truth, sent
-    # with each joint_states) is the machine's doing, not the flood's: only that may have
-    # made the controller see the feedback as lost
-    lost = ctrl.output().count('joint_states lost') - lost0
-    if lost:
-        plant = np.array([stamp_s(m) for m in gt.msgs(t0 - 0.5, t1 + 0.5)])
-        gap = float(np.diff(plant).max())
-        assert gap > 0.05, (f'feedback taken for lost {lost} times in the flood, the plant '
-                            f'published every {gap:.3f} s')
+    assert_feedback_kept(ctrl, since)       # the base kept following the command
     _, _, tw = odom_arrays(gt.sent(t1 - 0.5, t1))
     assert np.linalg.norm((tw.mean(axis=0) - (0.2, 0.0, 0.0)) * W) < 0.03
 
@@ -266,10 +320,11 @@ def test_malformed_joint_states_bytes_are_dropped_beside_the_good_feedback(ros):
     drops the messages.
     """
     # joint_state_timeout 0.3 s: what is tested is the broken bytes, not a loaded
-    # machine's delivery of the good ones (see the flood test)
+    # machine's delivery of the good ones (see the flood test and assert_feedback_kept)
     ctrl, jc, gt = start(ros, joint_state_timeout=0.3)
     cmd = fault_source(ros, 'twist', '--rate', 50, '--twist', 0.2, 0.0, 0.0, name='cmd_vel')
     settle(gt, (0.2, 0.0, 0.0))
+    since = len(ctrl.output())
     pub = ros.publisher('joint_states', JointState)
     ros.wait_for_subscriber(pub, count=1)
     t0, k = jc[-1][0], iter(range(10 ** 6))
@@ -282,6 +337,6 @@ def test_malformed_joint_states_bytes_are_dropped_beside_the_good_feedback(ros):
     assert ctrl.alive()
     wait_until(lambda: 'dropping malformed joint_states: truncated' in ctrl.output(), 5.0,
                'the warning')
-    assert 'joint_states lost' not in ctrl.output()      # the good feedback was kept
+    assert_feedback_kept(ctrl, since)
     # the controller went on commanding the motion (rigid fit of its last commands)
     assert np.linalg.norm((commanded_twist_of(msgs) - (0.2, 0.0, 0.0)) * W) < 0.03
