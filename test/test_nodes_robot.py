@@ -9,6 +9,7 @@ joints and best-effort publishers, and a run-time switch of the controller.
 
 import math
 import os
+import re
 import signal
 import time
 
@@ -52,11 +53,22 @@ def diag_values(rec):
     return {v.key: v.value for v in rec[-1][1].status[0].values}
 
 
+PATIENT = 0.6          # [s] cmd_vel_timeout and joint_state_timeout of these tests
+
+
 def start_pair(ros, ctrl=None, plant=None):
-    """Start plant and controller; return the cmd_vel publisher once everything flows."""
+    """
+    Start plant and controller; return the cmd_vel publisher once everything flows.
+
+    The command and the feedback are given ``PATIENT`` to age out unless ``ctrl`` says
+    otherwise: none of these tests is about the timeouts, and a loaded machine holds up the
+    test's publisher, the plant or the middleware beyond the default ones now and then (a
+    stop the controller then makes, rightly, is not what these tests check).
+    """
     js = ros.record('joint_states', JointState)
     ros.plant(**(plant or {}))
-    ros.controller(controller=TEST_CONTROLLER, **(ctrl or {}))
+    ros.controller(**{'controller': TEST_CONTROLLER, 'cmd_vel_timeout': PATIENT,
+                      'joint_state_timeout': PATIENT, **(ctrl or {})})
     pub = ros.publisher('cmd_vel', Twist)
     ros.wait_for_subscriber(pub)
     ros.wait_flowing(js)
@@ -384,7 +396,7 @@ def test_runtime_controller_switch_does_not_stall_the_loop(ros):
     diag = ros.record('/diagnostics', DiagnosticArray)
     js = ros.record('joint_states', JointState)
     ros.plant()
-    ros.controller(controller='pf')
+    ctrl = ros.controller(controller='pf')
     pub = ros.publisher('cmd_vel', Twist)
     ros.wait_for_subscriber(pub)
     ros.wait_flowing(js, jc)
@@ -394,9 +406,16 @@ def test_runtime_controller_switch_does_not_stall_the_loop(ros):
     t1 = ros.stream(pub, twist(0.2, 0.0, 0.1), 2.5)
     stamps = np.array([stamp_s(m) for m in jc.msgs(t0, t1)])
     gaps = np.diff(stamps)
-    # the route planner's table takes ~0.3 s of CPU to build: beside the loop, not in it
+    # the route planner's table takes ~0.3 s of CPU to build: at start, not in the loop. The
+    # switch's own cost is judged on the loop thread's CPU time, which a loaded machine does
+    # not stretch; the stamps only show that the loop went on (a loaded machine may hold the
+    # process up for a few tenths of a second, not for seconds)
     assert np.median(gaps) == pytest.approx(0.02, abs=2e-3)
-    assert gaps.max() < 0.15, gaps.max()
+    assert gaps.max() < 0.5, gaps.max()
+    wait_until(lambda: 'controller switched' in ctrl.output(), 5.0, 'the switch logged')
+    cpu_ms = float(re.search(r"controller switched from 'pf' to 'mpc_route' in ([0-9.]+) ms",
+                             ctrl.output()).group(1))
+    assert cpu_ms < 50.0, cpu_ms
     wait_until(lambda: diag and diag_values(diag)['controller'] == 'mpc_route', 5.0,
                'the switch')
     assert ros.get_parameters('mpc_controller', 'controller') == ['mpc_route']

@@ -55,6 +55,7 @@ Behaviour at the edges (each one tested in test/test_nodes_*.py):
 """
 
 import math
+import time
 from typing import Optional
 
 from diagnostic_msgs.msg import DiagnosticArray
@@ -267,8 +268,15 @@ class ControllerNode(Node):
     def _apply(self, params) -> None:
         names = [p.name for p in params]
         if any(n in PARAM_BY_NAME for n in names):
+            before, cpu0 = self.cfg.controller, time.thread_time()
             self.cfg = config_from_dict(common.values(self, PARAMS))
             self.ctrl = reconfigure(self.ctrl, self.cfg)
+            if self.cfg.controller != before:
+                # what the switch cost the loop's thread (its CPU time: what a build in
+                # the loop would cost, however busy the machine is)
+                self.get_logger().info(
+                    f'controller switched from {before!r} to {self.cfg.controller!r} in '
+                    f'{1e3 * (time.thread_time() - cpu0):.1f} ms of CPU')
         if any(n in OWN_BY_NAME for n in names):
             self.own = common.values(self, OWN_PARAMS)
         if any(n in PARAM_BY_NAME or n == 'joint_state_timeout' for n in names):
