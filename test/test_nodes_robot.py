@@ -23,8 +23,8 @@ import numpy as np
 import pytest
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from ros_helpers import (check_joint_commands, DRIVE_ACC, DRIVE_RATE, joint_arrays, JOINTS,
-                         odom_arrays, Recording, RosTest, stamp_s, STEER_RATE, TEST_CONTROLLER,
-                         twist, wait_until)
+                         odom_arrays, pause, Recording, RosTest, stamp_s, STEER_RATE,
+                         TEST_CONTROLLER, twist, wait_until)
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool, Float64MultiArray
 from std_srvs.srv import Empty
@@ -359,6 +359,44 @@ def test_odometry_stamps_covariances_reset_and_tf(ros):
 
 
 # ====================================================================== joint_states
+@pytest.mark.timeout(60)
+def test_an_odometry_reset_without_new_feedback_repeats_no_stamp(ros):
+    """
+    A reset while no joint_states come: odom starts again from the origin with new ones.
+
+    An odom (or a transform) at once would carry the last stamp with another pose: a
+    repeated stamp with other data, which tf refuses and an odometry filter takes as a jump.
+    The plant is held up (SIGSTOP) across the reset, as a busy machine may hold it up.
+    """
+    od = ros.record('odom', Odometry)
+    # the feedback counts as valid across the hold-up: the node would publish odom at once
+    pub, _ = start_pair(ros, {'joint_state_timeout': 10.0})
+    plant = [p for p in ros.procs if p.name == 'mock_plant'][0]
+    ctrl = [p for p in ros.procs if p.name == 'mpc_controller'][0]
+    ros.wait_flowing(od)
+    drive(ros, pub, [((0.3, 0.0, 0.0), 1.0), ((0.0, 0.0, 0.0), 1.5)])     # moved, and at rest
+    os.kill(plant.pid, signal.SIGSTOP)
+    try:
+        n_before = len(od)
+        cli = ros.node.create_client(Empty, 'reset_odometry')
+        wait_until(cli.service_is_ready, 10.0, 'the reset_odometry service')
+        fut = cli.call_async(Empty.Request())
+        wait_until(fut.done, 10.0, 'the reset_odometry reply')
+        wait_until(lambda: 'odometry reset' in ctrl.output(), 5.0, 'the reset')
+        n_reset = len(od)
+        pause(0.3)                                  # 15 periods without feedback
+    finally:
+        os.kill(plant.pid, signal.SIGCONT)
+    ros.wait_for_messages(od, len(od) + 5, timeout=10.0, what='odom after the reset')
+    after = od.msgs()[n_reset:]
+    stamps = [stamp_s(m) for m in od.msgs()]
+    repeated = sorted({t for t in stamps if stamps.count(t) > 1})
+    assert not repeated, f'odom stamped twice: {repeated[:3]}'
+    assert n_reset >= n_before
+    _, pose, _ = odom_arrays(after[-1:])
+    assert np.abs(pose[0]).max() < 0.01                # from the origin again
+
+
 @pytest.mark.timeout(60)
 def test_foreign_joint_states_and_a_best_effort_publisher(ros):
     diag = ros.record('/diagnostics', DiagnosticArray)

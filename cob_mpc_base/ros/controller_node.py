@@ -391,8 +391,9 @@ class ControllerNode(Node):
             self._log(level, text)
 
     def _on_reset_odometry(self, request, response):
+        # published with the next joint_states: an odom (and a transform) now would carry
+        # the stamp of the last one with another pose, which tf refuses as repeated data
         self.odometry.reset()
-        self.odom_due = self.fb_stamp is not None
         self.get_logger().info('odometry reset to the origin')
         return response
 
