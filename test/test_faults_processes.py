@@ -164,8 +164,10 @@ def test_controller_killed_and_restarted_while_the_plant_runs(ros):
     ros.start('mpc_controller', {'controller': TEST_CONTROLLER}, name='mpc_controller_2')
     wait_until(lambda: jc.times()[-1] > t_kill, 20.0, 'the new controller')
     first = jc.msgs(t_kill + 1e-6)[0]
-    t_first = jc.times()[jc.times() > t_kill][0]
-    _, pos, vel = joint_arrays(js.msgs(t_first - 0.05, t_first))
+    # what the new controller measured before its first command: the newest joint_states
+    # stamped before it (by stamps: the client's receive times are late on a loaded machine)
+    known = [m for m in js.msgs() if stamp_s(m) <= stamp_s(first)]
+    _, pos, vel = joint_arrays(known[-1:])
     _, steer0, rates0 = joint_arrays([first])
     # it starts from the measured steering: no jump of the steer targets
     assert np.abs(steer0[0, :4] - pos[-1, :4]).max() < 0.05, (steer0[0], pos[-1, :4])

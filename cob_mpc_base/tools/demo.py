@@ -212,6 +212,7 @@ def analyse(cfg, rec, out: Path):
     fig['joint_command_rate_hz'] = round((len(jt) - 1) / (jt[-1] - jt[0]), 2) \
         if len(jt) > 1 else 0.0
     fig['messages'] = {t: rec.count(t) for t in TOPICS}
+    fig.update(stall_figures(log))
     try:
         from cob_mpc_base.evaluation import plots
         plots.plot_run(log, str(out / 'demo.png'), 'cob_mpc_demo: mock_plant + '
@@ -219,6 +220,45 @@ def analyse(cfg, rec, out: Path):
     except ImportError as e:                      # plots need matplotlib
         print(f'(no picture: {e})')
     return fig
+
+
+STALL_FACTOR = 3.0        # a gap of this many periods in a process's stamps: a stall
+STALL_SETTLE = 0.25       # [s] after a stall, the plant's samples are not steady yet
+
+
+def _stall_ends(t):
+    """Return the times at which a gap of more than ``STALL_FACTOR`` periods in ``t`` ends."""
+    import numpy as np
+    t = np.asarray(t, float)
+    if len(t) < 3:
+        return t[:0]
+    gap = np.diff(t)
+    return t[1:][gap > STALL_FACTOR * np.median(gap)]
+
+
+def stall_figures(log) -> dict:
+    """
+    Return how often the machine held a process up, and the fighting outside those moments.
+
+    A plant process the machine does not run for a while steps every period it missed at
+    once when it runs again, on the setpoints that are there then; a controller held up
+    leaves the drivers on their last setpoint meanwhile, and its next one stands for the
+    time that passed. The wheels then show a residual for a moment that is the machine's,
+    not the controller's. ``machine_stalls`` counts the gaps of more than ``STALL_FACTOR``
+    periods in the stamps of the plant's samples and of the setpoints;
+    ``fighting_max_outside_stalls`` is the fighting figure without the plant's samples up
+    to ``STALL_SETTLE`` s after each.
+    """
+    import numpy as np
+    from cob_mpc_base.evaluation import metrics
+    t = np.asarray(log.plant_t, float)
+    fight = metrics.fighting(log)
+    ends = np.r_[_stall_ends(t), _stall_ends(log.t)]
+    steady = np.ones(len(t), bool)
+    for e in ends:
+        steady &= ~((t >= e) & (t <= e + STALL_SETTLE))
+    return {'machine_stalls': int(len(ends)),
+            'fighting_max_outside_stalls': round(float(fight[steady].max(initial=0.0)), 6)}
 
 
 def write_bag(rec, path: Path) -> None:
@@ -238,6 +278,8 @@ def print_table(fig: dict) -> None:
             ('closest approach to a singularity (r)', fig['min_clearance']),
             ('actuator fighting max / rms [m/s]',
              f"{fig['fighting_max']:.4f} / {fig['fighting_rms']:.4f}"),
+            ('  max outside stalls of the machine [m/s]',
+             f"{fig['fighting_max_outside_stalls']:.4f} ({fig['machine_stalls']} stalls)"),
             ('limit violations', fig['limit_violations']),
             ('non-finite setpoints', fig['nonfinite']),
             ('twist tracking rms [m/s]', fig['tracking_rms']),
