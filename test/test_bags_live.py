@@ -347,7 +347,8 @@ def _live_run(out, vb):
     ``stall`` says why the run cannot stand for the live loop (None if it can): the VM
     stalls a process for 0.1-0.2 s now and then; a player held up for longer than
     STALL_S changes the commands the controller sees (0.2 s is the cmd_vel timeout), a
-    gap of more than STALL_S in joint_command is the controller held up. Other tests on
+    gap of more than STALL_S in joint_command is the controller held up, one in the
+    plant's ground truth the plant (it then steps the periods it missed at once). Other tests on
     the machine draw their domains at random too: a second publisher on a recorded topic,
     seen in the graph at any time of the run, is another test's node in this domain.
     Any of these is a different experiment, not a disagreement between live and offline.
@@ -385,6 +386,8 @@ def _live_run(out, vb):
     late = np.array([t for t, _ in player.sent[:n]]) - due[:n]
     gaps = np.diff([_stamp_ns(deserialize_message(r, JointState))
                     for _, r in raw['/joint_command']]) * 1e-9
+    plant_gaps = np.diff([_stamp_ns(deserialize_message(r, Odometry))
+                          for _, r in raw['/ground_truth/odom']]) * 1e-9
     stall = None
     if foreign:
         stall = f'domain {ros.domain} shared: ' + ', '.join(sorted(foreign))
@@ -392,6 +395,8 @@ def _live_run(out, vb):
         stall = f'player {late.max():.3f} s late'
     elif gaps.size and gaps.max() > STALL_S:
         stall = f'joint_command gap {gaps.max():.3f} s'
+    elif plant_gaps.size and plant_gaps.max() > STALL_S:
+        stall = f'ground_truth/odom gap {plant_gaps.max():.3f} s'     # the plant held up
     return path, raw, stall
 
 
