@@ -127,6 +127,15 @@ def ref_passing_goal(x, target, v, planner, reg, last_side):
             ends.append(end_ex[0] if len(end_ex) == 1 or side > 0 else end_ex[-1])
     if not goals:
         return target, 0
+    follow = [passing.direction_error(g, q) for g in goals]
+    if len(goals) == 2:
+        if last_side in sides:
+            keep = sides.index(last_side)
+            best = 1 - keep if follow[1 - keep] < follow[keep] - passing.SIDE_MARGIN else keep
+            return goals[best], sides[best]
+        if abs(follow[0] - follow[1]) >= passing.SIDE_MARGIN:
+            best = int(np.argmin(follow))
+            return goals[best], sides[best]
     costs = [planner.route_cost(x[:2], g) + planner.route_cost(g, e)
              for g, e in zip(goals, ends)]
     best = int(np.argmin(costs))

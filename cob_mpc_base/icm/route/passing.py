@@ -6,7 +6,9 @@ singular points) from one that jumped once and stays (a step) or is held. For a 
 target the potentials keep every region (``potentials.faded_radii``), so a route to it is
 planned with the regions' toll (``regions.Regions``) and to ``passing_goal``: the target
 itself where it and its motion along the row stay outside every region, else its exit above
-or below the regions, on the side whose route is cheaper (doc/design.md, section 7.7).
+or below the regions, on the side nearer the target (where the ICM follows it closer), or
+for a target along the middle of a row the side whose route is cheaper (doc/design.md,
+section 7.7).
 """
 
 import functools
@@ -26,6 +28,8 @@ LOOK_BEHIND = 0.5        # s: ... and this far back (the goal does not dip betwe
 LOOK_SAMPLES = 6         # places along that look-ahead whose exits bound the goal's
 PASSING_PERIODS = 12      # periods (0.24 s) a target must keep moving before it passes through
 PASSING_SPEED_MAX = 20.0  # rad/s: a faster target velocity is a jump of representation, not motion
+SIDE_MARGIN = 0.05       # rad: a side follows the target closer when its error is smaller by this
+#                          (the command's jitter, +-0.01 rad, moves the difference by up to 0.04)
 
 
 class Passing:
@@ -84,10 +88,13 @@ def passing_goal(x: np.ndarray, target: np.ndarray, v: np.ndarray, planner: Rout
 
     The target itself where it, and the places the next LOOK_AHEAD and the last LOOK_BEHIND
     of its motion in phi (velocity v) take it to at its own theta, lie outside every region;
-    else its exit above or below (``exit_goal``). The side is the one whose route from the
-    state x plus the way along that side to the exit of the target LOOK_AHEAD on is cheaper
-    (``planner``, with the regions' toll); ``last_side`` is kept unless the other is cheaper
-    by ``replan.REPLAN_MARGIN``.
+    else its exit above or below (``exit_goal``). The side is the one that follows the
+    target closer (the ICM will follow it there for as long as it passes): the one whose
+    goal's direction error from the target (``direction_error``) is smaller by SIDE_MARGIN;
+    ``last_side`` is kept unless the other's is. Where neither is (a target along the
+    middle of a row) and no side was chosen yet, it is the side whose route from the state
+    x plus the way along that side to the exit of the target LOOK_AHEAD on is cheaper
+    (``planner``, with the regions' toll).
     """
     q = np.array([float(target[0]), float(target[1])])
     # the places along its motion in phi, at its own theta (along the row it passes), and
@@ -116,8 +123,21 @@ def passing_goal(x: np.ndarray, target: np.ndarray, v: np.ndarray, planner: Rout
         ends.append(end_ex[0] if len(end_ex) == 1 or side > 0 else end_ex[-1])
     if not goals:
         return target, 0
-    # the routes from the state to both goals and each goal's way on along its side, in one
-    # batch (``route_costs_pairs`` is bit for bit ``route_cost`` of each question)
+    # the side that follows the target closer (its goal's direction error): the last side
+    # unless the other's is smaller by SIDE_MARGIN; a new choice, where it is
+    follow = [direction_error(g, q) for g in goals]
+    if len(goals) == 2:
+        if last_side in sides:
+            keep = sides.index(last_side)
+            best = 1 - keep if follow[1 - keep] < follow[keep] - SIDE_MARGIN else keep
+            return goals[best], sides[best]
+        if abs(follow[0] - follow[1]) >= SIDE_MARGIN:
+            best = int(np.argmin(follow))
+            return goals[best], sides[best]
+    # else (one side, or a new choice for a target along the middle of a row) the cheaper
+    # side: the routes from the state to both goals and each goal's way on
+    # along its side, in one batch (``route_costs_pairs`` is bit for bit ``route_cost`` of
+    # each question)
     s = (float(x[0]), float(x[1]))
     c = planner.route_costs_pairs([(s, g) for g in goals] +
                                   [(g, e) for g, e in zip(goals, ends)]).tolist()
@@ -128,6 +148,19 @@ def passing_goal(x: np.ndarray, target: np.ndarray, v: np.ndarray, planner: Rout
         if keeps_old(costs[best], costs[keep]):
             best = keep
     return goals[best], sides[best]
+
+
+def direction_error(a, b) -> float:
+    """
+    Return the angle between the twist directions of two ICMs (phi, theta) [rad].
+
+    The great-circle angle on the twist sphere: a twist of speed rho in direction a misses
+    one in direction b by 2 rho sin(angle / 2), about rho * angle.
+    """
+    ca, cb = math.cos(float(a[1])), math.cos(float(b[1]))
+    dot = ca * cb * math.cos(float(a[0]) - float(b[0])) + \
+        math.sin(float(a[1])) * math.sin(float(b[1]))
+    return math.acos(max(-1.0, min(1.0, dot)))
 
 
 @functools.lru_cache(maxsize=8)
