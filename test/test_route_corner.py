@@ -8,7 +8,7 @@ the corner (positive dot product with it) while the ICM moves along that segment
 corners the projection is still ``speed.project``'s. In closed loop, a held noisy command
 whose route once ran into such a corner (the ICM stuck short of it, the reference flipping
 every cycle): the ICM's rates reverse at most a few times in the last 2 s, and it comes to
-rest.
+rest (its speed only falls over the last 0.5 s, to below 0.06 rad/s).
 """
 
 import math
@@ -85,5 +85,8 @@ def test_held_noisy_command_does_not_wobble_at_a_corner():
     tail = log.icm[-int(round(2.0 / CFG.period)):]
     assert np.isfinite(log.icm).all()
     assert reversals(tail[:, 2]) + reversals(tail[:, 3]) <= 4
+    # it comes to rest: over the last 0.5 s its speed only falls (a wobble would make it rise
+    # again), to below 0.06 rad/s (it may still finish a slow approach near a singular point)
     speed = np.hypot(tail[-25:, 2], tail[-25:, 3])
-    assert speed.max() < 0.06, speed.max()
+    assert np.diff(speed).max() < 1e-3, np.diff(speed).max()
+    assert speed[-1] < 0.06, speed[-1]
