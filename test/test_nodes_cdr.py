@@ -7,7 +7,8 @@ leaves them uninitialised) and in a few bytes it appends after the last field. T
 and frame ids take every length mod 8, so every alignment case is met. Decoder: on valid
 messages of any names and lengths, exactly what rclpy's deserializer reads; on truncated,
 mutated and random bytes, it fails where rclpy fails and reads what rclpy reads where
-rclpy succeeds, and never raises anything but CdrError. The JointState reader gives what
+rclpy succeeds, and never raises anything but CdrError (the JointState and the Twist and
+TwistStamped decoders alike). The JointState reader gives what
 ``common.read_joint_state`` gives (or its error text), first and from its names cache.
 """
 
@@ -16,7 +17,7 @@ import random
 import struct
 
 from cob_mpc_base.ros import cdr, common
-from geometry_msgs.msg import TransformStamped
+from geometry_msgs.msg import TransformStamped, Twist, TwistStamped
 from hypothesis import given, HealthCheck, settings, strategies as st
 from nav_msgs.msg import Odometry
 import numpy as np
@@ -244,6 +245,88 @@ def test_decoder_reads_other_encapsulations_through_rclpy():
     assert_decoded_as_rclpy(big)
     with pytest.raises(cdr.CdrError):
         cdr.decode_joint_state(b'\x00\x01')
+
+
+# ====================================================================== twist decoder
+def twist_message(stamped, frame, v, sec=0, nanosec=0):
+    """Build a Twist (or a TwistStamped) of six numbers."""
+    m = TwistStamped() if stamped else Twist()
+    t = m.twist if stamped else m
+    t.linear.x, t.linear.y, t.linear.z, t.angular.x, t.angular.y, t.angular.z = v
+    if stamped:
+        m.header.stamp.sec, m.header.stamp.nanosec = sec, nanosec
+        m.header.frame_id = frame
+    return m
+
+
+def assert_twist_decoded_as_rclpy(data: bytes, stamped: bool):
+    """Decode with both; both fail, or both read the same stamp and numbers."""
+    try:
+        ref = deserialize_message(data, TwistStamped if stamped else Twist)
+    except Exception:
+        ref = None
+    try:
+        got = cdr.decode_twist(data, stamped)
+    except cdr.CdrError:
+        got = None
+    assert (ref is None) == (got is None), (data.hex(), ref, got)
+    if ref is not None:
+        t = ref.twist if stamped else ref
+        assert same_numbers(got[1], (t.linear.x, t.linear.y, t.angular.z))
+        assert got[0] == ((ref.header.stamp.sec, ref.header.stamp.nanosec) if stamped
+                          else None)
+    return got
+
+
+twists = st.builds(twist_message, st.booleans(), c_text, st.tuples(*[number] * 6),
+                   st.integers(-2**31, 2**31 - 1), st.integers(0, 2**32 - 1))
+
+
+@FAST
+@given(twists)
+def test_twist_decoder_reads_valid_messages_as_rclpy(m):
+    stamped = isinstance(m, TwistStamped)
+    got = assert_twist_decoded_as_rclpy(serialize_message(m), stamped)
+    assert got is not None
+
+
+@pytest.mark.parametrize('length', LENGTHS)
+def test_twist_decoder_reads_what_rosbags_writes(length):
+    v = (0.25, -1.5, 3.0, 4.0, 5.0, -0.125)
+    msg = T['geometry_msgs/msg/TwistStamped'](
+        header=header(7, 9, 'f' * length),
+        twist=T['geometry_msgs/msg/Twist'](linear=T['geometry_msgs/msg/Vector3'](*v[:3]),
+                                           angular=T['geometry_msgs/msg/Vector3'](*v[3:])))
+    got = cdr.decode_twist(rosbags_bytes(msg, 'geometry_msgs/msg/TwistStamped'), True)
+    assert got == ((7, 9), (0.25, -1.5, -0.125))
+    plain = rosbags_bytes(msg.twist, 'geometry_msgs/msg/Twist')
+    assert cdr.decode_twist(plain) == (None, (0.25, -1.5, -0.125))
+
+
+@FAST
+@given(twists, st.data())
+def test_twist_decoder_on_broken_bytes_fails_or_reads_as_rclpy(m, data):
+    stamped = isinstance(m, TwistStamped)
+    raw = bytearray(serialize_message(m))
+    kind = data.draw(st.sampled_from(['truncate', 'flip', 'random']))
+    if kind == 'truncate':
+        raw = raw[:data.draw(st.integers(0, len(raw)))]
+    elif kind == 'flip':
+        for _ in range(data.draw(st.integers(1, 4))):
+            raw[data.draw(st.integers(0, len(raw) - 1))] = data.draw(st.integers(0, 255))
+    else:
+        raw = bytearray(data.draw(st.binary(max_size=80)))
+    assert_twist_decoded_as_rclpy(bytes(raw), stamped)
+
+
+def test_twist_decoder_reads_other_encapsulations_through_rclpy():
+    data = serialize_message(twist_message(False, '', (1.0, 2.0, 3.0, 4.0, 5.0, 6.0)))
+    big = b'\x00\x00\x00\x00' + data[4:]      # the same bytes read as big-endian
+    assert_twist_decoded_as_rclpy(big, False)
+    with pytest.raises(cdr.CdrError):
+        cdr.decode_twist(b'\x00\x01')
+    with pytest.raises(cdr.CdrError):
+        cdr.decode_twist(data[:50])
 
 
 # ====================================================================== reader

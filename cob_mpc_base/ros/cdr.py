@@ -18,9 +18,10 @@ serializer writes); ``rclpy.serialization`` leaves the padding bytes uninitialis
 appends a few bytes after the last field (its buffer is sized by an estimate), which no
 reader looks at.
 
-The decoder reads a JointState straight to the numbers the controller needs, as rclpy
-would read it, and raises ``CdrError`` for bytes that are not a well-formed one (truncated,
-a length that points beyond the end): the caller drops that message and says why.
+The decoders read a JointState, and a Twist or TwistStamped, straight to the numbers the
+controller needs, as rclpy would read them, and raise ``CdrError`` for bytes that are not a
+well-formed message (truncated, a length that points beyond the end): the caller drops that
+message and says why.
 """
 
 import math
@@ -32,6 +33,7 @@ HEADER_SIZE = 4
 
 _U32 = struct.Struct('<I')
 _STAMP = struct.Struct('<iI')
+_TWIST = struct.Struct('<6d')
 
 
 class CdrError(ValueError):
@@ -289,6 +291,45 @@ def _decode_by_rclpy(data: bytes) -> JointStateData:
     s = m.header.stamp
     return JointStateData(s.sec, s.nanosec, m.header.frame_id, list(m.name),
                           tuple(m.position), tuple(m.velocity), tuple(m.effort))
+
+
+def decode_twist(data: bytes, stamped: bool = False
+                 ) -> Tuple[Optional[Tuple[int, int]], Tuple[float, float, float]]:
+    """
+    Decode a serialized geometry_msgs/Twist (TwistStamped if ``stamped``); CdrError if not one.
+
+    Return the header stamp (sec, nanosec) (None unstamped) and (linear.x, linear.y,
+    angular.z), the numbers as rclpy reads them. Bytes after the last field are not looked
+    at (rclpy's serializer appends some). Little-endian plain CDR is read here; any other
+    encapsulation is handed to rclpy's deserializer.
+    """
+    if len(data) < HEADER_SIZE:
+        raise CdrError(f'{len(data)} bytes: shorter than the encapsulation header')
+    if data[:2] != CDR_LE[:2]:
+        return _twist_by_rclpy(data, stamped)
+    r = _Reader(data)
+    stamp = None
+    if stamped:
+        r.need(8, 'header.stamp')
+        stamp = _STAMP.unpack_from(data, r.pos)
+        r.pos += 8
+        r.string('header.frame_id')
+        r.align(8)
+    r.need(48, 'twist (6 values)')
+    v = _TWIST.unpack_from(data, r.pos)
+    return stamp, (v[0], v[1], v[5])
+
+
+def _twist_by_rclpy(data: bytes, stamped: bool):
+    from geometry_msgs.msg import Twist, TwistStamped
+    from rclpy.serialization import deserialize_message
+    try:
+        m = deserialize_message(data, TwistStamped if stamped else Twist)
+    except Exception as e:          # rclpy says what the middleware found wrong
+        raise CdrError(f'encapsulation {data[:2].hex()}: {e}') from None
+    stamp = (m.header.stamp.sec, m.header.stamp.nanosec) if stamped else None
+    t = m.twist if stamped else m
+    return stamp, (t.linear.x, t.linear.y, t.angular.z)
 
 
 class JointSample(NamedTuple):

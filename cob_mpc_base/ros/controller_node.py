@@ -7,10 +7,12 @@ message that arrived since the last one (``ros/inbox.py``; no callback per messa
 hands each to the gate with its receive time on the node clock (the middleware's receive
 stamp; on simulated time the tick's time); then the gate says what the controller may do
 (wait, run with or without a command and feedback, hold for the e-stop, brake and hold for
-an exit) and the node publishes the result in its output mode. Odometry comes from the
-measured joint states through the core's ``Odometry``, stamped with the joint states it
-comes from, and is broadcast as odom -> base_link on ``/tf`` too; ``/diagnostics`` reports
-the controller's health.
+an exit) and the node publishes the result in its output mode. Only what decides the
+command comes before its publish (the e-stop, the newest valid joint_states, cmd_vel, the
+gate and the controller); what it does not need follows it in the same tick. Odometry comes
+from the measured joint states through the core's ``Odometry`` (every valid message, in
+arrival order), stamped with the joint states it comes from, and is broadcast as odom ->
+base_link on ``/tf`` too; ``/diagnostics`` reports the controller's health.
 
 Output modes (``output_mode``):
 
@@ -40,7 +42,8 @@ Behaviour at the edges (each one tested in test/test_nodes_*.py):
   ignored, without a warning.
   When good feedback returns with the base at rest, the controller restarts from the
   measured angles.
-- ``cmd_vel`` with NaN/Inf is ignored (throttled warning); the last good command ages out.
+- ``cmd_vel`` with NaN/Inf, or bytes that are no Twist, is ignored (throttled warning); the
+  last good command ages out.
   A command the drives cannot follow is scaled down by the core keeping its direction
   (throttled warning).
 - ``emergency_stop`` true: drive rates 0 and the steering held, whatever cmd_vel says; after
@@ -140,6 +143,8 @@ class ControllerNode(Node):
         self.fb_stamp: Optional[float] = None    # header stamp [s] of the last joint_states
         self.fb_stamp_msg = None                 # the same stamp as (sec, nanosec), exact
         self.odom_due = False                    # joint_states integrated, odom not yet sent
+        # joint_states taken, not yet settled: [bytes, received_ns, judgement]
+        self._js_pending: list = []
         # what was sent
         self.last_steer: Optional[np.ndarray] = None   # last steer targets (planned)
         self.last_sr, self.last_dr = np.zeros(self.n), np.zeros(self.n)
@@ -154,7 +159,7 @@ class ControllerNode(Node):
         self.inbox = Inbox(self)
         self.stamped = self.own['use_stamped_cmd_vel']
         self.cmd_sub = self.inbox.subscribe(TwistStamped if self.stamped else Twist,
-                                            'cmd_vel', CMD_VEL_DEPTH)
+                                            'cmd_vel', CMD_VEL_DEPTH, raw=True)
         self.js_sub = self.inbox.subscribe(
             JointState, 'joint_states',
             QoSProfile(depth=JOINT_STATES_DEPTH, reliability=ReliabilityPolicy.BEST_EFFORT),
@@ -287,34 +292,63 @@ class ControllerNode(Node):
         Take every message waiting since the last period, each at its receive time.
 
         In arrival order per topic, as callbacks would have taken them: the e-stop, then
-        the joint states (each good one integrated by the odometry, the newest is the
-        feedback; those of other joints dropped unread), then cmd_vel (the newest good one
-        is the command).
+        the joint states, then cmd_vel (the newest good one is the command). Of the joint
+        states only what decides the command is done here: the newest good one is the
+        feedback (the newest first, until one is good). The rest waits for
+        ``_settle_inputs``, after the command is out: the odometry of every good one, in
+        arrival order, and the warnings for those dropped (those of other joints are
+        dropped unread).
         """
         clock = self.get_clock()
         system = not clock.ros_time_is_active      # else simulated time: the tick's time
         inbox = self.inbox
         for m, rx in inbox.take(self.estop_sub):
             self._on_estop(m, receive_time_ns(rx, now_ns, system) * 1e-9)
-        joint_bytes, read = self.joint_bytes, self.js_reader.read
+        joint_bytes, pending = self.joint_bytes, self._js_pending
         for raw, rx in inbox.take(self.js_sub):
             # none of the base's joint names in it: another part of the robot (arm, torso),
             # dropped before it is decoded (a flood of them costs little)
-            if not any(b in raw for b in joint_bytes):
-                continue
+            if any(b in raw for b in joint_bytes):
+                pending.append([raw, receive_time_ns(rx, now_ns, system), None])
+        for item in reversed(pending):
+            if item[2] is not None:     # judged in an earlier take, not settled yet
+                break
+            if self._judge_joint_states(item):
+                self._feedback(item[2], item[1])
+                break
+        stamped = self.stamped
+        for raw, rx in inbox.take(self.cmd_sub):
             try:
-                sample = read(raw)      # None: none of the base's joints (ros/cdr.py)
-            except (common.JointStateError, cdr.CdrError) as e:
-                self._drop_joint_states(e)
+                stamp, v = cdr.decode_twist(raw, stamped)
+            except cdr.CdrError as e:
+                self.get_logger().warning(f'dropping malformed cmd_vel: {e}',
+                                          throttle_duration_sec=WARN_PERIOD)
                 continue
-            if sample is not None:
-                self._on_joint_states(sample, receive_time_ns(rx, now_ns, system))
-        on_command = self._on_stamped_command if self.stamped else self._on_command
-        for m, rx in inbox.take(self.cmd_sub):
-            on_command(m, receive_time_ns(rx, now_ns, system) * 1e-9)
+            now = receive_time_ns(rx, now_ns, system) * 1e-9
+            if stamped:
+                self._on_stamped_command(stamp, v, now)
+            else:
+                self._on_command(v, now)
 
-    def _on_stamped_command(self, m: TwistStamped, now: float) -> None:
-        stamp = m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec
+    def _settle_inputs(self) -> None:
+        """
+        Do what the command did not wait for: the joint states' odometry and warnings.
+
+        Every joint_states message taken since the last call, in arrival order: a dropped
+        one is warned about, a good one is integrated by the odometry (as if it had been
+        taken alone, so the odometry is the same as when each is integrated on arrival).
+        """
+        pending, self._js_pending = self._js_pending, []
+        for item in pending:
+            if item[2] is None:
+                self._judge_joint_states(item)
+            if isinstance(item[2], Exception):
+                self._drop_joint_states(item[2])
+            elif isinstance(item[2], cdr.JointSample):
+                self._integrate_odometry(item[2], item[1])
+
+    def _on_stamped_command(self, stamp_msg, v, now: float) -> None:
+        stamp = stamp_msg[0] + 1e-9 * stamp_msg[1]
         if not self.gate.in_order(stamp, now):
             self.stats['stale_cmd'] += 1
             self.get_logger().warning(
@@ -322,10 +356,10 @@ class ControllerNode(Node):
                 f'({self.gate.cmd_stamp:.3f} s; out of order or a duplicate)',
                 throttle_duration_sec=WARN_PERIOD)
             return
-        self._on_command(m.twist, now, stamp)
+        self._on_command(v, now, stamp)
 
-    def _on_command(self, t: Twist, now: float, stamp: Optional[float] = None) -> None:
-        v = (t.linear.x, t.linear.y, t.angular.z)
+    def _on_command(self, v, now: float, stamp: Optional[float] = None) -> None:
+        """Take a command (vx, vy, w) received at ``now`` (stamped: ``stamp``) [s]."""
         if not self.gate.command(v, now, stamp):
             self.stats['nonfinite_cmd'] += 1
             self.get_logger().warning(
@@ -350,25 +384,48 @@ class ControllerNode(Node):
                         f'[{float(g.steer_lower[i]):.6g}, {float(g.steer_upper[i]):.6g}]')
         return None
 
-    def _on_joint_states(self, js: cdr.JointSample, received_ns: int) -> None:
-        """Take one joint_states message that holds the base's joints (numbers unchecked)."""
-        n = self.n
+    def _judge_joint_states(self, item: list) -> bool:
+        """
+        Read and check one taken joint_states [bytes, received_ns, None] in place.
+
+        Its third entry becomes the ``JointSample`` (good), the error (dropped: malformed
+        bytes, non-finite values, a steer angle out of range) or False (none of the base's
+        joints); return whether it is good.
+        """
+        try:
+            js = self.js_reader.read(item[0])   # None: none of the base's joints (ros/cdr.py)
+        except (common.JointStateError, cdr.CdrError) as e:
+            item[2] = e
+            return False
+        if js is None:
+            item[2] = False
+            return False
         if not (cdr.all_finite(js.position) and cdr.all_finite(js.velocity)):
-            self._drop_joint_states('non-finite values')
-            return
-        problem = self._steer_out_of_range(js.position[:n])
+            item[2] = common.JointStateError('non-finite values')
+            return False
+        problem = self._steer_out_of_range(js.position[:self.n])
         if problem:
-            self._drop_joint_states(problem)
-            return
-        pos, vel = np.array(js.position), np.array(js.velocity)
-        now = received_ns * 1e-9
-        self.gate.feedback(now)
-        self.fb_steer = pos[:n]
+            item[2] = common.JointStateError(problem)
+            return False
+        item[2] = js
+        return True
+
+    def _feedback(self, js: cdr.JointSample, received_ns: int) -> None:
+        """Take a good joint_states message as the feedback (the newest good one)."""
+        n = self.n
+        self.gate.feedback(received_ns * 1e-9)
+        self.fb_steer = np.array(js.position[:n])
+        vel = np.array(js.velocity)
         self.fb_rates = vel[:n], vel[n:]
+
+    def _integrate_odometry(self, js: cdr.JointSample, received_ns: int) -> None:
+        """Integrate one good joint_states message by the odometry (in arrival order)."""
+        n = self.n
+        pos, vel = np.array(js.position), np.array(js.velocity)
         stamp_msg = js.sec, js.nanosec
         stamp = js.sec + 1e-9 * js.nanosec
         if stamp <= 0.0:                  # unstamped: the receive time
-            stamp = now
+            stamp = received_ns * 1e-9
             stamp_msg = cdr.stamp_of_ns(received_ns)
         dt = 0.0 if self.fb_stamp is None else stamp - self.fb_stamp
         if not 0.0 < dt <= ODOM_MAX_GAP:  # first, repeated, reordered or after a long gap
@@ -383,6 +440,7 @@ class ControllerNode(Node):
             self._log(level, text)
 
     def _on_reset_odometry(self, request, response):
+        self._settle_inputs()           # what arrived before the reset is integrated first
         self.odometry.reset()
         self.odom_due = self.fb_stamp is not None
         self.get_logger().info('odometry reset to the origin')
@@ -409,6 +467,7 @@ class ControllerNode(Node):
         if not self.finished:
             self._take_inputs(self.get_clock().now().nanoseconds)   # the latest angles
             self._final_hold()
+            self._settle_inputs()
 
     def _final_hold(self) -> None:
         self.finished = True
@@ -431,8 +490,11 @@ class ControllerNode(Node):
         now = now_ns * 1e-9
         tick = self.timeline.tick(now)
         if not tick.late:
-            self._take_inputs(now_ns)
-            self._control(now, tick)
+            try:
+                self._take_inputs(now_ns)
+                self._control(now, tick)
+            finally:
+                self._settle_inputs()
             return
         # A late tick (the process was held up) stands for the periods that passed: they
         # are caught up with the inputs they had. The messages sent meanwhile are newer
@@ -443,6 +505,7 @@ class ControllerNode(Node):
             self._control(now, tick)
         finally:
             self._take_inputs(self.get_clock().now().nanoseconds)
+            self._settle_inputs()
 
     def _control(self, now: float, tick) -> None:
         """Run one control period (``tick`` says how many it stands for) and publish."""
@@ -498,6 +561,8 @@ class ControllerNode(Node):
             self.stats['solve_ms'].append(out.solve_ms)
             self.stats['min_clearance'] = min(self.stats['min_clearance'], out.clearance)
             self.stats['min_scale'] = min(self.stats['min_scale'], out.scale)
+        # the command is out: now what it did not wait for (odometry, odom and /tf)
+        self._settle_inputs()
         if d.feedback_ok and self.odom_due:
             self._publish_odom()
 
@@ -526,7 +591,6 @@ class ControllerNode(Node):
             self.ctrl.reset(self.fb_steer)
         # the angles the wheels should be at now: those planned one period ago
         now = planned_now(self.plan_steer, steer, sr, self.cfg.period)
-        self._track(now)
         self.plan_steer = steer
         if self.closed_loop:
             lim, g = self.cfg.limits, self.cfg.geometry
@@ -538,6 +602,7 @@ class ControllerNode(Node):
                 self.last_sr, self.last_dr, wrap_angles=not g.has_steer_limits)
             sr, dr = loop.steer_rate, loop.drive_rate
         self._send(steer, sr, dr)
+        self._track(now)                # (after the publish: the command does not need it)
 
     def _send(self, steer: np.ndarray, sr: np.ndarray, dr: np.ndarray) -> None:
         """Publish setpoints in the output mode (velocity modes send no positions)."""
