@@ -7,16 +7,17 @@ publisher at 50 Hz whose direction of travel keeps turning (the controller works
 period) and mpc_controller, run by this script with its tick instrumented (``--node``:
 the node's own code, its methods wrapped at class level). Per tick it records the thread
 CPU time (``time.thread_time_ns``) and the wall time (``time.perf_counter_ns``) of each
-part: taking the inputs (of which the checks and odometry of the joint_states), the
+part: taking the inputs (per topic; the checks and odometry of the joint_states), the
 controller (``BaseController.update``), the command's encoding and publish, what comes
-after it in the tick (odometry, odom and /tf, stats), and the time from the tick's start
-to the ``joint_command`` publish (its start and its return). Only ticks that publish a
-``joint_command`` count. ``--baseline DIR`` runs the same instrumented node from another
-checkout beside it, on the same inputs (outputs under ``baseline/``): before and after a
-change, in one run. Prints median, p99 and mean [us] per part.
+after it in the tick (odometry, odom and /tf, the controller's prefetch), and the time
+from the tick's start to the ``joint_command`` publish (its start and its return). Only
+ticks that publish a ``joint_command`` count. ``--baseline DIR`` runs the same
+instrumented node from another checkout beside it, on the same inputs (outputs under
+``baseline/``): before and after a change, in one run. Prints median, p99 and mean [us]
+per part; ``--profile`` also a cProfile of the ticks (it inflates them several times).
 
     python bench/tick_cpu.py [--duration 60] [--warmup 5] [--controller mpc_route]
-                             [--baseline DIR] [--json FILE]
+                             [--baseline DIR] [--profile] [--json FILE]
 """
 
 import argparse
@@ -34,8 +35,8 @@ NODE_PARTS = (('inputs', '_take_inputs'), ('joint_states', '_on_joint_states'),
               ('odometry', '_integrate_odometry'), ('command', '_publish_command'),
               ('odom', '_publish_odom'))
 PARTS = ('inputs', 'take_emergency_stop', 'take_joint_states', 'take_cmd_vel',
-         'joint_states', 'controller', 'command', 'odometry', 'odom', 'to_publish',
-         'published', 'tick')
+         'joint_states', 'controller', 'command', 'odometry', 'odom', 'prefetch',
+         'to_publish', 'published', 'tick')
 
 
 class Recorder:
@@ -93,6 +94,8 @@ def instrument(rec: Recorder) -> None:
         if hasattr(node_cls, name):
             setattr(node_cls, name, _timed(rec, part, getattr(node_cls, name)))
     BaseController.update = _timed(rec, 'controller', BaseController.update)
+    if hasattr(BaseController, 'prefetch'):
+        BaseController.prefetch = _timed(rec, 'prefetch', BaseController.prefetch)
     from cob_mpc_base.ros.inbox import Inbox
     take = Inbox.take
 
