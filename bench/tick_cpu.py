@@ -10,10 +10,11 @@ CPU time (``time.thread_time_ns``) and the wall time (``time.perf_counter_ns``) 
 part: taking the inputs (per topic; the checks and odometry of the joint_states), the
 controller (``BaseController.update``), the command's encoding and publish, what comes
 after it in the tick (odometry, odom and /tf, the controller's prefetch), and the time
-from the tick's start to the ``joint_command`` publish (its start and its return). Only
-ticks that publish a ``joint_command`` count. ``--baseline DIR`` runs the same
-instrumented node from another checkout beside it, on the same inputs (outputs under
-``baseline/``): before and after a change, in one run. Prints median, p99 and mean [us]
+from the tick's start to the ``joint_command`` publish (its start and its return), and how
+late the tick started after its grid time (``lateness``, on the node's clock). Only ticks
+that publish a ``joint_command`` count. ``--baseline DIR`` runs the same instrumented node
+from another checkout beside it, on the same inputs (outputs under ``baseline/``): before
+and after a change, in one run. Prints median, p99 and mean [us]
 per part; ``--profile`` also a cProfile of the ticks (it inflates them several times).
 
     python bench/tick_cpu.py [--duration 60] [--warmup 5] [--controller mpc_route]
@@ -36,7 +37,7 @@ NODE_PARTS = (('inputs', '_take_inputs'), ('joint_states', '_on_joint_states'),
               ('odom', '_publish_odom'))
 PARTS = ('inputs', 'take_emergency_stop', 'take_joint_states', 'take_cmd_vel',
          'joint_states', 'controller', 'command', 'odometry', 'odom', 'prefetch',
-         'to_publish', 'published', 'tick')
+         'to_publish', 'published', 'tick', 'lateness')
 
 
 class Recorder:
@@ -111,6 +112,7 @@ def instrument(rec: Recorder) -> None:
 
     def timed_tick(self):
         rec.start()
+        start_ns = self.get_clock().now().nanoseconds
         if rec.profile is not None:
             rec.profile.enable()
         try:
@@ -118,6 +120,10 @@ def instrument(rec: Recorder) -> None:
         finally:
             if rec.profile is not None:
                 rec.profile.disable()
+            if rec.cur is not None and self.timeline.grid is not None:
+                # how late the tick started after its grid time (its stamp) [ns]
+                late = start_ns - int(round(self.timeline.grid * 1e9))
+                rec.cur['lateness'] = [late, late]
             rec.end()
     node_cls._tick = timed_tick
     publish = Publisher.publish
