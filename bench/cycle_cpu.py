@@ -7,13 +7,11 @@ the built-in scenario) and prints per kind the median, p99 and mean CPU time
 (``time.process_time``) of one controller period (``BaseController.update``), after one
 warm-up run. ``--record DIR`` keeps the per-cycle setpoints and the plant's motion of
 every run, ``--check DIR`` compares them with a recorded set and exits 1 on any
-difference (speed work must leave them bit for bit). ``--prefetch`` calls the pipeline's
-``prefetch`` after every period, as the node does once its command is out (timed apart:
-the period's time is what comes before the command). Compare two trees by running this
+difference (speed work must leave them bit for bit). Compare two trees by running this
 in fresh processes, the trees interleaved (the machine's load hits both alike).
 
     python bench/cycle_cpu.py [--controller mpc_route] [--runs sweep:0,teleop:0,steps:-1]
-                              [--repeat 1] [--record DIR | --check DIR] [--prefetch]
+                              [--repeat 1] [--record DIR | --check DIR]
 """
 
 import argparse
@@ -40,13 +38,8 @@ def command_run(kind: str, seed: int, cfg):
     return cm.make_kind(kind, seed, cfg)
 
 
-def timed_run(cfg, run, controller: str, prefetch: bool = False, ahead=None):
-    """
-    Return (run log, per-cycle CPU times [ms]) of one closed-loop run.
-
-    ``prefetch``: after each period the pipeline's ``prefetch`` (what the node does once
-    the command is out), its CPU times [ms] appended to ``ahead``.
-    """
+def timed_run(cfg, run, controller: str):
+    """Return (run log, per-cycle CPU times [ms]) of one closed-loop run."""
     per = []
     orig = closed_loop.make_pipeline
 
@@ -58,10 +51,6 @@ def timed_run(cfg, run, controller: str, prefetch: bool = False, ahead=None):
             t0 = time.process_time()
             out = update(twist)
             per.append(1e3 * (time.process_time() - t0))
-            if prefetch and hasattr(bc, 'prefetch'):
-                t0 = time.process_time()
-                bc.prefetch()
-                ahead.append(1e3 * (time.process_time() - t0))
             return out
         bc.update = timed
         return bc
@@ -92,19 +81,15 @@ def main(argv=None) -> int:
     ap.add_argument('--repeat', type=int, default=1, help='timed runs per file')
     ap.add_argument('--record', metavar='DIR', help='keep the setpoints of every run here')
     ap.add_argument('--check', metavar='DIR', help='compare the setpoints with DIR')
-    ap.add_argument('--prefetch', action='store_true',
-                    help="call the pipeline's prefetch after each period, as the node does "
-                         'once the command is out (timed apart)')
     a = ap.parse_args(argv)
     cfg = default_config()
-    times, worst, ahead = {}, 0.0, {}
+    times, worst = {}, 0.0
     for item in [r for r in a.runs.split(',') if r]:
         kind, seed = item.split(':')
         run = command_run(kind, int(seed), cfg)
-        log, _ = timed_run(cfg, run, a.controller, a.prefetch, [])   # warm-up (the grids)
+        log, _ = timed_run(cfg, run, a.controller)          # warm-up (the grid tables)
         for _ in range(max(1, a.repeat)):
-            log, per = timed_run(cfg, run, a.controller, a.prefetch,
-                                 ahead.setdefault(kind, []))
+            log, per = timed_run(cfg, run, a.controller)
             times.setdefault(kind, []).extend(per)
         data = {k: np.asarray(getattr(log, k), dtype=float) for k in KEYS}
         name = f'{a.controller}.{kind}{seed}.npz'
@@ -121,10 +106,6 @@ def main(argv=None) -> int:
         arr = np.array(per)
         print(f'{kind:8s} {statistics.median(per):10.3f} {np.percentile(arr, 99):8.3f} '
               f'{arr.mean():8.3f} {len(per):7d}')
-    for kind, per in ahead.items():
-        if per:
-            print(f'{kind:8s} prefetch (after the command) median {statistics.median(per):.3f} '
-                  f'p99 {np.percentile(per, 99):.3f} mean {np.mean(per):.3f} ms')
     if a.check:
         print(f'worst {worst:g}')
         return 1 if worst > 0.0 else 0

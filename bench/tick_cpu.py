@@ -9,7 +9,7 @@ the node's own code, its methods wrapped at class level). Per tick it records th
 CPU time (``time.thread_time_ns``) and the wall time (``time.perf_counter_ns``) of each
 part: taking the inputs (per topic; the checks and odometry of the joint_states), the
 controller (``BaseController.update``), the command's encoding and publish, what comes
-after it in the tick (odometry, odom and /tf, the controller's prefetch), and the time
+after it in the tick (odometry, odom and /tf, stats), and the time
 from the tick's start to the ``joint_command`` publish (its start and its return), and how
 late the tick started after its grid time (``lateness``, on the node's clock). Only ticks
 that publish a ``joint_command`` count. ``--baseline DIR`` runs the same instrumented node
@@ -36,8 +36,8 @@ NODE_PARTS = (('inputs', '_take_inputs'), ('joint_states', '_on_joint_states'),
               ('odometry', '_integrate_odometry'), ('command', '_publish_command'),
               ('odom', '_publish_odom'))
 PARTS = ('inputs', 'take_emergency_stop', 'take_joint_states', 'take_cmd_vel',
-         'joint_states', 'controller', 'command', 'odometry', 'odom', 'prefetch',
-         'to_publish', 'published', 'tick', 'lateness')
+         'joint_states', 'controller', 'command', 'odometry', 'odom', 'to_publish',
+         'published', 'tick', 'lateness')
 
 
 class Recorder:
@@ -95,8 +95,6 @@ def instrument(rec: Recorder) -> None:
         if hasattr(node_cls, name):
             setattr(node_cls, name, _timed(rec, part, getattr(node_cls, name)))
     BaseController.update = _timed(rec, 'controller', BaseController.update)
-    if hasattr(BaseController, 'prefetch'):
-        BaseController.prefetch = _timed(rec, 'prefetch', BaseController.prefetch)
     from cob_mpc_base.ros.inbox import Inbox
     take = Inbox.take
 

@@ -146,18 +146,6 @@ class BaseController:
         """Steering cost of moving the ICM from the state to each (phi, theta) of goals."""
         return path_costs(self.cfg, self.icm, self.x[:2], goals)
 
-    def prefetch(self) -> None:
-        """
-        Do now what the next period can do from the state alone (after the command is out).
-
-        An ICM controller with a ``prefetch(x)`` (``mpc_route``: the state's attachment to
-        its route grids) does it for the state the next period starts from; the setpoints of
-        every later period are the same with or without it, only the work moves.
-        """
-        prefetch = getattr(self.icm, 'prefetch', None)
-        if prefetch is not None and self.align_goal is None:
-            prefetch(self.x)
-
     # ------------------------------------------------------------ one period
     def update(self, twist: Optional[Sequence[float]], feedback_ok: bool = True) -> Output:
         """

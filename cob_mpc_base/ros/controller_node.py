@@ -561,15 +561,10 @@ class ControllerNode(Node):
             self.stats['solve_ms'].append(out.solve_ms)
             self.stats['min_clearance'] = min(self.stats['min_clearance'], out.clearance)
             self.stats['min_scale'] = min(self.stats['min_scale'], out.scale)
-        # the command is out: now what it did not wait for (odometry, odom and /tf, and
-        # what the next period's controller can do ahead from its state)
+        # the command is out: now what it did not wait for (odometry, odom and /tf)
         self._settle_inputs()
         if d.feedback_ok and self.odom_due:
             self._publish_odom()
-        if d.action == gt.RUN:
-            prefetch = getattr(self.ctrl, 'prefetch', None)     # (per_wheel has none)
-            if prefetch is not None:
-                prefetch()
 
     def _track(self, planned: np.ndarray) -> None:
         """Note the steer tracking error: the measured angles against the planned ones."""
