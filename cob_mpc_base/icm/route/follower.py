@@ -159,19 +159,6 @@ class RouteMpc(Mpc):
         """``route_cost`` from one ICM to each of goals (G, 2), in one batch."""
         return self.planner.route_costs(x_from, goals)
 
-    def prefetch(self, x: np.ndarray) -> None:
-        """
-        Do now what the next cycle from the state x can do in advance; no result changes.
-
-        The state's attachment to the planner's grid (the target choice asks from it), and
-        to the passing planner's while the target passes through (its goal is chosen from
-        it): the next cycle finds them in the planners' caches.
-        """
-        s = ((float(x[0]), float(x[1])),)
-        self.planner.prefetch(s)
-        if self._active is self.passing_planner:
-            self.passing_planner.prefetch(s)
-
     # ------------------------------------------------------------ planning
     def _plan(self, x: np.ndarray, target: np.ndarray, full: bool,
               context: Optional[StepContext], hold: bool = False) -> None:

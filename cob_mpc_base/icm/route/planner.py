@@ -146,16 +146,6 @@ class RoutePlanner:
                            ATTACH_CACHE)
         return [have[k] for k in keys], (c[nb:], s[nb:])
 
-    def prefetch(self, points: Sequence) -> None:
-        """
-        Attach points (P, 2) to the grid now, so that a later question from them is quicker.
-
-        The attachments a question makes for them (``_attach``, kept in the same cache):
-        no answer changes, only when the work is done (a controller does it after its
-        command is out, for the state the next period starts from).
-        """
-        self._attach([(float(q[0]), float(q[1])) for q in points])
-
     # ------------------------------------------------------------ the table
     def _through_table(self, att_s: Attachment, att_g: Attachment) -> Through:
         """Return the best (cost, start node, goal node) through the grid table."""
