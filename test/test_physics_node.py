@@ -52,7 +52,10 @@ def test_mujoco_plant_keeps_real_time_at_100_hz(ros):
         lambda m, info: js.append((info['publication_sequence_number'], m)), 100)
     gt = ros.record('ground_truth/odom', Odometry)
     plant = ros.plant(plant_model='mujoco', rate=RATE)
-    ros.controller(controller=TEST_CONTROLLER)
+    # the command and the feedback given 0.6 s to age out: this test is about the plant, and
+    # a loaded machine holds the publisher or the plant up beyond the default timeouts now
+    # and then (the controller then stops the base, rightly, and (4) would see that)
+    ros.controller(controller=TEST_CONTROLLER, cmd_vel_timeout=0.6, joint_state_timeout=0.6)
     pub = ros.publisher('cmd_vel', Twist)
     ros.wait_for_subscriber(pub)
     wait_until(lambda: len(js) >= 5, 15.0, 'joint_states')
