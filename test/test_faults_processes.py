@@ -80,6 +80,7 @@ def test_mock_plant_killed_and_restarted_mid_motion(ros):
     ros.wait_flowing(jc, gt)                # (the controller may take seconds to start)
     fault_source(ros, 'twist', '--rate', 50, '--twist', *CMD, name='cmd_vel')
     settle(gt)
+    since = len(ctrl.output())      # (a loaded machine may have held the plant up before)
     kill(ros, plant)
     t_last = js.times()[-1]                     # feedback is stale from t_last + 0.1 s on
     _, pos, _ = joint_arrays([js[-1][1]])
@@ -102,7 +103,7 @@ def test_mock_plant_killed_and_restarted_mid_motion(ros):
     assert d[-1] == 0.0 and len(d) * 0.02 > speed / STOP_DEC
     _, steer_lost, _ = joint_arrays(lost)
     assert np.abs(steer_lost[:, :4] - measured).max() < 0.05, 'steering not held'
-    assert ctrl.output().count('joint_states lost') == 1, 'warned more than once'
+    assert ctrl.output()[since:].count('joint_states lost') == 1, 'warned more than once'
     # the plant comes back where the wheels are; the controller resumes from there
     t_back = jc[-1][0]
     ros.plant(name='plant_b', initial_steer=[float(x) for x in measured])
