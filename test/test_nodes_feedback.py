@@ -46,7 +46,10 @@ def test_startup_aligns_wheels_before_any_drive_motion(ros):
     ros.plant(initial_steer=start, remaps=['joint_states:=plant_joint_states'])
     ros.wait_flowing(js, gt)
     pub = ros.publisher('cmd_vel', Twist)
-    ros.controller(controller=TEST_CONTROLLER)
+    # the feedback comes through this test's own relay, and the command from its publisher:
+    # 0.6 s for either to age out (a loaded machine holds the test process up now and then;
+    # a stop for that is not what this test is about)
+    ros.controller(controller=TEST_CONTROLLER, cmd_vel_timeout=0.6, joint_state_timeout=0.6)
     ros.wait_for_subscriber(pub)
     ros.wait_for_subscriber(relay.pub)
     wait_until(lambda: ros.others('joint_command', 'pub'), 15.0, 'the joint_command publisher')
