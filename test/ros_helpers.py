@@ -371,8 +371,13 @@ def odom_arrays(msgs):
 
 
 def reached(rec, cmd, t_end, tol=0.02):
-    """Assert the true twist over the last 0.5 s before t_end is the command."""
-    _, _, tw = odom_arrays(rec.msgs(t_end - 0.5, t_end))
+    """
+    Assert the true twist over the last 0.5 s before t_end is the command.
+
+    Selected by the messages' stamps (``Recording.sent``): a client the machine holds up
+    receives them late, and a window of receive times then misses them.
+    """
+    _, _, tw = odom_arrays(rec.sent(t_end - 0.5, t_end))
     assert len(tw) > 10, f'only {len(tw)} ground truth messages'
     assert np.abs(tw.mean(axis=0) - np.asarray(cmd)).max() < tol, (tw.mean(axis=0), cmd)
 

@@ -23,6 +23,10 @@ from ros_helpers import (check_joint_commands, executable, joint_arrays, pause, 
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
+# the tests that are not about the timeouts: 0.6 s for the command and the feedback to age
+# out (a loaded machine holds a publisher or the plant up beyond the defaults now and then)
+PATIENT = {'cmd_vel_timeout': 0.6, 'joint_state_timeout': 0.6}
+
 
 @pytest.fixture
 def ros(tmp_path):
@@ -98,7 +102,7 @@ def test_parameters_are_validated_at_run_time(ros):
 def test_twist_stamped_mode(ros):
     gt = ros.record('ground_truth/odom', Odometry)
     ros.plant()
-    ros.controller(controller=TEST_CONTROLLER, use_stamped_cmd_vel=True)
+    ros.controller(controller=TEST_CONTROLLER, use_stamped_cmd_vel=True, **PATIENT)
     pub = ros.publisher('cmd_vel', TwistStamped)
     ros.wait_for_subscriber(pub)
     ros.wait_flowing(gt)
@@ -122,7 +126,8 @@ def test_namespace_and_remap(ros):
     od = ros.record(ns + '/odom', Odometry)
     diag = ros.record('/diagnostics', DiagnosticArray)
     ros.plant(remaps=['__ns:=' + ns])
-    ros.controller(remaps=['__ns:=' + ns, 'cmd_vel:=nav/cmd_vel'], controller=TEST_CONTROLLER)
+    ros.controller(remaps=['__ns:=' + ns, 'cmd_vel:=nav/cmd_vel'], controller=TEST_CONTROLLER,
+                   **PATIENT)
     pub = ros.publisher(ns + '/nav/cmd_vel', Twist)
     ros.wait_for_subscriber(pub)
     ros.wait_flowing(jc, gt, od)

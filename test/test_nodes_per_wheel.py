@@ -27,7 +27,9 @@ def test_per_wheel_drives_the_plant_and_switches_only_at_rest(ros):
     jc = ros.record('joint_command', JointState)
     gt = ros.record('ground_truth/odom', Odometry)
     ros.plant()
-    ros.controller(controller='per_wheel')
+    # 0.6 s for the feedback to age out (a loaded machine holds the plant up now and then),
+    # and for the command: its timeout is what brings the base to rest for the switch
+    ros.controller(controller='per_wheel', cmd_vel_timeout=0.6, joint_state_timeout=0.6)
     pub = ros.publisher('cmd_vel', Twist)
     ros.wait_for_subscriber(pub)
     ros.wait_flowing(jc, gt)
