@@ -370,14 +370,16 @@ def odom_arrays(msgs):
     return t, pose, tw
 
 
-def reached(rec, cmd, t_end, tol=0.02):
+def reached(rec, cmd, t_end, tol=0.02, by_stamp=True):
     """
     Assert the true twist over the last 0.5 s before t_end is the command.
 
     Selected by the messages' stamps (``Recording.sent``): a client the machine holds up
-    receives them late, and a window of receive times then misses them.
+    receives them late, and a window of receive times then misses them. ``by_stamp``
+    False: by receive times (stamps on simulated time say nothing of the wall clock).
     """
-    _, _, tw = odom_arrays(rec.sent(t_end - 0.5, t_end))
+    msgs = rec.sent(t_end - 0.5, t_end) if by_stamp else rec.msgs(t_end - 0.5, t_end)
+    _, _, tw = odom_arrays(msgs)
     assert len(tw) > 10, f'only {len(tw)} ground truth messages'
     assert np.abs(tw.mean(axis=0) - np.asarray(cmd)).max() < tol, (tw.mean(axis=0), cmd)
 

@@ -183,7 +183,7 @@ def test_use_sim_time(ros):
         gaps = np.diff(stamps)
         assert np.all((gaps > 0.0149) & (gaps < 0.0251)), gaps   # 20 ms of sim time
         assert abs(len(stamps) - (sim1 - sim0) / 0.02) < 15         # 50 Hz sim = 25 Hz wall
-        reached(gt, cmd, t1)
+        reached(gt, cmd, t1, by_stamp=False)          # (stamped on simulated time)
         clock.running = False                         # paused: no control period passes
         pause(0.2)
         t2 = ros.stream(pub, twist(*cmd), 1.0)
