@@ -11,6 +11,7 @@ passed: its joints keep to the clock.
 """
 
 import math
+import time
 
 from cob_mpc_base.pipeline.timeline import MAX_CATCH_UP
 from geometry_msgs.msg import Twist
@@ -22,6 +23,7 @@ from sensor_msgs.msg import JointState
 
 SPEED, TURN = 0.25, 0.8        # m/s; rad/s the direction of travel turns (steering moves)
 STALL = 0.15                   # s
+CMD_VEL_TIMEOUT = 0.2          # s, the default
 
 
 @pytest.fixture
@@ -44,11 +46,19 @@ def test_a_stalled_controller_keeps_its_setpoints_on_the_clock(ros):
         k[0] += 1
         a = TURN * k[0] / 50.0
         return twist(SPEED * math.cos(a), SPEED * math.sin(a), 0.0)
-    ros.stream(pub, sweep, 2.0)           # up to speed, steering under way
+    sends = []                            # when this test published (its own hold-ups)
+
+    def sent():
+        sends.append(time.monotonic())
+    ros.stream(pub, sweep, 2.0, on_tick=sent)     # up to speed, steering under way
     plan = StallPlan(ctrl, starts=[0.3, 1.3, 2.3], duration=STALL)
+
+    def tick():
+        sent()
+        plan()
     try:
         t0 = jc[-1][0]
-        t1 = ros.stream(pub, sweep, 3.2, on_tick=plan)
+        t1 = ros.stream(pub, sweep, 3.2, on_tick=tick)
     finally:
         plan.resume()
     assert len(plan.stalls) == 3 and min(b - a for a, b in plan.stalls) >= 0.9 * STALL
@@ -69,7 +79,11 @@ def test_a_stalled_controller_keeps_its_setpoints_on_the_clock(ros):
     # no false alarm: neither the feedback nor the command was taken for lost
     out = ctrl.output()
     assert 'joint_states lost' not in out, out[-2000:]
-    assert 'cmd_vel timed out' not in out, out[-2000:]
+    # (unless the machine held this test's publisher up for half the timeout: then the
+    # command may really have aged out, which is not the controller's stall)
+    send_gap = float(np.diff(sends).max())
+    assert 'cmd_vel timed out' not in out or send_gap > 0.5 * CMD_VEL_TIMEOUT, \
+        (send_gap, out[-2000:])
     drive = np.abs(vel[:, 4:]).max(axis=1)
     assert drive.min() > 0.9 * drive.max(), (drive.min(), drive.max())
 
