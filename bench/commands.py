@@ -12,6 +12,7 @@ each bound holds on, and (with ``--steps-budget``) the held targets at an equal 
                              [--budget B|none] [--steps-budget 2.0] [--json FILE]
 
 ``--seeds`` runs the given seeds instead (e.g. files kept for checking only);
+``--per-file`` also prints each file's ratios against PF (which files a median rests on);
 ``--route-limit L`` and ``--route-rate R`` run ``mpc_route`` held to L rad/s (its steering
 limit within the budget) or planned at R rad/s, for the route's trade-off between steering
 and tracking (``--controllers pf,mpc_route --steps-budget 0`` for that alone).
@@ -77,6 +78,25 @@ def summarise(res, controllers, budget, kind):
             row['files'] = len(checks)
         out[c] = row
     return out
+
+
+def per_file(doc, controller='mpc_route') -> str:
+    """Return one line per kind and file: ``controller``'s figures and their ratios to PF."""
+    lines = [f'{controller} against pf, per file: max steer rate, tracking rms, reversals, '
+             'closest approach']
+    for kind, k in doc['kinds'].items():
+        for seed, f in k['files'].items():
+            if controller not in f or 'pf' not in f:
+                continue
+            c, p = f[controller], f['pf']
+            cols = []
+            for key, fmt in (('max_steer_rate', '.3f'), ('tracking_rms', '.4f'),
+                             ('reversals', 'g'), ('min_clearance', '.2f')):
+                r = _ratio(c[key], p[key])
+                cols.append(f'{format(c[key], fmt)}/{format(p[key], fmt)}' +
+                            ('' if r is None else f' = {r:.3f}x'))
+            lines.append(f'  {kind} seed {seed}: ' + ', '.join(cols))
+    return '\n'.join(lines) + '\n'
 
 
 def steps_at(cfg, budget, seeds, say):
@@ -167,6 +187,8 @@ def main(argv=None) -> int:
                     f'(default {registry.ROUTE_STEER_LIMIT})')
     ap.add_argument('--route-rate', type=float, metavar='R',
                     help='rate mpc_route plans at [rad/s] (default: min(own, budget))')
+    ap.add_argument('--per-file', action='store_true',
+                    help="also print each file's mpc_route figures against PF")
     ap.add_argument('--json', help='write the results here')
     ap.add_argument('--from-json', metavar='FILE',
                     help='print the tables of an earlier --json run, run nothing')
@@ -177,6 +199,8 @@ def main(argv=None) -> int:
         print(markdown(doc), end='')
         if 'steps' in doc:
             print('\n' + steps_markdown(doc['steps']), end='')
+        if a.per_file:
+            print('\n' + per_file(doc), end='')
         return 0
     if a.route_limit is not None:
         registry.ROUTE_STEER_LIMIT = a.route_limit
@@ -234,6 +258,8 @@ def main(argv=None) -> int:
     print(markdown(doc), end='')
     if 'steps' in doc:
         print('\n' + steps_markdown(doc['steps']), end='')
+    if a.per_file:
+        print('\n' + per_file(doc), end='')
     if a.json:
         with open(a.json, 'w', encoding='utf-8') as fh:
             json.dump(doc, fh, indent=1)

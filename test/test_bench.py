@@ -74,7 +74,8 @@ def test_commands_benchmark_runs_the_route_at_a_given_limit(tmp_path):
     out = tmp_path / 'commands.json'
     done = subprocess.run([sys.executable, str(ROOT / 'bench' / 'commands.py'), '--kinds',
                            'sweep', '--seeds', '0', '--controllers', 'pf,mpc_route',
-                           '--steps-budget', '0', '--route-limit', '1.5', '--json', str(out)],
+                           '--steps-budget', '0', '--route-limit', '1.5', '--per-file',
+                           '--json', str(out)],
                           capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, done.stderr
     doc = json.loads(out.read_text())
@@ -85,3 +86,7 @@ def test_commands_benchmark_runs_the_route_at_a_given_limit(tmp_path):
     assert files['mpc_route']['max_steer_rate'] <= 1.5 * 1.01
     assert files['pf']['max_steer_rate'] > 2.0
     assert files['mpc_route']['limit_violations'] == 0
+    # --per-file: the file's ratio against PF, from the figures in the json
+    ratio = files['mpc_route']['max_steer_rate'] / files['pf']['max_steer_rate']
+    line = [ln for ln in done.stdout.splitlines() if ln.startswith('  sweep seed 0: ')]
+    assert len(line) == 1 and f'= {ratio:.3f}x' in line[0].split(',')[0], line
