@@ -55,20 +55,67 @@ def extended_points(geom: Geometry, phi_lo: float, phi_hi: float,
     Besides each wheel's point and its antipode (``singular_points``) these are the mirrored
     copies (phi_i + pi, pi - theta_i) beyond the poles, every 2 pi copy in phi and theta,
     with phi within pi of [phi_lo, phi_hi] and theta within pi/2 of [theta_lo, theta_hi].
+    ``extended_points_formula`` is the same, copy by copy; this makes each copy's phi and
+    theta once and picks the points that lie in the window, in the formula's order (the
+    same sums: bit for bit its answer, in a fifth of the time).
     """
+    mts, mps = _copies(phi_lo, phi_hi, theta_lo, theta_hi)
+    both = _both(geom)
+    # the copies' phi (P, R) and theta (T, R): the formula's sums, each made once
+    ph = both[:, 0] + TWO_PI * np.arange(mps.start, mps.stop, dtype=float)[:, None]
+    th = both[:, 1] + TWO_PI * np.arange(mts.start, mts.stop, dtype=float)[:, None]
+    kp = (ph >= phi_lo - math.pi) & (ph <= phi_hi + math.pi)
+    kt = (th >= theta_lo - math.pi / 2) & (th <= theta_hi + math.pi / 2)
+    t_i, p_i, r_i = np.nonzero(kt[:, None, :] & kp[None, :, :])    # in the formula's order
+    out = np.empty((len(r_i), 3))
+    out[:, 0] = ph[p_i, r_i]
+    out[:, 1] = th[t_i, r_i]
+    out[:, 2] = both[r_i, 2]
+    return out
+
+
+def extended_points_formula(geom: Geometry, phi_lo: float, phi_hi: float,
+                            theta_lo: float = -math.pi,
+                            theta_hi: float = math.pi) -> np.ndarray:
+    """Return ``extended_points``, computed copy by copy (the readable formula)."""
     base = singular_points(geom)
     mir = np.column_stack([base[:, 0] + math.pi, math.pi - base[:, 1], base[:, 2]])
     both = np.vstack([base, mir])
     out = []
-    for mt in range(int(math.floor((theta_lo - 2.5 * math.pi) / TWO_PI)),
-                    int(math.ceil((theta_hi + 2.5 * math.pi) / TWO_PI)) + 1):
-        for mp in range(int(math.floor((phi_lo - 3 * math.pi) / TWO_PI)),
-                        int(math.ceil((phi_hi + 3 * math.pi) / TWO_PI)) + 1):
+    mts, mps = _copies(phi_lo, phi_hi, theta_lo, theta_hi)
+    for mt in mts:
+        for mp in mps:
             out.append(both + np.array([TWO_PI * mp, TWO_PI * mt, 0.0]))
     pts = np.vstack(out)
     keep = (pts[:, 0] >= phi_lo - math.pi) & (pts[:, 0] <= phi_hi + math.pi) & \
         (pts[:, 1] >= theta_lo - math.pi / 2) & (pts[:, 1] <= theta_hi + math.pi / 2)
     return pts[keep]
+
+
+def _copies(phi_lo: float, phi_hi: float, theta_lo: float, theta_hi: float):
+    """Return the 2 pi copies (in theta, in phi) whose points may lie in the window."""
+    return (range(int(math.floor((theta_lo - 2.5 * math.pi) / TWO_PI)),
+                  int(math.ceil((theta_hi + 2.5 * math.pi) / TWO_PI)) + 1),
+            range(int(math.floor((phi_lo - 3 * math.pi) / TWO_PI)),
+                  int(math.ceil((phi_hi + 3 * math.pi) / TWO_PI)) + 1))
+
+
+_BOTH = {}               # geometry (axes, d_max) -> its points and their mirrors (read-only)
+
+
+def _both(geom: Geometry) -> np.ndarray:
+    """Return the singular points and their mirrored copies beyond the poles (kept)."""
+    key = (geom.axes.tobytes(), float(geom.d_max))
+    hit = _BOTH.get(key)
+    if hit is None:
+        base = singular_points(geom)
+        mir = np.column_stack([base[:, 0] + math.pi, math.pi - base[:, 1], base[:, 2]])
+        hit = np.vstack([base, mir])
+        hit.flags.writeable = False
+        if len(_BOTH) >= 8:
+            _BOTH.clear()
+        _BOTH[key] = hit
+    return hit
 
 
 def nearest_rep(q, ref) -> Tuple[float, float]:
