@@ -2,17 +2,21 @@
 The route's window and grid look-ups give exactly what their readable formulas give.
 
 Oracles: ``metric.extended_points_formula`` (the singular points of a window, copy by copy)
-beside ``extended_points``; equality is exact (the same sums, in the same order), over
-windows anywhere in the extended coordinates (a command that keeps turning takes the ICM's
-phi far from 0).
+beside ``extended_points``, and ``Grid.node`` beside the grid's table of every cell's nodes
+(``Grid._cell``); equality is exact (the same sums in the same order, the same integers),
+over windows and cells anywhere in the extended coordinates (a command that keeps turning
+takes the ICM's phi far from 0).
 """
 
 import dataclasses
 import math
 
 from cob_mpc_base.config import default_config
+from cob_mpc_base.icm.route.follower import RouteMpc
+from cob_mpc_base.icm.route.grid import _DJ, _DK, Grid, GRID_N_PHI
 from cob_mpc_base.icm.route.metric import extended_points, extended_points_formula
 import numpy as np
+import pytest
 
 CFG = default_config()
 
@@ -59,3 +63,48 @@ def test_extended_points_of_another_geometry():
                               extended_points_formula(g, -2.0, 3.0, -1.0, 1.0))
     assert not np.array_equal(extended_points(geom, -2.0, 3.0, -1.0, 1.0),
                               extended_points(other, -2.0, 3.0, -1.0, 1.0))
+
+
+def _cell_formula(grid, j0: int, k0: int):
+    """Return (nodes, positions, all alive) of cell (j0, k0) by ``Grid.node`` itself."""
+    jj, kk = _DJ + j0, _DK + k0
+    nodes = grid.node(jj, kk)
+    pos = np.column_stack([jj * grid.h, -math.pi / 2 + (kk + 0.5) * grid.h])
+    return nodes, pos, bool(grid.alive[nodes].all())
+
+
+@pytest.mark.parametrize('regions', [False, True])
+def test_grid_cells_are_the_formula(regions):
+    planner = RouteMpc(CFG)
+    grid = (planner.passing_planner if regions else planner.planner).grid
+    rng = np.random.default_rng(5)
+    cells = [(int(j), int(k)) for j, k in rng.integers(-2000, 2000, size=(600, 2))]
+    rows = (-1, 0, grid.m - 1, grid.m, 2 * grid.m - 1, 2 * grid.m)
+    cells += [(j, k) for j in range(-2, grid.n_phi + 2) for k in rows]
+    for j0, k0 in cells:
+        cell = grid._cell(j0, k0)
+        nodes, pos, alive = _cell_formula(grid, j0, k0)
+        assert cell.nodes.dtype == nodes.dtype and np.array_equal(cell.nodes, nodes)
+        assert np.array_equal(cell.pos, pos) and cell.all_alive == alive
+        assert not cell.nodes.flags.writeable and not cell.pos.flags.writeable
+
+
+def test_grid_cells_where_nodes_are_dead():
+    # a geometry whose singular points lie on grid nodes: cells round them are not all alive
+    h = 2 * math.pi / GRID_N_PHI
+    phi, theta = 6 * h, -math.pi / 2 + 18.5 * h          # the node of column 6, row 18
+    d_max = 0.3
+    r = d_max / math.tan(theta)                          # wheel 0's axis: singular there
+    axes = np.array([[-r * math.sin(phi), r * math.cos(phi)], [0.0, -d_max], [0.25, 0.1],
+                     [-0.25, 0.1]])
+    geom = dataclasses.replace(CFG.geometry, axes=axes, d_max=d_max)
+    grid = Grid(geom, 2.0 / 3.0, GRID_N_PHI)
+    assert not grid.alive.all()
+    dead = 0
+    for j0 in range(-GRID_N_PHI, 2 * GRID_N_PHI):
+        for k0 in range(-grid.m, 3 * grid.m):
+            cell = grid._cell(j0, k0)
+            nodes, pos, alive = _cell_formula(grid, j0, k0)
+            assert np.array_equal(cell.nodes, nodes) and cell.all_alive == alive
+            dead += not alive
+    assert dead > 0

@@ -57,6 +57,12 @@ class Grid:
         dp = (self.pos[:, None, 0] - pts[None, :, 0] + math.pi) % TWO_PI - math.pi
         dt = self.pos[:, None, 1] - pts[None, :, 1]
         self.alive = np.hypot(dp, dt).min(axis=1) > 1e-6
+        # the nodes of every cell, made once: a cell's nodes depend on it only modulo the
+        # grid's periods (n_phi columns, 2 m rows over both poles), its positions do not
+        self._cell_nodes = self.node(_DJ + np.arange(self.n_phi)[:, None, None],
+                                     _DK + np.arange(2 * self.m)[None, :, None])
+        self._cell_alive = self.alive[self._cell_nodes].all(axis=-1)
+        self._cell_nodes.flags.writeable = self._cell_alive.flags.writeable = False
         rows, cols, cost = [], [], []
         for dj, dk in _STENCIL:
             src = np.arange(self.n_phi * self.m)
@@ -108,14 +114,20 @@ class Grid:
         return self._cells.cache_info().currsize
 
     def _cell(self, j0: int, k0: int) -> Cell:
-        """Return the ``around`` answer of grid cell (j0, k0)."""
+        """
+        Return the ``around`` answer of grid cell (j0, k0).
+
+        Its nodes are ``node(_DJ + j0, _DK + k0)``, read from the table of every cell's
+        nodes made with the grid (the same integers: ``node`` folds j0 and k0 modulo the
+        grid's periods first); its positions are computed here.
+        """
         jj, kk = _DJ + j0, _DK + k0
         pos = np.empty((16, 2))
         pos[:, 0] = jj * self.h
         pos[:, 1] = -math.pi / 2 + (kk + 0.5) * self.h
-        nodes = self.node(jj, kk)
-        pos.flags.writeable = nodes.flags.writeable = False
-        return Cell(nodes, pos, bool(self.alive[nodes].all()))
+        pos.flags.writeable = False
+        jc, kc = j0 % self.n_phi, k0 % (2 * self.m)
+        return Cell(self._cell_nodes[jc, kc], pos, bool(self._cell_alive[jc, kc]))
 
 
 @functools.lru_cache(maxsize=8)
