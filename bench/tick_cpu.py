@@ -10,8 +10,9 @@ CPU time (``time.thread_time_ns``) and the wall time (``time.perf_counter_ns``) 
 part: taking the inputs (per topic; the checks and odometry of the joint_states), the
 controller (``BaseController.update``), the command's encoding and publish, what comes
 after it in the tick (odometry, odom and /tf, stats), and the time
-from the tick's start to the ``joint_command`` publish (its start and its return), and how
-late the tick started after its grid time (``lateness``, on the node's clock). Only ticks
+from the tick's start to the ``joint_command`` publish (its start and its return), how
+late the tick started after its grid time (``lateness``, on the node's clock), and the
+garbage collections in the tick (``gc``; ``gc_to_publish``: those before the publish). Only ticks
 that publish a ``joint_command`` count. ``--baseline DIR`` runs the same instrumented node
 from another checkout beside it, on the same inputs (outputs under ``baseline/``): before
 and after a change, in one run. Prints median, p99 and mean [us]
@@ -37,7 +38,7 @@ NODE_PARTS = (('inputs', '_take_inputs'), ('joint_states', '_on_joint_states'),
               ('odom', '_publish_odom'))
 PARTS = ('inputs', 'take_emergency_stop', 'take_joint_states', 'take_cmd_vel',
          'joint_states', 'controller', 'command', 'odometry', 'odom', 'to_publish',
-         'published', 'tick', 'lateness')
+         'published', 'tick', 'lateness', 'gc', 'gc_to_publish')
 
 
 class Recorder:
@@ -136,6 +137,19 @@ def instrument(rec: Recorder) -> None:
             if command:
                 rec.mark('published')
     Publisher.publish = timed_publish
+    import gc
+    began = []
+
+    def on_gc(phase, info):
+        if phase == 'start':
+            began[:] = [time.thread_time_ns(), time.perf_counter_ns()]
+        elif began:
+            c, w = time.thread_time_ns() - began[0], time.perf_counter_ns() - began[1]
+            rec.add('gc', c, w)
+            if rec.cur is not None and 'to_publish' not in rec.cur:
+                rec.add('gc_to_publish', c, w)
+            began.clear()
+    gc.callbacks.append(on_gc)
 
 
 def node_main(out: str, argv) -> None:
