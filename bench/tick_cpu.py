@@ -16,10 +16,12 @@ garbage collections in the tick (``gc``; ``gc_to_publish``: those before the pub
 that publish a ``joint_command`` count. ``--baseline DIR`` runs the same instrumented node
 from another checkout beside it, on the same inputs (outputs under ``baseline/``): before
 and after a change, in one run. Prints median, p99 and mean [us]
-per part; ``--profile`` also a cProfile of the ticks (it inflates them several times).
+per part; ``--profile`` also a cProfile of the ticks (it inflates them several times),
+``--profile-slow`` one of the slowest 2 % of them only (by thread CPU to the publish, each
+tick profiled on its own): what makes the p99 ticks slow.
 
     python bench/tick_cpu.py [--duration 60] [--warmup 5] [--controller mpc_route]
-                             [--baseline DIR] [--profile] [--json FILE]
+                             [--baseline DIR] [--profile | --profile-slow] [--json FILE]
 """
 
 import argparse
@@ -49,6 +51,7 @@ class Recorder:
         self.cur = None
         self.t0 = None
         self.profile = None       # a cProfile.Profile of the ticks (``--profile``)
+        self.slow = None          # (CPU to the publish, profile) per tick (``--profile-slow``)
 
     def start(self):
         """Begin a tick."""
@@ -112,6 +115,9 @@ def instrument(rec: Recorder) -> None:
     def timed_tick(self):
         rec.start()
         start_ns = self.get_clock().now().nanoseconds
+        if rec.slow is not None:
+            import cProfile
+            rec.profile = cProfile.Profile()
         if rec.profile is not None:
             rec.profile.enable()
         try:
@@ -119,6 +125,8 @@ def instrument(rec: Recorder) -> None:
         finally:
             if rec.profile is not None:
                 rec.profile.disable()
+            if rec.slow is not None and rec.cur is not None and 'to_publish' in rec.cur:
+                rec.slow.append((rec.cur['to_publish'][0], rec.profile))
             if rec.cur is not None and self.timeline.grid is not None:
                 # how late the tick started after its grid time (its stamp) [ns]
                 late = start_ns - int(round(self.timeline.grid * 1e9))
@@ -155,14 +163,23 @@ def instrument(rec: Recorder) -> None:
 def node_main(out: str, argv) -> None:
     """Run the instrumented mpc_controller; write the per-tick figures to ``out`` at exit."""
     rec = Recorder()
-    if os.environ.get('TICK_CPU_PROFILE'):
+    if os.environ.get('TICK_CPU_PROFILE') == 'slow':
+        rec.slow = []
+    elif os.environ.get('TICK_CPU_PROFILE'):
         import cProfile
         rec.profile = cProfile.Profile()
     instrument(rec)
     from cob_mpc_base.ros import common, controller_node as cn
     code = cn.common.run(cn.ControllerNode, cn.NODE_NAME, cn.USAGE, argv)
     Path(out).write_text(json.dumps(rec.ticks))
-    if rec.profile is not None:
+    if rec.slow:
+        import pstats
+        slow = sorted(rec.slow, key=lambda x: x[0])[-max(1, len(rec.slow) // 50):]
+        stats = pstats.Stats(slow[0][1])
+        for _, p in slow[1:]:
+            stats.add(p)
+        stats.dump_stats(out + '.prof')
+    elif rec.profile is not None:
         rec.profile.dump_stats(out + '.prof')
     common.end_process(code)
 
@@ -206,7 +223,7 @@ def run(duration, warmup, controller, tmp, baseline=None, profile=False):
                 cmd += ['-r', r]
             env = dict(ros.env, PYTHONPATH=checkout)
             if profile:
-                env['TICK_CPU_PROFILE'] = '1'
+                env['TICK_CPU_PROFILE'] = profile
             procs[name] = Proc(f'tick_{name}', cmd, env, tmp / f'tick_{name}.log')
             ros.procs.append(procs[name])
         fault_source(ros, 'twist', '--rate', 50, '--twist', 0.25, 0.0, 0.1, '--sweep', 0.5,
@@ -225,7 +242,9 @@ def run(duration, warmup, controller, tmp, baseline=None, profile=False):
         if profile:
             import pstats
             print(f'--- {name}: cProfile of the ticks')
-            pstats.Stats(str(tmp / f'{name}.json.prof')).sort_stats('tottime').print_stats(40)
+            st = pstats.Stats(str(tmp / f'{name}.json.prof'))
+            st.sort_stats('cumulative').print_stats(45)
+            st.sort_stats('tottime').print_stats(30)
     return out
 
 
@@ -241,8 +260,10 @@ def main(argv=None):
     ap.add_argument('--controller', default='mpc_route')
     ap.add_argument('--baseline', default=None, metavar='DIR',
                     help='also run the instrumented node from this checkout (same inputs)')
-    ap.add_argument('--profile', action='store_true',
+    ap.add_argument('--profile', action='store_const', const='1', default=None,
                     help='also print a cProfile of the ticks (slows them: figures inflated)')
+    ap.add_argument('--profile-slow', dest='profile', action='store_const', const='slow',
+                    help='also print a cProfile of the slowest 2 %% of the ticks only')
     ap.add_argument('--json', default=None)
     a = ap.parse_args(argv)
     with tempfile.TemporaryDirectory() as tmp:
