@@ -3,7 +3,9 @@ The route's window and grid look-ups give exactly what their readable formulas g
 
 Oracles: ``metric.extended_points_formula`` (the singular points of a window, copy by copy)
 beside ``extended_points``, and ``Grid.node`` beside the grid's table of every cell's nodes
-(``Grid._cell``); equality is exact (the same sums in the same order, the same integers),
+(``Grid._cell``), and the route's shortcut (``RoutePlanner._shortcut``, its chain by
+``cheapest_chain``) beside ``_shortcut_formula``, its chain found by numpy on a cost matrix;
+equality is exact (the same sums in the same order, the same integers, the same choices),
 over windows and cells anywhere in the extended coordinates (a command that keeps turning
 takes the ICM's phi far from 0).
 """
@@ -15,6 +17,7 @@ from cob_mpc_base.config import default_config
 from cob_mpc_base.icm.route.follower import RouteMpc
 from cob_mpc_base.icm.route.grid import _DJ, _DK, Grid, GRID_N_PHI
 from cob_mpc_base.icm.route.metric import extended_points, extended_points_formula
+from cob_mpc_base.icm.route.planner import cheapest_chain
 import numpy as np
 import pytest
 
@@ -108,3 +111,55 @@ def test_grid_cells_where_nodes_are_dead():
             assert np.array_equal(cell.nodes, nodes) and cell.all_alive == alive
             dead += not alive
     assert dead > 0
+
+
+def _chain_formula(k: int, cost: np.ndarray):
+    """Return (chain, cost) of ``_shortcut_formula``'s dynamic programme on pair costs."""
+    ii, jj = np.triu_indices(k, 1)
+    m = np.full((k, k), np.inf)
+    m[ii, jj] = cost
+    best = np.full(k, np.inf)
+    best[0] = 0.0
+    back = np.zeros(k, dtype=int)
+    for j in range(1, k):
+        cand = best[:j] + m[:j, j]
+        back[j] = int(np.argmin(cand))
+        best[j] = cand[back[j]]
+    chain = [k - 1]
+    while chain[-1] != 0:
+        chain.append(int(back[chain[-1]]))
+    return chain[::-1], float(best[-1])
+
+
+def test_cheapest_chain_is_the_formula():
+    rng = np.random.default_rng(7)
+    for _ in range(3000):
+        k = int(rng.integers(2, 14))
+        n = k * (k - 1) // 2
+        cost = rng.choice([0.5, 1.0, 1.5], size=n) if rng.uniform() < 0.3 else \
+            rng.uniform(0.0, 3.0, size=n)           # ties, and continuous costs
+        special = rng.uniform(size=n)
+        cost = np.where(special < 0.05, np.inf, cost)
+        cost = np.where(special > 0.97, np.nan, cost)
+        chain, c = cheapest_chain(k, cost.tolist())
+        ref_chain, ref_c = _chain_formula(k, cost)
+        assert chain == ref_chain
+        assert c == ref_c or (math.isnan(c) and math.isnan(ref_c))
+
+
+@pytest.mark.parametrize('regions', [False, True])
+def test_shortcut_is_the_formula(regions):
+    m = RouteMpc(CFG)
+    p = m.passing_planner if regions else m.planner
+    rng = np.random.default_rng(11 + regions)
+    checked = 0
+    for _ in range(150):
+        start = rng.uniform([-4.0, -2.0], [4.0, 2.0])
+        goal = rng.uniform([-4.0, -2.0], [4.0, 2.0])
+        (a_s, a_g), _ = p._attach((start, goal))
+        through = p._through_table(a_s, a_g)
+        pts = p._unfold(start, p._node_path(through.start_node, through.goal_node), goal)
+        fast, ref = p._shortcut(pts), p._shortcut_formula(pts)
+        assert np.array_equal(fast[0], ref[0]) and fast[1] == ref[1] and fast[2] == ref[2]
+        checked += len(fast[0]) > 2
+    assert checked > 20                     # routes that keep corners, not only straight ones

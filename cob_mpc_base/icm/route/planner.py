@@ -13,6 +13,7 @@ metric (the speed path; the tests compare it with ``route_cost``).
 """
 
 from dataclasses import dataclass
+import functools
 from typing import List, NamedTuple, Optional, Sequence, Tuple
 
 import numpy as np
@@ -323,12 +324,24 @@ class RoutePlanner:
         Collinear grid steps are merged first; then every segment between two corners is
         costed in one batch and the cheapest chain from the first corner to the last is
         taken (the polyline itself is one of the chains, so this never costs more).
-        Returns (points, cost, steering).
+        Returns (points, cost, steering). ``_shortcut_formula`` is the same with the chain
+        found by numpy on a cost matrix; this finds it in plain floats (``cheapest_chain``:
+        the same sums and the same choices, bit for bit).
         """
-        if len(pts) > 2:
-            d = np.diff(pts, axis=0)
-            turn = np.abs(d[1:, 0] * d[:-1, 1] - d[1:, 1] * d[:-1, 0]) > 1e-9
-            pts = np.vstack([pts[:1], pts[1:-1][turn], pts[-1:]])
+        pts = _merged(pts)
+        k = len(pts)
+        ii, jj, _ = _pairs(k)
+        c, s = self.metric.segments(pts[ii], pts[jj])
+        chain, cost = cheapest_chain(k, c.tolist())
+        sl = s.tolist()
+        st = 0.0                  # added in turn (sum() of floats would compensate)
+        for a, b in zip(chain[:-1], chain[1:]):
+            st += sl[_pair_index(k, a, b)]
+        return pts[chain], cost, st
+
+    def _shortcut_formula(self, pts: np.ndarray):
+        """Return ``_shortcut``, the chain found on a cost matrix (the readable formula)."""
+        pts = _merged(pts)
         k = len(pts)
         ii, jj = np.triu_indices(k, 1)
         c, s = self.metric.segments(pts[ii], pts[jj])
@@ -348,3 +361,60 @@ class RoutePlanner:
         chain = chain[::-1]
         st = float(sum(steer[a, b] for a, b in zip(chain[:-1], chain[1:])))
         return pts[chain], float(best[-1]), st
+
+
+def _merged(pts: np.ndarray) -> np.ndarray:
+    """Return a polyline with its collinear steps merged (the corners and both ends)."""
+    if len(pts) > 2:
+        d = np.diff(pts, axis=0)
+        turn = np.abs(d[1:, 0] * d[:-1, 1] - d[1:, 1] * d[:-1, 0]) > 1e-9
+        pts = np.vstack([pts[:1], pts[1:-1][turn], pts[-1:]])
+    return pts
+
+
+@functools.lru_cache(maxsize=64)
+def _pairs(k: int):
+    """
+    Return ``np.triu_indices(k, 1)`` (read-only) and, per corner j, the pairs (i, j) i < j.
+
+    The pairs as their indices in the triu order (``_pair_index``).
+    """
+    ii, jj = np.triu_indices(k, 1)
+    ii.flags.writeable = jj.flags.writeable = False
+    cols = tuple(tuple(_pair_index(k, i, j) for i in range(j)) for j in range(k))
+    return ii, jj, cols
+
+
+def _pair_index(k: int, i: int, j: int) -> int:
+    """Return the index of the pair (i, j), i < j, in ``np.triu_indices(k, 1)``'s order."""
+    return i * k - i * (i + 1) // 2 + (j - i - 1)
+
+
+def cheapest_chain(k: int, cost: list) -> Tuple[List[int], float]:
+    """
+    Return the cheapest chain of corners 0 -> k - 1 and its cost, in plain floats.
+
+    ``cost``: the cost of each pair (i, j), i < j, in ``np.triu_indices(k, 1)``'s order.
+    The dynamic programme of ``_shortcut_formula``: best_j = min over i < j of best_i +
+    cost_ij, the first minimum as ``np.argmin`` takes it (the first NaN where there is
+    one), the same sums.
+    """
+    cols = _pairs(k)[2]
+    best = [0.0] * k
+    back = [0] * k
+    for j in range(1, k):
+        idx = cols[j]
+        bi, bv = 0, best[0] + cost[idx[0]]
+        if bv == bv:
+            for i in range(1, j):
+                v = best[i] + cost[idx[i]]
+                if v < bv:
+                    bi, bv = i, v
+                elif v != v:
+                    bi, bv = i, v
+                    break
+        back[j], best[j] = bi, bv
+    chain = [k - 1]
+    while chain[-1] != 0:
+        chain.append(back[chain[-1]])
+    return chain[::-1], best[-1]
