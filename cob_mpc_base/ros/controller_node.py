@@ -9,7 +9,8 @@ stamp; on simulated time the tick's time); then the gate says what the controlle
 (wait, run with or without a command and feedback, hold for the e-stop, brake and hold for
 an exit) and the node publishes the result in its output mode. Only what decides the
 command comes before its publish (the e-stop, the newest valid joint_states, cmd_vel, the
-gate and the controller); what it does not need follows it in the same tick. Odometry comes
+gate and the controller); what it does not need follows it in the same tick, the garbage
+collector's due work last (``ros/collector.py``). Odometry comes
 from the measured joint states through the core's ``Odometry`` (every valid message, in
 arrival order), stamped with the joint states it comes from, and is broadcast as odom ->
 base_link on ``/tf`` too; ``/diagnostics`` reports the controller's health.
@@ -74,6 +75,7 @@ from std_msgs.msg import Bool, Float64MultiArray
 from std_srvs.srv import Empty
 
 from . import cdr, common
+from .collector import Collector
 from .controller_diagnostics import diagnostics_message
 from .controller_params import (NODE_NAME, OUTPUT_MODES, OWN_BY_NAME, OWN_PARAMS,  # noqa: F401
                                 USAGE)
@@ -204,6 +206,10 @@ class ControllerNode(Node):
         self.add_post_set_parameters_callback(self._apply)
         self.create_timer(self.cfg.period, self._tick)
         self.create_timer(self.own['diagnostics_period'], self._diagnostics)
+        # the garbage collector works after the publish (ros/collector.py); what start-up
+        # made stays out of its way
+        self.collector = Collector()
+        self.collector.freeze()
         self.get_logger().info(
             f'controller {self.cfg.controller!r}, output {self.mode!r}, period '
             f'{self.cfg.period * 1e3:.0f} ms, cmd_vel_timeout {self.cfg.cmd_vel_timeout} s; '
@@ -504,6 +510,7 @@ class ControllerNode(Node):
                 self._control(now, tick)
             finally:
                 self._settle_inputs()
+                self.collector.after_tick()     # (after the publish: the command is out)
             return
         # A late tick (the process was held up) stands for the periods that passed: they
         # are caught up with the inputs they had. The messages sent meanwhile are newer
@@ -515,6 +522,7 @@ class ControllerNode(Node):
         finally:
             self._take_inputs(self.get_clock().now().nanoseconds)
             self._settle_inputs()
+            self.collector.after_tick()
 
     def _control(self, now: float, tick) -> None:
         """Run one control period (``tick`` says how many it stands for) and publish."""
