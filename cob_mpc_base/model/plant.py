@@ -261,10 +261,15 @@ class Plant(SetpointInput):
         half_dt = 0.5 * dt
         f, radius, e = self._f, g.radius, g.offset
         steer, srate, dpos, drate = [], [], [], []
+        # ``fit_twist`` of the new state, its sums taken in the same loop (the same
+        # operations in the same order; test_core_scalar_paths holds the two together)
+        scx = scy = srr = sbx = sby = sm = 0.0
+        fit = []
+        cos, sin = math.cos, math.sin
         # clipping written as conditionals: the same values as min(max(v, -m), m), cheaper
-        for sc, src, rl, st0, sr0, dp0, dr0 in zip(
+        for sc, src, rl, st0, sr0, dp0, dr0, px, py in zip(
                 s_cmd, sr_cmd, roll, self._steer, self._steer_rate,
-                self._drive_pos, self._drive_rate):
+                self._drive_pos, self._drive_rate, self._ax, self._ay):
             drc = rl + f * src
             err = sc + src * lead - st0
             err = 0.0 if err != err else (err + pi) % two_pi - pi
@@ -280,10 +285,26 @@ class Plant(SetpointInput):
             srate.append(sr)
             dpos.append(dp0 + half_dt * (dr0 + dr))
             drate.append(dr)
+            cb, sb = cos(st), sin(st)
+            vc = radius * (dr - f * sr)
+            cx, cy = px + e * sb, py - e * cb
+            bx, by = vc * cb, vc * sb
+            fit.append((cx, cy, bx, by))
+            scx += cx
+            scy += cy
+            srr += cx * cx + cy * cy
+            sbx += bx
+            sby += by
+            sm += cx * by - cy * bx
         self._steer, self._steer_rate, self._drive_pos, self._drive_rate = \
             steer, srate, dpos, drate
-        vx, vy, w, self.residual = fit_twist(steer, srate, drate, self._ax, self._ay,
-                                             f, radius, e)
+        n = len(steer)
+        w = (sm - (scx * sby - scy * sbx) / n) / (srr - (scx * scx + scy * scy) / n)
+        vx = (sbx + scy * w) / n
+        vy = (sby - scx * w) / n
+        res = sum([(vx - w * cy - bx) ** 2 + (vy + w * cx - by) ** 2
+                   for cx, cy, bx, by in fit])
+        self.residual = math.sqrt(res / n)
         self._twist = [vx, vy, w]
         # odometry.integrate_pose, on lists
         x, y, yaw = self._pose
@@ -309,6 +330,28 @@ class Plant(SetpointInput):
             dr = [v + e for v, e in zip(dr, noise)]
         return (self.t, steer, sr, list(self._drive_pos), dr, list(self._pose),
                 list(self._twist), self.residual)
+
+    def sample_into(self, buf) -> None:
+        """
+        Append the fields of ``sample`` to ``buf`` (an ``array.array('d')``), flattened.
+
+        The same numbers in the same order as ``sample`` (t, steer, steer rates, drive
+        positions, drive rates, pose, twist, residual), without the copies it makes, for
+        the simulation loop's log; with measurement noise configured, ``sample`` itself
+        (the same random draws).
+        """
+        if self.noise_steer > 0 or self.noise_rate > 0:
+            t, steer, sr, dpos, dr, pose, twist, res = self.sample()
+            buf.fromlist([t, *steer, *sr, *dpos, *dr, *pose, *twist, res])
+            return
+        buf.append(self.t)
+        buf.fromlist(self._steer)
+        buf.fromlist(self._steer_rate)
+        buf.fromlist(self._drive_pos)
+        buf.fromlist(self._drive_rate)
+        buf.fromlist(self._pose)
+        buf.fromlist(self._twist)
+        buf.append(self.residual)
 
     def state(self, noisy: bool = True) -> PlantState:
         """Return the current state; measurement noise is added when configured."""

@@ -7,6 +7,7 @@ the ROS node treats ``cmd_vel``. Used by the comparison, the bag replay and the 
 """
 
 from array import array
+import functools
 from typing import Callable, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
@@ -26,6 +27,12 @@ def hold_schedule(targets: Sequence[Tuple[Sequence[float], float]], rate: float 
         events += [(t + k / rate, tuple(float(v) for v in twist)) for k in range(n)]
         t += n / rate
     return events
+
+
+def _sample_into(plant, buf: array) -> None:
+    """Append a plant's ``sample`` to ``buf``, flattened (for plants without sample_into)."""
+    t, st, sr, dpos, dr, pose, twist, res = plant.sample()
+    buf.fromlist([t, *st, *sr, *dpos, *dr, *pose, *twist, res])
 
 
 def simulate(cfg: Config, events: Sequence[Command], duration: Optional[float] = None,
@@ -72,6 +79,7 @@ def simulate(cfg: Config, events: Sequence[Command], duration: Optional[float] =
     rows, samples = array('d'), array('d')
     twists = [None if np.isnan(c).any() else tuple(c.tolist()) for c in cmds]
     next_report = 1.0
+    sample_into = getattr(plant, 'sample_into', None) or functools.partial(_sample_into, plant)
     for k in range(k_total):
         out = bc.update(twists[k])
         w = out.command
@@ -86,11 +94,9 @@ def simulate(cfg: Config, events: Sequence[Command], duration: Optional[float] =
                        *out.target.tolist(), out.scale, out.clearance, out.solve_ms,
                        out.iterations, out.aligning, out.limited, out.guarded])
         plant.advance()
-        t, st, sr, dpos, dr, pose, twist, res = plant.sample()
-        samples.fromlist([t, *st, *sr, *dpos, *dr, *pose, *twist, res])
+        sample_into(samples)
         plant.advance()
-        t, st, sr, dpos, dr, pose, twist, res = plant.sample()
-        samples.fromlist([t, *st, *sr, *dpos, *dr, *pose, *twist, res])
+        sample_into(samples)
         if progress is not None and times[k] >= next_report:
             progress(float(times[k]), float(duration))
             next_report += 1.0

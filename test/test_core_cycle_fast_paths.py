@@ -1,0 +1,54 @@
+"""
+Fast paths of the control cycle and the plant step against the formulas they stand for.
+
+``Plant.advance`` takes the least-squares fit of the new state in its own loop: its twist
+and residual are ``fit_twist`` of that state, bit for bit. ``Plant.sample_into`` appends
+exactly what ``Plant.sample`` returns.
+"""
+
+from array import array
+import math
+
+from cob_mpc_base.config import default_config
+from cob_mpc_base.model.plant import fit_twist, Plant
+import numpy as np
+
+CFG = default_config()
+
+
+def _random_plant(seed: int, **kwargs):
+    """Yield a plant after each of 300 steps under random setpoints (some refused)."""
+    g, lim = CFG.geometry, CFG.limits
+    plant = Plant(g, lim, steer=np.random.default_rng(seed).uniform(-3, 3, g.n), **kwargs)
+    rng = np.random.default_rng(seed + 1)
+    for k in range(300):
+        s, sr, dr = rng.normal(0.0, 2.0, (3, g.n)) * (1.0 if k % 5 else 20.0)
+        if k % 7 == 0:
+            s[1] = math.nan
+        plant.command_lists(s.tolist(), sr.tolist(), dr.tolist())
+        plant.advance()
+        yield plant
+
+
+def test_advance_twist_and_residual_are_fit_twist():
+    g = CFG.geometry
+    ax, ay = g.axes[:, 0].tolist(), g.axes[:, 1].tolist()
+    seen = 0
+    for seed in range(3):
+        for plant in _random_plant(seed):
+            want = fit_twist(plant._steer, plant._steer_rate, plant._drive_rate, ax, ay,
+                             g.f, g.radius, g.offset)
+            assert (*plant._twist, plant.residual) == want
+            seen += plant.residual > 1e-6               # slipping states are among them
+    assert seen > 100
+
+
+def test_sample_into_appends_sample():
+    for kwargs in ({}, {'noise_steer': 0.01, 'noise_rate': 0.02}):
+        a = _random_plant(7, **kwargs)
+        b = _random_plant(7, **kwargs)
+        for pa, pb in zip(a, b):
+            buf = array('d')
+            pa.sample_into(buf)
+            t, st, sr, dpos, dr, pose, twist, res = pb.sample()
+            assert buf.tolist() == [t, *st, *sr, *dpos, *dr, *pose, *twist, res]
