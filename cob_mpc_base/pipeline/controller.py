@@ -127,6 +127,7 @@ class BaseController:
         self._clr_key = None
         self._speed_floor = speed_floor(self.cfg)
         self._base_limits = BaseLimits.from_values(self.cfg.values, self.cfg.period)
+        self._base_active = self._base_limits.active
 
     @property
     def at_rest(self) -> bool:
@@ -168,8 +169,9 @@ class BaseController:
             ph, th = float(self.x[0]), float(self.x[1])
             c = math.cos(th)
             toward = (c * math.cos(ph), c * math.sin(ph), math.sin(th))
-            twist = limit_base_twist(self._base_limits, self._conditioner(twist, toward),
-                                     self._base_prev)
+            twist = self._conditioner(twist, toward)
+            if self._base_active:          # (without limits it would return twist itself)
+                twist = limit_base_twist(self._base_limits, twist, self._base_prev)
             self._base_prev = twist
             twist, limited = self._limiter(twist)
         if self.align_goal is not None:
@@ -177,7 +179,8 @@ class BaseController:
         t0 = time.perf_counter()
         self.target = self.choose_target(twist)
         x = self.x.tolist()
-        settled = self.target[2] == 0.0 and self.rho == 0.0 and self.rho_dot == 0.0
+        rho_d = self.target.tolist()[2]
+        settled = rho_d == 0.0 and self.rho == 0.0 and self.rho_dot == 0.0
         if settled and x[2] == 0.0 and x[3] == 0.0 and self.at_rest:
             # at rest and told to stay: nothing to solve, the setpoints stay what they are
             self.icm.reset()
@@ -186,7 +189,7 @@ class BaseController:
                           solve_ms=1e3 * (time.perf_counter() - t0), iterations=0, cost=0.0,
                           aligning=False, limited=limited)
         ctx = StepContext(rho=float(self.rho), rho_dot=float(self.rho_dot),
-                          rho_goal=float(self.target[2]), rho_filter=RhoDynamics.of(cfg))
+                          rho_goal=rho_d, rho_filter=RhoDynamics.of(cfg))
         res = self.icm.step(self.x, self.target[:2], context=ctx)
         x1 = np.array(res.x_next, dtype=float)          # a copy: desaturation may blend it
         finite = math.isfinite(x1.sum())
