@@ -3,7 +3,9 @@ Fast paths of the control cycle and the plant step against the formulas they sta
 
 ``Plant.advance`` takes the least-squares fit of the new state in its own loop: its twist
 and residual are ``fit_twist`` of that state, bit for bit. ``Plant.sample_into`` appends
-exactly what ``Plant.sample`` returns.
+exactly what ``Plant.sample`` returns. ``CommandConditioner`` keeps the slowest wheel of
+the last direction it was asked about: ``widening`` and ``keep_away`` still give the numbers
+of their formulas, whichever direction was asked about before.
 """
 
 from array import array
@@ -11,6 +13,7 @@ import math
 
 from cob_mpc_base.config import default_config
 from cob_mpc_base.model.plant import fit_twist, Plant
+from cob_mpc_base.pipeline.conditioning import CommandConditioner, SENS_MAX, SENS_REF
 import numpy as np
 
 CFG = default_config()
@@ -52,3 +55,25 @@ def test_sample_into_appends_sample():
             pa.sample_into(buf)
             t, st, sr, dpos, dr, pose, twist, res = pb.sample()
             assert buf.tolist() == [t, *st, *sr, *dpos, *dr, *pose, *twist, res]
+
+
+def test_conditioner_slowest_wheel_is_its_formula():
+    g = CFG.geometry
+    cond = CommandConditioner(g.d_max, CFG.rho_epsilon, g.axes)
+    fresh = CommandConditioner(g.d_max, CFG.rho_epsilon, g.axes)
+    rng = np.random.default_rng(11)
+    dirs = rng.normal(0.0, 1.0, (400, 3))
+    dirs[::3] = cond.nulls[0] + 0.05 * dirs[::3]        # many near a singular direction
+    near = 0
+    for k, v in enumerate(dirs):
+        u = tuple((v / np.linalg.norm(v)).tolist())
+        m, i = min((math.hypot(u[0] - u[2] * y, u[1] + u[2] * x), i)
+                   for i, (x, y) in enumerate(cond.axes))
+        want = min(SENS_MAX, max(1.0, SENS_REF / m)) if m > 0.0 else SENS_MAX
+        near += m < SENS_REF
+        toward = tuple(dirs[k - 1] / np.linalg.norm(dirs[k - 1]))
+        assert cond.widening(u) == want
+        assert cond.keep_away(u, 0.05, toward) == fresh.keep_away(tuple(u), 0.05, toward)
+        assert cond.widening((u[0], u[1], u[2])) == want     # an equal tuple, not the same
+        fresh = CommandConditioner(g.d_max, CFG.rho_epsilon, g.axes)
+    assert near > 50

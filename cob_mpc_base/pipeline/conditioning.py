@@ -85,6 +85,7 @@ class CommandConditioner:
         self.nulls = None if self.axes is None else tuple(
             (y / n, -x / n, 1.0 / n) for x, y, n in
             ((x, y, math.sqrt(x * x + y * y + 1.0)) for x, y in self.axes))
+        self._slow_u, self._slow = None, None      # ``_slowest``'s last question and answer
         self.reset()
 
     def keep_away(self, u, allow: float, toward=None):
@@ -106,8 +107,7 @@ class CommandConditioner:
         if allow <= 0.0 or self.axes is None:
             return u
         u0, u1, u2 = u
-        m, i = min((math.hypot(u0 - u2 * y, u1 + u2 * x), i)
-                   for i, (x, y) in enumerate(self.axes))
+        m, i = self._slowest(u)
         if m >= SENS_REF:
             return u
         x, y = self.axes[i]
@@ -152,11 +152,26 @@ class CommandConditioner:
         ca, sa = math.cos(b), math.sin(b)
         return (ca * u0 + sa * w0, ca * u1 + sa * w1, ca * u2 + sa * w2)
 
+    def _slowest(self, u) -> Tuple[float, int]:
+        """
+        Return (speed, index) of the slowest wheel per unit rho at direction u.
+
+        The last answer is kept for the same tuple u: a held direction is asked about
+        twice per period (``widening``, then ``keep_away``), the same numbers both times.
+        """
+        if u is self._slow_u:
+            return self._slow
+        u0, u1, u2 = u
+        out = min((math.hypot(u0 - u2 * y, u1 + u2 * x), i)
+                  for i, (x, y) in enumerate(self.axes))
+        self._slow_u, self._slow = u, out
+        return out
+
     def widening(self, u) -> float:
         """Return the factor the jitter band widens by at direction u (1 far from singular)."""
         if self.axes is None:
             return 1.0
-        m = min(math.hypot(u[0] - u[2] * y, u[1] + u[2] * x) for x, y in self.axes)
+        m = self._slowest(u)[0]
         return min(SENS_MAX, max(1.0, SENS_REF / m)) if m > 0.0 else SENS_MAX
 
     def reset(self) -> None:
