@@ -1,0 +1,41 @@
+"""bench/pipeline_stages.py: the stages add up to the cycle; timing them changes nothing."""
+
+import importlib.util
+import json
+from pathlib import Path
+import subprocess
+import sys
+
+ROOT = Path(__file__).resolve().parents[1]
+_SPEC = importlib.util.spec_from_file_location('pipeline_stages',
+                                               ROOT / 'bench' / 'pipeline_stages.py')
+pipeline_stages = importlib.util.module_from_spec(_SPEC)
+_SPEC.loader.exec_module(pipeline_stages)
+
+
+def test_stages_add_up_to_the_cycle(tmp_path):
+    out = tmp_path / 'stages.json'
+    done = subprocess.run([sys.executable, str(ROOT / 'bench' / 'pipeline_stages.py'),
+                           '--repeat', '1', '--controllers', 'pf', '--json', str(out)],
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    f = json.loads(out.read_text())['controllers']['pf']
+    assert f['cycles'] == 1475                     # 27.5 s of commands + 2 s tail at 50 Hz
+    inside = [f[k] for k in pipeline_stages.INSIDE]
+    assert all(v > 0.0 for v in inside)
+    assert 0.0 < f['  of it lookahead'] <= f['desaturation']
+    assert sum(inside) <= f['update'] <= f['wrapped']
+    assert f['rest of update'] >= 0.0 and f['plant steps + log'] > 0.0
+    assert 'lookahead' in done.stdout and 'pf' in done.stdout
+
+
+def test_timing_the_stages_leaves_the_setpoints():
+    from cob_mpc_base.config import default_config
+    from cob_mpc_base.interface.bags import read_velocity
+    cfg = default_config()
+    events = read_velocity(pipeline_stages.DEFAULT_BAG).events[:200]
+    plain, _, _ = pipeline_stages.run(cfg, events, 5.0, 'pf', False)
+    timed, acc, _ = pipeline_stages.run(cfg, events, 5.0, 'pf', True)
+    for k in ('steer', 'steer_rate', 'drive_rate', 'icm', 'pose'):
+        assert (getattr(plain, k) == getattr(timed, k)).all(), k
+    assert set(acc) == {label for label, _ in pipeline_stages.STAGES} | {'update'}
