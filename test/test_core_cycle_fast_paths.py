@@ -1,14 +1,16 @@
 """
 Fast paths of the control cycle and the plant step against the formulas they stand for.
 
-``Plant.advance`` takes the least-squares fit of the new state in its own loop: its twist
-and residual are ``fit_twist`` of that state, bit for bit. ``Plant.sample_into`` appends
+``Plant.advance`` takes the least-squares fit of the new state and the drive rates' rolling
+part in its own loop: its twist and residual are ``fit_twist`` of that state, its rolling
+part that of ``_take_setpoints`` and ``_rolling``, bit for bit. ``Plant.sample_into`` appends
 exactly what ``Plant.sample`` returns. ``CommandConditioner`` keeps the slowest wheel of
 the last direction it was asked about: ``widening`` and ``keep_away`` still give the numbers
 of their formulas, whichever direction was asked about before.
 """
 
 from array import array
+import copy
 import math
 
 from cob_mpc_base.config import default_config
@@ -44,6 +46,26 @@ def test_advance_twist_and_residual_are_fit_twist():
             assert (*plant._twist, plant.residual) == want
             seen += plant.residual > 1e-6               # slipping states are among them
     assert seen > 100
+
+
+def test_advance_rolling_part_is_rolling():
+    g, lim = CFG.geometry, CFG.limits
+    for interface in ('joint_state', 'velocity'):
+        plant = Plant(g, lim, command_interface=interface, steer_rate_bias=[0.1, -0.2, 0, 0.3])
+        rng = np.random.default_rng(3)
+        partial = 0
+        for k in range(400):
+            if k % 3:                                  # setpoints 2 of 3 plant steps
+                s, sr, dr = rng.normal(0.0, 2.0, (3, g.n))
+                plant.command_lists(s.tolist(), sr.tolist(), dr.tolist())
+            ref = copy.deepcopy(plant)
+            ref._take_setpoints(ref.t)
+            want = ref._rolling(ref.t + ref.dt)
+            partial += (plant.t + plant.dt - ref._since) / ref._period < 1.0
+            plant.advance()
+            assert plant._roll == want
+            assert plant._active == ref._active and plant._roll_from == ref._roll_from
+        assert 50 < partial < 350                      # both branches of the interpolation
 
 
 def test_sample_into_appends_sample():

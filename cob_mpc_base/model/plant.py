@@ -247,9 +247,15 @@ class Plant(SetpointInput):
         Written with scalar math per wheel: for four wheels this is several times faster
         than numpy's per-call overhead, which matters for replays far faster than real time.
         """
-        s_cmd, sr_cmd, _ = self._take_setpoints(self.t)
-        # the drive rate's rolling part interpolated over the setpoint period (``_rolling``)
-        roll = self._rolling(self.t + self.dt)
+        queue = self._queue
+        if queue and queue[0][0] <= self.t:        # (else ``_take_setpoints`` does nothing)
+            self._take_setpoints(self.t)
+        s_cmd, sr_cmd, dr_cmd = self._active
+        # the drive rate's rolling part interpolated over the setpoint period: ``_rolling``,
+        # taken in the wheels' loop below (the same operations; a test holds them together)
+        frac = (self.t + self.dt - self._since) / self._period
+        full = frac >= 1.0
+        roll = []
         # A setpoint's angle is where the wheel is to be one setpoint period after it took
         # effect, its rate how to get there: the position loop pulls towards that moving
         # point (as a servo drive interpolating its setpoints), not to the end point early.
@@ -262,14 +268,16 @@ class Plant(SetpointInput):
         f, radius, e = self._f, g.radius, g.offset
         steer, srate, dpos, drate = [], [], [], []
         # ``fit_twist`` of the new state, its sums taken in the same loop (the same
-        # operations in the same order; test_core_scalar_paths holds the two together)
+        # operations in the same order; test_core_cycle_fast_paths holds the two together)
         scx = scy = srr = sbx = sby = sm = 0.0
         fit = []
         cos, sin = math.cos, math.sin
         # clipping written as conditionals: the same values as min(max(v, -m), m), cheaper
-        for sc, src, rl, st0, sr0, dp0, dr0, px, py in zip(
-                s_cmd, sr_cmd, roll, self._steer, self._steer_rate,
+        for sc, src, dc, a, st0, sr0, dp0, dr0, px, py in zip(
+                s_cmd, sr_cmd, dr_cmd, self._roll_from, self._steer, self._steer_rate,
                 self._drive_pos, self._drive_rate, self._ax, self._ay):
+            rl = dc - f * src if full else a + frac * (dc - f * src - a)
+            roll.append(rl)
             drc = rl + f * src
             err = sc + src * lead - st0
             err = 0.0 if err != err else (err + pi) % two_pi - pi
@@ -296,6 +304,7 @@ class Plant(SetpointInput):
             sbx += bx
             sby += by
             sm += cx * by - cy * bx
+        self._roll = roll
         self._steer, self._steer_rate, self._drive_pos, self._drive_rate = \
             steer, srate, dpos, drate
         n = len(steer)
