@@ -1,4 +1,4 @@
-"""bench/pipeline_stages.py: the stages add up to the cycle; timing them changes nothing."""
+"""bench/pipeline_stages.py and bench/ab_trees.py: the figures add up; timing changes nothing."""
 
 import importlib.util
 import json
@@ -39,3 +39,18 @@ def test_timing_the_stages_leaves_the_setpoints():
     for k in ('steer', 'steer_rate', 'drive_rate', 'icm', 'pose'):
         assert (getattr(plain, k) == getattr(timed, k)).all(), k
     assert set(acc) == {label for label, _ in pipeline_stages.STAGES} | {'update'}
+
+
+def test_ab_trees_compares_a_tree_with_itself(tmp_path):
+    """bench/ab_trees.py against this very tree: the same setpoints, a ratio near 1."""
+    out = tmp_path / 'ab.json'
+    done = subprocess.run([sys.executable, str(ROOT / 'bench' / 'ab_trees.py'), str(ROOT),
+                           '--rounds', '2', '--controllers', 'pf', '--json', str(out)],
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    f = json.loads(out.read_text())['controllers']['pf']
+    assert f['same_setpoints'] is True
+    assert 0.5 < f['ratio_this_to_other_median'] < 2.0
+    for k in ('this', 'other'):
+        assert 0.0 < f['us_per_cycle_min'][k] <= f['us_per_cycle_median'][k]
+        assert abs(f['cpu_rtf_at_min'][k] - 0.02e6 / f['us_per_cycle_min'][k]) < 0.2
