@@ -135,10 +135,22 @@ class Proc:
         """Tell whether the process still runs."""
         return self.popen.poll() is None
 
-    def stop(self, sig=signal.SIGINT, timeout: float = 10.0) -> int:
-        """Signal the process by PID, wait; SIGKILL if it does not end. Returns the exit code."""
+    def send_signal(self, sig=signal.SIGINT) -> bool:
+        """Send ``sig`` by PID if the process still runs; tell whether it was sent."""
+        if self.popen.poll() is not None:
+            return False
+        os.kill(self.pid, sig)
+        return True
+
+    def stop(self, sig=signal.SIGINT, timeout: float = 10.0, signalled: bool = False) -> int:
+        """
+        Signal the process by PID, wait; SIGKILL if it does not end. Returns the exit code.
+
+        ``signalled``: ``sig`` was sent already (``send_signal()``), only wait for the end.
+        """
         if self.popen.poll() is None:
-            os.kill(self.pid, sig)
+            if not signalled:
+                os.kill(self.pid, sig)
             try:
                 self.popen.wait(timeout)
             except subprocess.TimeoutExpired:
@@ -215,8 +227,11 @@ class RosTest:
 
     def __exit__(self, exc_type, *_):
         problems = [f'client callback raised {e}' for e in self.callback_errors[:3]]
+        # every process gets its SIGINT at once, then each is waited for: their ends (the
+        # controller brakes to a hold, rclpy shuts down) overlap instead of adding up
+        signalled = {id(p) for p in self.procs if p.send_signal(signal.SIGINT)}
         for p in self.procs:
-            rc = p.stop()
+            rc = p.stop(signalled=id(p) in signalled)
             if p.name in self.checked_exit:
                 continue
             if rc != 0:
