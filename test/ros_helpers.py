@@ -100,6 +100,15 @@ def pause(duration: float) -> None:
     wait_until(lambda: time.monotonic() >= end, duration + 1.0, 'time to pass')
 
 
+def passes(check, *args, **kwargs) -> bool:
+    """Tell whether ``check(*args, **kwargs)`` returns without an AssertionError."""
+    try:
+        check(*args, **kwargs)
+    except AssertionError:
+        return False
+    return True
+
+
 def twist(vx=0.0, vy=0.0, w=0.0) -> Twist:
     """Build a geometry_msgs/Twist."""
     m = Twist()
@@ -316,9 +325,17 @@ class RosTest:
         for rec in recs:
             self.wait_for_messages(rec, count, timeout)
 
-    def stream(self, pub, msg, duration, rate=50.0, on_tick=None) -> float:
-        """Publish ``msg`` (or ``msg()``) at ``rate`` for ``duration`` s; return the last send."""
+    def stream(self, pub, msg, duration, rate=50.0, on_tick=None, until=None,
+               every=0.1) -> float:
+        """
+        Publish ``msg`` (or ``msg()``) at ``rate`` for ``duration`` s; return the last send.
+
+        ``until``: a condition of the last send time, asked every ``every`` s; the stream
+        ends as soon as it holds (a poll with ``duration`` as its timeout: the test then
+        asserts what the condition tells, and fails if it never held within ``duration``).
+        """
         t0, k, last = time.monotonic(), 0, time.monotonic()
+        next_check = t0 + every
         while True:
             due = t0 + k / rate
             if due - t0 >= duration:
@@ -329,6 +346,10 @@ class RosTest:
             if on_tick:
                 on_tick()
             k += 1
+            if until is not None and last >= next_check:
+                next_check = last + every
+                if until(last):
+                    return last
 
     # ------------------------------------------------------------ parameters
     def _call(self, node_name, srv_type, service, request, timeout=10.0):

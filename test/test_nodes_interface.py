@@ -18,8 +18,9 @@ from nav_msgs.msg import Odometry
 import numpy as np
 import pytest
 from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
-from ros_helpers import (check_joint_commands, executable, joint_arrays, pause, reached,
-                         RosTest, stamp_s, START_TIMEOUT, TEST_CONTROLLER, twist, wait_until)
+from ros_helpers import (check_joint_commands, executable, joint_arrays, passes, pause,
+                         reached, RosTest, stamp_s, START_TIMEOUT, TEST_CONTROLLER, twist,
+                         wait_until)
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
@@ -115,7 +116,8 @@ def test_twist_stamped_mode(ros):
         m.header.stamp = ros.node.get_clock().now().to_msg()
         m.header.frame_id = 'base_link'
         return m
-    reached(gt, cmd, ros.stream(pub, stamped, 3.0))
+    # streamed until the base has the command (at most the 3 s it was always given)
+    reached(gt, cmd, ros.stream(pub, stamped, 3.0, until=lambda t: passes(reached, gt, cmd, t)))
 
 
 @pytest.mark.timeout(40)
@@ -132,7 +134,8 @@ def test_namespace_and_remap(ros):
     ros.wait_for_subscriber(pub)
     ros.wait_flowing(jc, gt, od)
     cmd = (0.0, 0.0, 0.5)
-    reached(gt, cmd, ros.stream(pub, twist(*cmd), 3.0))
+    reached(gt, cmd, ros.stream(pub, twist(*cmd), 3.0,
+                                until=lambda t: passes(reached, gt, cmd, t)))
     assert len(jc) > 50 and len(od) > 50
     for topic in ('/joint_command', '/odom', '/joint_states', '/ground_truth/odom'):
         assert not ros.others(topic), f'something publishes {topic} outside the namespace'

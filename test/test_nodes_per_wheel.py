@@ -11,7 +11,7 @@ import time
 from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
 import pytest
-from ros_helpers import check_joint_commands, reached, RosTest, twist, wait_until
+from ros_helpers import check_joint_commands, passes, reached, RosTest, twist, wait_until
 from sensor_msgs.msg import JointState
 
 
@@ -36,7 +36,8 @@ def test_per_wheel_drives_the_plant_and_switches_only_at_rest(ros):
     assert ros.get_parameters(node, 'controller') == ['per_wheel']
     t0 = time.monotonic()
     cmd = (0.2, 0.1, 0.0)
-    reached(gt, cmd, ros.stream(pub, twist(*cmd), 2.0))
+    reached(gt, cmd, ros.stream(pub, twist(*cmd), 2.0,
+                                until=lambda t: passes(reached, gt, cmd, t)))
     # moving: a switch to an ICM controller is refused, with the reason
     (res,) = ros.set_parameters(node, controller='pf')
     assert not res.successful and 'at rest' in res.reason, res
@@ -48,5 +49,6 @@ def test_per_wheel_drives_the_plant_and_switches_only_at_rest(ros):
     wait_until(switched, 10.0, 'the switch to pf once at rest')
     assert ros.get_parameters(node, 'controller') == ['pf']
     cmd = (0.0, 0.0, 0.4)
-    reached(gt, cmd, ros.stream(pub, twist(*cmd), 3.0))
+    reached(gt, cmd, ros.stream(pub, twist(*cmd), 3.0,
+                                until=lambda t: passes(reached, gt, cmd, t)))
     check_joint_commands(jc.msgs(t0))
