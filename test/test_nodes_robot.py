@@ -23,8 +23,8 @@ import numpy as np
 import pytest
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from ros_helpers import (check_joint_commands, DRIVE_ACC, DRIVE_RATE, joint_arrays, JOINTS,
-                         odom_arrays, pause, Recording, RosTest, stamp_s, STEER_RATE,
-                         TEST_CONTROLLER, twist, wait_until)
+                         odom_arrays, passes, pause, Recording, RosTest, stamp_s,
+                         STEER_RATE, TEST_CONTROLLER, twist, wait_until)
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool, Float64MultiArray
 from std_srvs.srv import Empty
@@ -153,15 +153,18 @@ def test_forward_controllers_with_steer_positions(ros):
     pub, js = start_pair(ros, {'output_mode': 'forward_controllers'},
                          {'command_interface': 'forward_controllers'})
     cmd = (0.1, 0.15, 0.3)
-    (t1,) = drive(ros, pub, [(cmd, 3.5)])
-    _, _, tw = odom_arrays(gt.sent(t1 - 0.5, t1))
-    assert np.abs(tw.mean(axis=0) - cmd).max() < 0.02
-    steer = np.array([m.data for m in steer_rec.msgs(t1 - 0.5, t1)])
-    drive_rates = np.array([m.data for m in drive_rec.msgs(t1 - 0.5, t1)])
-    assert steer.shape[1] == 4 and drive_rates.shape[1] == 4
-    assert heading_error(steer[-1], cmd) < 0.02           # positions: the headings of cmd
-    _, pos, _ = joint_arrays(js.msgs(t1 - 0.2, t1))
-    assert np.abs(pos[-1, :4] - steer[-1]).max() < 0.02  # and the driver is there
+
+    def there(t1):
+        _, _, tw = odom_arrays(gt.sent(t1 - 0.5, t1))
+        assert np.abs(tw.mean(axis=0) - cmd).max() < 0.02
+        steer = np.array([m.data for m in steer_rec.msgs(t1 - 0.5, t1)])
+        drive_rates = np.array([m.data for m in drive_rec.msgs(t1 - 0.5, t1)])
+        assert steer.shape[1] == 4 and drive_rates.shape[1] == 4
+        assert heading_error(steer[-1], cmd) < 0.02           # positions: the headings of cmd
+        _, pos, _ = joint_arrays(js.msgs(t1 - 0.2, t1))
+        assert np.abs(pos[-1, :4] - steer[-1]).max() < 0.02  # and the driver is there
+    # streamed until all of it holds, at most the 3.5 s it always had
+    there(ros.stream(pub, twist(*cmd), 3.5, until=lambda t: passes(there, t)))
 
 
 # ====================================================================== e-stop
@@ -288,12 +291,18 @@ def test_base_limits_keep_the_direction(ros):
     gt = ros.record('ground_truth/odom', Odometry)
     pub, _ = start_pair(ros, {'max_linear_velocity': 0.2, 'max_angular_velocity': 0.5})
     cmd = (0.4, 0.3, 1.0)
-    (t1,) = drive(ros, pub, [(cmd, 3.0)])
-    _, _, tw = odom_arrays(gt.sent(t1 - 3.0, t1))
+
+    def scaled(t1):
+        _, _, tw = odom_arrays(gt.sent(t1 - 0.5, t1))
+        assert np.abs(tw.mean(axis=0) - (0.16, 0.12, 0.4)).max() < 0.02
+    # streamed until the base moves at the scaled command, at most the 3 s it always had;
+    # within the limits all the way
+    t0 = time.monotonic()
+    t1 = ros.stream(pub, twist(*cmd), 3.0, until=lambda t: passes(scaled, t))
+    _, _, tw = odom_arrays(gt.sent(min(t0, t1 - 3.0), t1))
     assert np.hypot(tw[:, 0], tw[:, 1]).max() < 0.2 + 0.01
     assert np.abs(tw[:, 2]).max() < 0.5 + 0.02
-    _, _, tw = odom_arrays(gt.sent(t1 - 0.5, t1))
-    assert np.abs(tw.mean(axis=0) - (0.16, 0.12, 0.4)).max() < 0.02
+    scaled(t1)
 
 
 # ====================================================================== odometry and TF
@@ -417,9 +426,16 @@ def test_foreign_joint_states_and_a_best_effort_publisher(ros):
     ros.wait_for_subscriber(best_effort)
     ros.wait_flowing(gt)
     cmd = (0.2, 0.0, 0.2)
-    (t1,) = drive(ros, pub, [(cmd, 3.5)])
-    _, _, tw = odom_arrays(gt.sent(t1 - 0.5, t1))
-    assert np.abs(tw.mean(axis=0) - cmd).max() < 0.02
+
+    def there(t1):
+        _, _, tw = odom_arrays(gt.sent(t1 - 0.5, t1))
+        assert np.abs(tw.mean(axis=0) - cmd).max() < 0.02
+    # streamed until the base has the command (at most the 3.5 s it always had), then on
+    # until a status comes that counts all of it; the base still has the command then
+    ros.stream(pub, twist(*cmd), 3.5, until=lambda t: passes(there, t))
+    n = len(diag)
+    there(ros.stream(pub, twist(*cmd), 2.5, until=lambda t: len(diag) > n, every=0.02))
+    assert len(diag) > n, 'no diagnostics for 2.5 s'
     st = diag[-1][1].status[0]
     kv = diag_values(diag)
     assert st.level == DiagnosticStatus.OK, st
