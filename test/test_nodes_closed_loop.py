@@ -14,7 +14,8 @@ from nav_msgs.msg import Odometry
 import numpy as np
 import pytest
 from ros_helpers import (check_joint_commands, D_MAX, DRIVE_ACC, DRIVE_RATE, joint_arrays,
-                         odom_arrays, pause, RosTest, TEST_CONTROLLER, twist, wait_until)
+                         odom_arrays, passes, pause, RosTest, TEST_CONTROLLER, twist,
+                         wait_until)
 from sensor_msgs.msg import JointState
 
 W = np.array([1.0, 1.0, D_MAX])      # (vx, vy, w) weights: commensurable in m/s
@@ -63,17 +64,24 @@ def test_follows_cmd_vel_sequence(ros):
                 (0.0, 0.0, 0.0)]
     t_start = rec['jc'][-1][0]
     for v in segments:
-        # 2.5 s each (the base gets there in about 1.5 s), longer only where a loaded
-        # machine held a process up in the change: what is judged is that the base follows
-        # each command, not how fast (the route figures in bench/ are about that)
-        t_end, t_limit = ros.stream(pub, twist(*v), 2.5), time.monotonic() + SEGMENT_EXTRA
-        while True:
+        # until the base has the command (it gets there in about 1.5 s): 2.5 s, longer only
+        # where a loaded machine held a process up in the change: what is judged is that
+        # the base follows each command, not how fast (the route figures in bench/ are
+        # about that). A moving command's stream ends once the base has it; the zero
+        # command is held its 2.5 s (the drives are then at rest to the last bit).
+
+        def follows(t_end):
             achieved = gt_twist_between(rec, t_end - 0.5, t_end)
             err = np.linalg.norm((achieved - np.array(v)) * W)
-            if err < 0.02 or time.monotonic() > t_limit:
-                break
-            t_end = ros.stream(pub, twist(*v), 0.25)
-        assert err < 0.02, f'command {v}: achieved {achieved} (err {err:.3f} m/s)'
+            assert err < 0.02, f'command {v}: achieved {achieved} (err {err:.3f} m/s)'
+        if any(v):
+            t_end = ros.stream(pub, twist(*v), 2.5 + SEGMENT_EXTRA,
+                               until=lambda t: passes(follows, t))
+        else:
+            t_end, t_limit = ros.stream(pub, twist(*v), 2.5), time.monotonic() + SEGMENT_EXTRA
+            while not passes(follows, t_end) and time.monotonic() <= t_limit:
+                t_end = ros.stream(pub, twist(*v), 0.25)
+        follows(t_end)
     pause(0.3)
     _, steer, rates = check_joint_commands(rec['jc'].msgs(t_start))
     assert np.abs(rates).max() > 1.0          # it did move
