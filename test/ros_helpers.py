@@ -213,6 +213,7 @@ class RosTest:
                         RCUTILS_COLORIZED_OUTPUT='0')
         self.procs = []
         self.checked_exit = set()
+        self.clients = {}
 
     # ------------------------------------------------------------ lifetime
     def __enter__(self):
@@ -353,14 +354,16 @@ class RosTest:
 
     # ------------------------------------------------------------ parameters
     def _call(self, node_name, srv_type, service, request, timeout=10.0):
-        cli = self.node.create_client(srv_type, f'{node_name}/{service}')
-        try:
-            wait_until(lambda: cli.service_is_ready(), timeout, f'service {node_name}/{service}')
-            fut = cli.call_async(request)
-            wait_until(fut.done, timeout, f'reply of {node_name}/{service}')
-            return fut.result()
-        finally:
-            self.node.destroy_client(cli)
+        # one client per service, kept for the test: a new client has to be discovered by
+        # the node's server first, which made each of hundreds of calls wait for it
+        key = (srv_type, f'{node_name}/{service}')
+        cli = self.clients.get(key)
+        if cli is None:
+            cli = self.clients[key] = self.node.create_client(srv_type, key[1])
+        wait_until(lambda: cli.service_is_ready(), timeout, f'service {node_name}/{service}')
+        fut = cli.call_async(request)
+        wait_until(fut.done, timeout, f'reply of {node_name}/{service}')
+        return fut.result()
 
     def set_parameters(self, node_name, **values):
         """Set parameters of a node; returns the list of SetParametersResult."""
