@@ -141,9 +141,12 @@ def test_open_loop_drifts_where_the_closed_loop_holds(ros):
                                'steer_position_gain': 0.0},
                          {'command_interface': 'velocity', 'steer_rate_bias': BIAS})
     cmd = (0.2, 0.0, 0.0)
-    (t1,) = drive(ros, pub, [(cmd, 4.0)])
-    _, pos, _ = joint_arrays(js.msgs(t1 - 0.2, t1))
-    assert heading_error(pos[-1, :4], cmd) > 0.08        # ~0.05 rad/s for ~3 s
+
+    def drifted(t1):
+        _, pos, _ = joint_arrays(js.msgs(t1 - 0.2, t1))
+        assert heading_error(pos[-1, :4], cmd) > 0.08    # ~0.05 rad/s for ~3 s
+    # streamed until the wheels have drifted that far, at most the 4 s it always had
+    drifted(ros.stream(pub, twist(*cmd), 4.0, until=lambda t: passes(drifted, t)))
 
 
 @pytest.mark.timeout(60)
@@ -184,15 +187,19 @@ def test_estop_holds_and_the_controller_restarts_after_release(ros):
     estop.publish(Bool(data=True))
     t_mid, t_off = drive(ros, pub, [(v1, 0.7), (v2, 0.7)])
     estop.publish(Bool(data=False))
-    (t_end,) = drive(ros, pub, [(v2, 3.0)])
+
+    def restarted(t_end):
+        _, _, tw = odom_arrays(gt.sent(t_end - 0.5, t_end))   # v2 after the release
+        assert np.abs(tw.mean(axis=0) - v2).max() < 0.02
+    # streamed until the base has v2, at most the 3 s it always had
+    t_end = ros.stream(pub, twist(*v2), 3.0, until=lambda t: passes(restarted, t))
     _, steer, rates = joint_arrays(jc.msgs(t_on + 0.1, t_off))
     assert len(rates) > 40
     assert np.abs(rates).max() == 0.0                    # drive rates 0, steering still
     assert np.ptp(steer[:, :4], axis=0).max() == 0.0     # held, whatever cmd_vel says
     _, _, tw = odom_arrays(gt.sent(t_on + 0.6, t_off))   # the plant braked and stays
     assert np.abs(tw).max() < 0.01
-    _, _, tw = odom_arrays(gt.sent(t_end - 0.5, t_end))  # v2 after the release
-    assert np.abs(tw.mean(axis=0) - v2).max() < 0.02
+    restarted(t_end)
     check_joint_commands(jc.msgs(t_off))                 # restarted smoothly, in the limits
     assert t_mid < t_off
 
