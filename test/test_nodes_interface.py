@@ -196,6 +196,12 @@ def test_use_sim_time(ros):
         _, _, rates = joint_arrays(jc.msgs(t2))
         assert np.abs(rates[:, 4:]).max() > 1.0
     finally:
+        # the nodes end while the clock still runs: their braking to a hold takes sim time
+        # (with the clock stopped they wait seconds for it); exit codes and tracebacks are
+        # checked at the end as for every test
+        signalled = {id(p) for p in ros.procs if p.send_signal()}
+        for p in ros.procs:
+            p.stop(signalled=id(p) in signalled)
         clock.stop = True
         clock.thread.join(2.0)
 
