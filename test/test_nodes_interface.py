@@ -37,19 +37,32 @@ def ros(tmp_path):
 
 @pytest.mark.timeout(60)
 def test_help_bad_parameter_and_sigterm(ros):
+    # the three short runs side by side (each is judged on its own output and exit code)
+    runs = [(exe, [executable(exe), '--help']) for exe in ('mpc_controller', 'mock_plant')]
+    runs.append(('bad', [executable('mpc_controller'), '--ros-args', '-p',
+                         'max_steer_rate:=-1.0']))
+    started = [(exe, subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                      stdin=subprocess.DEVNULL, text=True, env=ros.env))
+               for exe, cmd in runs]
+    done = {}
+    for exe, proc in started:
+        try:
+            out, err = proc.communicate(timeout=30)
+        finally:
+            proc.kill()
+        done[exe] = (proc.returncode, out, err)
     for exe in ('mpc_controller', 'mock_plant'):
-        done = subprocess.run([executable(exe), '--help'], capture_output=True, text=True,
-                              timeout=30, env=ros.env)
-        assert done.returncode == 0 and 'usage: ' + exe in done.stdout, done
-    done = subprocess.run([executable('mpc_controller'), '--ros-args', '-p',
-                           'max_steer_rate:=-1.0'], capture_output=True, text=True,
-                          timeout=30, env=ros.env)
-    assert done.returncode == 2, done
-    assert 'max_steer_rate' in done.stderr and 'Traceback' not in done.stderr, done.stderr
-    for exe in ('mpc_controller', 'mock_plant'):
-        proc = ros.start(exe)
+        rc, out, _ = done[exe]
+        assert rc == 0 and 'usage: ' + exe in out, done[exe]
+    rc, _, err = done['bad']
+    assert rc == 2, done['bad']
+    assert 'max_steer_rate' in err and 'Traceback' not in err, err
+    # both nodes up at once, each ended by SIGTERM
+    procs = {exe: ros.start(exe) for exe in ('mpc_controller', 'mock_plant')}
+    for exe, proc in procs.items():
         topic = 'cmd_vel' if exe == 'mpc_controller' else 'joint_command'
         wait_until(lambda: ros.others(topic, 'sub'), START_TIMEOUT, f'{exe} to subscribe')
+    for proc in procs.values():
         ros.stop(proc, signal.SIGTERM)          # exit code 0, no traceback
 
 
