@@ -100,6 +100,15 @@ def pause(duration: float) -> None:
     wait_until(lambda: time.monotonic() >= end, duration + 1.0, 'time to pass')
 
 
+def passes(check, *args, **kwargs) -> bool:
+    """Tell whether ``check(*args, **kwargs)`` returns without an AssertionError."""
+    try:
+        check(*args, **kwargs)
+    except AssertionError:
+        return False
+    return True
+
+
 def twist(vx=0.0, vy=0.0, w=0.0) -> Twist:
     """Build a geometry_msgs/Twist."""
     m = Twist()
@@ -135,10 +144,22 @@ class Proc:
         """Tell whether the process still runs."""
         return self.popen.poll() is None
 
-    def stop(self, sig=signal.SIGINT, timeout: float = 10.0) -> int:
-        """Signal the process by PID, wait; SIGKILL if it does not end. Returns the exit code."""
+    def send_signal(self, sig=signal.SIGINT) -> bool:
+        """Send ``sig`` by PID if the process still runs; tell whether it was sent."""
+        if self.popen.poll() is not None:
+            return False
+        os.kill(self.pid, sig)
+        return True
+
+    def stop(self, sig=signal.SIGINT, timeout: float = 10.0, signalled: bool = False) -> int:
+        """
+        Signal the process by PID, wait; SIGKILL if it does not end. Returns the exit code.
+
+        ``signalled``: ``sig`` was sent already (``send_signal()``), only wait for the end.
+        """
         if self.popen.poll() is None:
-            os.kill(self.pid, sig)
+            if not signalled:
+                os.kill(self.pid, sig)
             try:
                 self.popen.wait(timeout)
             except subprocess.TimeoutExpired:
@@ -192,6 +213,7 @@ class RosTest:
                         RCUTILS_COLORIZED_OUTPUT='0')
         self.procs = []
         self.checked_exit = set()
+        self.clients = {}
 
     # ------------------------------------------------------------ lifetime
     def __enter__(self):
@@ -215,8 +237,11 @@ class RosTest:
 
     def __exit__(self, exc_type, *_):
         problems = [f'client callback raised {e}' for e in self.callback_errors[:3]]
+        # every process gets its SIGINT at once, then each is waited for: their ends (the
+        # controller brakes to a hold, rclpy shuts down) overlap instead of adding up
+        signalled = {id(p) for p in self.procs if p.send_signal(signal.SIGINT)}
         for p in self.procs:
-            rc = p.stop()
+            rc = p.stop(signalled=id(p) in signalled)
             if p.name in self.checked_exit:
                 continue
             if rc != 0:
@@ -301,9 +326,17 @@ class RosTest:
         for rec in recs:
             self.wait_for_messages(rec, count, timeout)
 
-    def stream(self, pub, msg, duration, rate=50.0, on_tick=None) -> float:
-        """Publish ``msg`` (or ``msg()``) at ``rate`` for ``duration`` s; return the last send."""
+    def stream(self, pub, msg, duration, rate=50.0, on_tick=None, until=None,
+               every=0.1) -> float:
+        """
+        Publish ``msg`` (or ``msg()``) at ``rate`` for ``duration`` s; return the last send.
+
+        ``until``: a condition of the last send time, asked every ``every`` s; the stream
+        ends as soon as it holds (a poll with ``duration`` as its timeout: the test then
+        asserts what the condition tells, and fails if it never held within ``duration``).
+        """
         t0, k, last = time.monotonic(), 0, time.monotonic()
+        next_check = t0 + every
         while True:
             due = t0 + k / rate
             if due - t0 >= duration:
@@ -314,17 +347,23 @@ class RosTest:
             if on_tick:
                 on_tick()
             k += 1
+            if until is not None and last >= next_check:
+                next_check = last + every
+                if until(last):
+                    return last
 
     # ------------------------------------------------------------ parameters
     def _call(self, node_name, srv_type, service, request, timeout=10.0):
-        cli = self.node.create_client(srv_type, f'{node_name}/{service}')
-        try:
-            wait_until(lambda: cli.service_is_ready(), timeout, f'service {node_name}/{service}')
-            fut = cli.call_async(request)
-            wait_until(fut.done, timeout, f'reply of {node_name}/{service}')
-            return fut.result()
-        finally:
-            self.node.destroy_client(cli)
+        # one client per service, kept for the test: a new client has to be discovered by
+        # the node's server first, which made each of hundreds of calls wait for it
+        key = (srv_type, f'{node_name}/{service}')
+        cli = self.clients.get(key)
+        if cli is None:
+            cli = self.clients[key] = self.node.create_client(srv_type, key[1])
+        wait_until(lambda: cli.service_is_ready(), timeout, f'service {node_name}/{service}')
+        fut = cli.call_async(request)
+        wait_until(fut.done, timeout, f'reply of {node_name}/{service}')
+        return fut.result()
 
     def set_parameters(self, node_name, **values):
         """Set parameters of a node; returns the list of SetParametersResult."""

@@ -18,8 +18,9 @@ from nav_msgs.msg import Odometry
 import numpy as np
 import pytest
 from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
-from ros_helpers import (check_joint_commands, executable, joint_arrays, pause, reached,
-                         RosTest, stamp_s, START_TIMEOUT, TEST_CONTROLLER, twist, wait_until)
+from ros_helpers import (check_joint_commands, executable, joint_arrays, passes, pause,
+                         reached, RosTest, stamp_s, START_TIMEOUT, TEST_CONTROLLER, twist,
+                         wait_until)
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
@@ -36,19 +37,32 @@ def ros(tmp_path):
 
 @pytest.mark.timeout(60)
 def test_help_bad_parameter_and_sigterm(ros):
+    # the three short runs side by side (each is judged on its own output and exit code)
+    runs = [(exe, [executable(exe), '--help']) for exe in ('mpc_controller', 'mock_plant')]
+    runs.append(('bad', [executable('mpc_controller'), '--ros-args', '-p',
+                         'max_steer_rate:=-1.0']))
+    started = [(exe, subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                      stdin=subprocess.DEVNULL, text=True, env=ros.env))
+               for exe, cmd in runs]
+    done = {}
+    for exe, proc in started:
+        try:
+            out, err = proc.communicate(timeout=30)
+        finally:
+            proc.kill()
+        done[exe] = (proc.returncode, out, err)
     for exe in ('mpc_controller', 'mock_plant'):
-        done = subprocess.run([executable(exe), '--help'], capture_output=True, text=True,
-                              timeout=30, env=ros.env)
-        assert done.returncode == 0 and 'usage: ' + exe in done.stdout, done
-    done = subprocess.run([executable('mpc_controller'), '--ros-args', '-p',
-                           'max_steer_rate:=-1.0'], capture_output=True, text=True,
-                          timeout=30, env=ros.env)
-    assert done.returncode == 2, done
-    assert 'max_steer_rate' in done.stderr and 'Traceback' not in done.stderr, done.stderr
-    for exe in ('mpc_controller', 'mock_plant'):
-        proc = ros.start(exe)
+        rc, out, _ = done[exe]
+        assert rc == 0 and 'usage: ' + exe in out, done[exe]
+    rc, _, err = done['bad']
+    assert rc == 2, done['bad']
+    assert 'max_steer_rate' in err and 'Traceback' not in err, err
+    # both nodes up at once, each ended by SIGTERM
+    procs = {exe: ros.start(exe) for exe in ('mpc_controller', 'mock_plant')}
+    for exe, proc in procs.items():
         topic = 'cmd_vel' if exe == 'mpc_controller' else 'joint_command'
         wait_until(lambda: ros.others(topic, 'sub'), START_TIMEOUT, f'{exe} to subscribe')
+    for proc in procs.values():
         ros.stop(proc, signal.SIGTERM)          # exit code 0, no traceback
 
 
@@ -115,7 +129,8 @@ def test_twist_stamped_mode(ros):
         m.header.stamp = ros.node.get_clock().now().to_msg()
         m.header.frame_id = 'base_link'
         return m
-    reached(gt, cmd, ros.stream(pub, stamped, 3.0))
+    # streamed until the base has the command (at most the 3 s it was always given)
+    reached(gt, cmd, ros.stream(pub, stamped, 3.0, until=lambda t: passes(reached, gt, cmd, t)))
 
 
 @pytest.mark.timeout(40)
@@ -132,7 +147,8 @@ def test_namespace_and_remap(ros):
     ros.wait_for_subscriber(pub)
     ros.wait_flowing(jc, gt, od)
     cmd = (0.0, 0.0, 0.5)
-    reached(gt, cmd, ros.stream(pub, twist(*cmd), 3.0))
+    reached(gt, cmd, ros.stream(pub, twist(*cmd), 3.0,
+                                until=lambda t: passes(reached, gt, cmd, t)))
     assert len(jc) > 50 and len(od) > 50
     for topic in ('/joint_command', '/odom', '/joint_states', '/ground_truth/odom'):
         assert not ros.others(topic), f'something publishes {topic} outside the namespace'
@@ -193,6 +209,12 @@ def test_use_sim_time(ros):
         _, _, rates = joint_arrays(jc.msgs(t2))
         assert np.abs(rates[:, 4:]).max() > 1.0
     finally:
+        # the nodes end while the clock still runs: their braking to a hold takes sim time
+        # (with the clock stopped they wait seconds for it); exit codes and tracebacks are
+        # checked at the end as for every test
+        signalled = {id(p) for p in ros.procs if p.send_signal()}
+        for p in ros.procs:
+            p.stop(signalled=id(p) in signalled)
         clock.stop = True
         clock.thread.join(2.0)
 
