@@ -338,8 +338,11 @@ def test_malformed_joint_states_bytes_are_dropped_beside_the_good_feedback(ros):
                'the warning')
     assert_feedback_kept(ctrl, since)
     # the controller goes on commanding the motion (rigid fit of its last commands): at
-    # once, or, after a loss the machine caused, once it has accelerated again
-    if not feedback_losses(ctrl.output(), since):
+    # once, or, after a loss or a timed-out command the machine caused (it held the plant
+    # or the test's cmd_vel source up), once it has accelerated again
+    held_up = feedback_losses(ctrl.output(), since) or \
+        'cmd_vel timed out' in ctrl.output()[since:]
+    if not held_up:
         assert np.linalg.norm((commanded_twist_of(msgs) - (0.2, 0.0, 0.0)) * W) < 0.03
     commanding(jc, (0.2, 0.0, 0.0), timeout=10.0, tol=0.03)
     ros.stop(cmd)

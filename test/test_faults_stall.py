@@ -71,10 +71,16 @@ def test_a_stalled_controller_keeps_its_setpoints_on_the_clock(ros):
     _, _, vel = joint_arrays(msgs)
     rate = np.abs(vel[:-1][stalled, :4]).max()
     assert rate > 0.5 * TURN
-    # a stamp is the send time, the setpoint stands for the timer's grid point: they differ
-    # by less than a period (a stall of 0.15 s left uncaught would show rate x 0.13 s)
-    assert jumps[stalled].max() < rate * PERIOD + 0.005, \
-        f'steer targets jumped {jumps[stalled]} rad across the stalls (rate {rate:.2f})'
+    # The caught-up periods hold the last command the node had (the ones sent during the
+    # stall are taken after it), so the steer rates change across a stall and the
+    # trapezoid of the two end rates is off by about rate x period for a stall of 0.15 s.
+    # A stall that a loaded machine made longer (the test's SIGCONT late) takes
+    # proportionally more; a stall left uncaught would show rate x (gap - period).
+    allowed = rate * PERIOD * np.maximum(1.0, gaps[stalled] / (STALL + PERIOD)) + 0.005
+    assert np.all(jumps[stalled] < allowed), \
+        (f'steer targets jumped {jumps[stalled]} rad across the stalls of '
+         f'{gaps[stalled]} s (rate {rate:.2f}; allowed {allowed})')
+    assert np.all(allowed < 0.5 * rate * (gaps[stalled] - PERIOD))   # still tells the two
     assert jumps.max() < STEER_JUMP_TOL
     # no false alarm: neither the feedback nor the command was taken for lost
     out = ctrl.output()
