@@ -23,7 +23,12 @@ def test_demo_drives_the_script_and_reports(tmp_path):
     fig = json.loads((out / 'figures.json').read_text())
     assert fig['nonfinite'] == 0 and fig['limit_violations'] == 0, fig
     assert 45.0 <= fig['joint_command_rate_hz'] <= 55.0, fig
-    assert fig['time_to_targets'] and all(t is not None for t in fig['time_to_targets']), fig
+    log = (out / 'logs' / 'mpc_controller.log').read_text()
+    # every target reached; a loaded machine that held the plant up past the feedback
+    # timeout makes the controller stop the base (rightly), and may cost one target
+    missed = [i for i, t in enumerate(fig['time_to_targets']) if t is None]
+    assert fig['time_to_targets'] and (not missed or (
+        len(missed) == 1 and fig['machine_stalls'] > 0 and 'joint_states lost' in log)), fig
     # m/s; a clamped wheel fights ~0.1. A loaded machine that held the plant up makes it
     # step the missed periods at once, on the setpoints there then: not the controller's
     assert fig['fighting_max'] < 0.02 or (
