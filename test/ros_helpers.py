@@ -40,6 +40,7 @@ import rclpy
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
+from sensor_msgs.msg import JointState
 
 ROOT = Path(__file__).resolve().parents[1]
 PARAMS_FILE = ROOT / 'config' / 'cob3.yaml'
@@ -203,7 +204,14 @@ class Recording(list):
 
 
 class RosTest:
-    """A domain, the processes started in it and a default-QoS client node."""
+    """
+    A domain, the processes started in it and a default-QoS client node.
+
+    ``measured``: the joint_states of the test's plant, recorded (by the test, or from the
+    first ``plant()`` on); ``RosTest.current``: the one running, for ``check_joint_commands``.
+    """
+
+    current = None
 
     def __init__(self, tmp_path, domain=None):
         self.dir = Path(tmp_path)
@@ -214,6 +222,7 @@ class RosTest:
         self.procs = []
         self.checked_exit = set()
         self.clients = {}
+        self.measured = None
 
     # ------------------------------------------------------------ lifetime
     def __enter__(self):
@@ -226,6 +235,7 @@ class RosTest:
         self.callback_errors = []
         self.thread = threading.Thread(target=self._spin, daemon=True)
         self.thread.start()
+        RosTest.current = self
         return self
 
     def _spin(self):
@@ -236,6 +246,7 @@ class RosTest:
                 self.callback_errors.append(repr(e))
 
     def __exit__(self, exc_type, *_):
+        RosTest.current = None
         problems = [f'client callback raised {e}' for e in self.callback_errors[:3]]
         # every process gets its SIGINT at once, then each is waited for: their ends (the
         # controller brakes to a hold, rclpy shuts down) overlap instead of adding up
@@ -278,7 +289,9 @@ class RosTest:
         return self.start('mpc_controller', params, remaps)
 
     def plant(self, remaps=(), **params) -> Proc:
-        """Start mock_plant."""
+        """Start mock_plant; record its joint_states as ``measured`` (none recorded yet)."""
+        if self.measured is None and not remaps:
+            self.record('joint_states', JointState)
         return self.start('mock_plant', params, remaps)
 
     def stop(self, proc: Proc, sig=signal.SIGINT) -> int:
@@ -300,6 +313,8 @@ class RosTest:
         rec = Recording()
         self.node.create_subscription(msg_type, topic,
                                       lambda m: rec.append((time.monotonic(), m)), depth)
+        if topic in ('joint_states', '/joint_states') and self.measured is None:
+            self.measured = rec
         return rec
 
     def publisher(self, topic, msg_type):
@@ -447,14 +462,16 @@ def on_time(t_samples, t_setpoints, period: float = PERIOD, settle: float = 0.25
 
 
 def check_joint_commands(msgs, steer_rate=STEER_RATE, drive_rate=DRIVE_RATE,
-                         steer_acc=STEER_ACC, drive_acc=DRIVE_ACC):
+                         steer_acc=STEER_ACC, drive_acc=DRIVE_ACC, measured=None):
     """
     Assert the joint_command convention and the limits; return (t, steer, rates).
 
     Names are the 8 joints in order, drive positions NaN, everything else finite, effort
     empty; rates within the limits, rate changes between consecutive messages within
     acceleration x elapsed periods (header stamps), and steer targets that move as their
-    rates say.
+    rates say, but where they go to the measured wheel state from or to zero rates (a
+    restart after lost feedback, a hold): ``measured`` holds the joint_states to judge
+    that by (default: those the running ``RosTest`` recorded, see ``RosTest.measured``).
     """
     assert msgs, 'no joint_command received'
     for m in msgs:
@@ -482,11 +499,58 @@ def check_joint_commands(msgs, steer_rate=STEER_RATE, drive_rate=DRIVE_RATE,
         expected = 0.5 * (rates[1:, :4] + rates[:-1, :4]) * steps[:, None]
         excess = np.abs(moved - expected).max(axis=1)
         unseen = np.where(steps > 1.5 * PERIOD, steer_acc * steps ** 2 / 4, 0.0)
-        k = int(np.argmax(excess - unseen))
-        assert excess[k] - unseen[k] < STEER_JUMP_TOL, \
-            f'steer target jumped by {excess[k]:.3f} rad beyond its rate ' \
-            f'(over {steps[k] / PERIOD:.0f} periods, at stamp {t[k + 1]:.3f} s)'
+        # one jump is no jump of the wheels: a restart from the measured wheel state (or a
+        # hold where the wheels are), which moves the target to where the wheels are
+        # measured, from or to zero rates (the wheels may have gone on, or lagged, while the
+        # feedback was away); judged on the joint_states the test recorded
+        left = excess - unseen
+        jumps = np.flatnonzero(left >= STEER_JUMP_TOL)
+        if len(jumps) and measured is None and RosTest.current is not None:
+            measured = RosTest.current.measured
+        if len(jumps) and measured is not None:
+            at = _measured_steer(measured)
+            jumps = [k for k in jumps if not _to_measured(at, t[k + 1], steer[k + 1],
+                                                          rates[k], rates[k + 1])]
+        if len(jumps):
+            k = int(jumps[int(np.argmax(left[jumps]))])
+            raise AssertionError(
+                f'steer target jumped by {excess[k]:.3f} rad beyond its rate (over '
+                f'{steps[k] / PERIOD:.0f} periods, at stamp {t[k + 1]:.3f} s)')
     return t, steer, rates
+
+
+def _measured_steer(measured):
+    """Return (stamps, steer angles) of recorded joint_states (messages or a Recording)."""
+    msgs = [m for _, m in list(measured)] if isinstance(measured, Recording) else measured
+    msgs = [m for m in msgs if all(j in m.name for j in STEER)]
+    if not msgs:
+        return np.zeros(0), np.zeros((0, len(STEER)))
+    ts, pos, _ = joint_arrays(msgs)
+    return np.array([stamp_s(m) for m in msgs]), pos[:, :len(STEER)]
+
+
+def _to_measured(at, stamp, target, rates_before, rates_after) -> bool:
+    """
+    Tell whether a steer target that jumped went to the measured wheel state.
+
+    That is: from zero rates (a restart at rest) or to zero rates (a hold), and within
+    ``STEER_JUMP_TOL`` of the angles in one of the joint_states stamped in the 0.15 s
+    before the command (what the controller can have taken), or of them moved on one
+    period at the new rates.
+    """
+    if not (np.all(rates_before == 0.0) or np.all(rates_after == 0.0)):
+        return False
+    t, steer = at
+    near = (t >= stamp - 0.15) & (t <= stamp + 0.005)
+    if not near.any():
+        return False
+    # the target is where the wheels are to be a period after the measured angles: there,
+    # or (a restart that steers at once) one period on at the new rates
+    best = np.inf
+    for goal in (np.asarray(target), np.asarray(target) - PERIOD * rates_after[:len(STEER)]):
+        d = np.angle(np.exp(1j * (steer[near] - goal[None, :])))
+        best = min(best, float(np.abs(d).max(axis=1).min()))
+    return best < STEER_JUMP_TOL
 
 
 # ====================================================================== faults

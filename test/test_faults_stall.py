@@ -7,18 +7,26 @@ their rates say over the time that really passed (the setpoint timeline keeps to
 no jump against the driver, which carried the last setpoint on meanwhile), the stall is not
 taken for lost feedback or a timed-out command (the messages sent meanwhile wait in the
 queue), and the drives do not dip. The plant stalled likewise steps every period that
-passed: its joints keep to the clock.
+passed: its joints keep to the clock. A plant held up past the feedback timeout while the
+wheels steer: the controller stops the base and restarts from where the wheels are (the
+driver carried the last setpoint on meanwhile: they are not where the last target was).
 """
 
 import math
+import os
+import signal
 import time
 
+from cob_mpc_base.config import default_config
+from cob_mpc_base.model.kinematics import forward
 from cob_mpc_base.pipeline.timeline import MAX_CATCH_UP
 from geometry_msgs.msg import Twist
+from nav_msgs.msg import Odometry
 import numpy as np
 import pytest
-from ros_helpers import (check_joint_commands, joint_arrays, JOINTS, PERIOD, RosTest,
-                         StallPlan, STEER_JUMP_TOL, steer_jumps, TEST_CONTROLLER, twist)
+from ros_helpers import (check_joint_commands, fault_source, joint_arrays, JOINTS,
+                         odom_arrays, pause, PERIOD, RosTest, StallPlan, stamp_s,
+                         STEER_JUMP_TOL, steer_jumps, TEST_CONTROLLER, twist, wait_until)
 from sensor_msgs.msg import JointState
 
 SPEED, TURN = 0.25, 0.8        # m/s; rad/s the direction of travel turns (steering moves)
@@ -138,3 +146,87 @@ def test_a_stalled_plant_catches_up_the_time_that_passed(ros):
     assert err[stalled].max() < DRIVE_RATE * 0.02, \
         f'the drives moved {moved[stalled, 0]} rad across stalls of {dt[stalled]} s'
     assert err.max() < DRIVE_RATE * 0.02
+
+
+HELD = 0.4                     # s: past the feedback timeout (0.1 s) and the braking
+
+
+@pytest.mark.timeout(60)
+def test_a_plant_held_past_the_feedback_timeout_restarts_from_the_wheels(ros):
+    """
+    The plant held up 0.4 s while the wheels steer towards a new command.
+
+    The controller stops the base (the feedback is lost), and when the joint states come
+    back it restarts from the measured wheel state: the mock driver carried the last
+    setpoint's rates on while held up, so the wheels are not where the last target was, and
+    the first target after the restart is where they are (no pull back, no jump against the
+    wheels). Then the base goes on to the command; no command fights.
+    """
+    jc, gt = ros.record('joint_command', JointState), ros.record('ground_truth/odom', Odometry)
+    plant = ros.plant()
+    ctrl = ros.controller(controller=TEST_CONTROLLER)
+    ros.wait_flowing(jc, gt)
+    cmd = (0.15, 0.1, 0.2)
+    fault_source(ros, 'twist', '--rate', 50, '--twist', *cmd, name='cmd_vel')
+    wait_until(lambda: np.abs(jc[-1][1].velocity[:4]).max() > 1.0, 10.0, 'the wheels to steer')
+    t0 = time.time()
+    os.kill(plant.pid, signal.SIGSTOP)
+    try:
+        time.sleep(HELD)
+    finally:
+        os.kill(plant.pid, signal.SIGCONT)
+    held = time.time() - t0
+    wait_until(lambda: 'joint_states are back' in ctrl.output(), 5.0, 'the feedback back')
+
+    def moving_with_cmd():
+        tw = odom_arrays(gt.msgs(gt.times()[-1] - 0.5))[2]
+        return np.abs(tw.mean(axis=0) - cmd).max() < 0.03
+    wait_until(lambda: len(gt) > 60 and moving_with_cmd(), 15.0, 'the base to move with cmd')
+    pause(0.2)
+    assert held >= 0.9 * HELD
+    assert ctrl.output().count('joint_states lost') == 1
+    msgs = [m for _, m in list(jc) if stamp_s(m) >= t0 - 1.0]
+    check_joint_commands(msgs)           # a jump only to the measured wheel state
+    t = np.array([stamp_s(m) for m in msgs])
+    _, steer, rates = joint_arrays(msgs)
+    rest = np.flatnonzero((t > t0) & np.all(rates == 0.0, axis=1))
+    assert len(rest), 'the base was not stopped without feedback'
+    first = rest[-1] + 1                 # the restart: the first command after the stop
+    assert first < len(msgs) and not np.all(rates[first] == 0.0)
+    # where the wheels are: the joint_states the controller took (the newest before it)
+    m_t, m_pos, _ = joint_arrays([m for _, m in list(ros.measured)])
+    took = np.flatnonzero(m_t <= t[first])[-1]
+    ahead = steer[first, :4] - PERIOD * rates[first, :4]
+    assert np.abs(ahead - m_pos[took, :4]).max() < STEER_JUMP_TOL, \
+        (steer[first, :4], m_pos[took, :4])
+    # the test holds what it is about: the wheels went on, away from the held target
+    assert np.abs(m_pos[took, :4] - steer[rest[-1], :4]).max() > STEER_JUMP_TOL
+    g = default_config().geometry
+    assert max(forward(g, p[:4], v[:4], v[4:])[1] for p, v in
+               zip(steer, rates)) < 1e-6, 'commands fight each other'
+
+
+def _commands(steer, rates, t0=100.0):
+    msgs = []
+    for i, (p, v) in enumerate(zip(steer, rates)):
+        m = JointState(name=list(JOINTS), position=list(p) + [math.nan] * 4,
+                       velocity=list(v) + [0.0] * 4)
+        m.header.stamp.sec, m.header.stamp.nanosec = int(t0), int(round(i * PERIOD * 1e9))
+        msgs.append(m)
+    return msgs
+
+
+def test_the_jump_check_takes_only_a_move_to_the_measured_wheels():
+    """A target step passes only to the measured angles, and from or to zero rates."""
+    a, b = [0.5] * 4, [0.7] * 4
+    still, moving = [0.0] * 4, [0.3] * 4
+    wheels = _commands([b], [still], t0=100.0)      # measured at 100 s: the wheels at b
+    wheels[0].header.stamp.nanosec = int(0.015e9)
+    check_joint_commands(_commands([a, a, b, b], [still] * 4), measured=wheels)
+    check_joint_commands(_commands([a, a, b], [moving, still, still]), measured=wheels)
+    for steer, rates in (([a, a, [0.9] * 4], [still] * 3),          # not where they are
+                         ([a, a, b], [moving] * 3)):                # a jump while moving
+        with pytest.raises(AssertionError, match='jumped'):
+            check_joint_commands(_commands(steer, rates), measured=wheels)
+    with pytest.raises(AssertionError, match='jumped'):              # no wheels measured
+        check_joint_commands(_commands([a, a, b], [still] * 3), measured=[])
