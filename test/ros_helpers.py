@@ -288,9 +288,14 @@ class RosTest:
         """Start mpc_controller."""
         return self.start('mpc_controller', params, remaps)
 
-    def plant(self, remaps=(), **params) -> Proc:
-        """Start mock_plant; record its joint_states as ``measured`` (none recorded yet)."""
-        if self.measured is None and not remaps:
+    def plant(self, remaps=(), measured=True, **params) -> Proc:
+        """
+        Start mock_plant; record its joint_states as ``measured`` if none are yet.
+
+        ``measured=False``: not (a test that floods joint_states, where a second subscriber
+        would change what is tested).
+        """
+        if measured and self.measured is None and not remaps:
             self.record('joint_states', JointState)
         return self.start('mock_plant', params, remaps)
 
@@ -522,7 +527,9 @@ def check_joint_commands(msgs, steer_rate=STEER_RATE, drive_rate=DRIVE_RATE,
 def _measured_steer(measured):
     """Return (stamps, steer angles) of recorded joint_states (messages or a Recording)."""
     msgs = [m for _, m in list(measured)] if isinstance(measured, Recording) else measured
-    msgs = [m for m in msgs if all(j in m.name for j in STEER)]
+    # the plant's messages (a test may publish others on the topic: other joints, bad ones)
+    msgs = [m for m in msgs if len(m.position) == len(m.name) == len(m.velocity)
+            and all(j in m.name for j in JOINTS)]
     if not msgs:
         return np.zeros(0), np.zeros((0, len(STEER)))
     ts, pos, _ = joint_arrays(msgs)

@@ -43,10 +43,10 @@ def ros(tmp_path):
         yield r
 
 
-def start(ros, **ctrl):
-    """Plant and controller, recordings flowing."""
+def start(ros, measured=True, **ctrl):
+    """Plant and controller, recordings flowing (``measured``: see ``RosTest.plant``)."""
     jc, gt = ros.record('joint_command', JointState), ros.record('ground_truth/odom', Odometry)
-    ros.plant()
+    ros.plant(measured=measured)
     proc = ros.controller(**{'controller': TEST_CONTROLLER, **ctrl})
     ros.wait_flowing(jc, gt)
     return proc, jc, gt
@@ -120,7 +120,26 @@ def test_feedback_losses_are_read_from_the_log_and_judged():
             assert_feedback_kept(Log(bad), 0)
 
 
-def loop_ok(jc, t0, t1):
+def test_the_loop_check_excuses_missed_ticks_only_with_the_cpu_to_spare():
+    class Rec:
+        def __init__(self, stamps):
+            self.m = []
+            for ts in stamps:
+                m = JointState()
+                m.header.stamp.sec, m.header.stamp.nanosec = int(ts), int(round(ts % 1 * 1e9))
+                self.m.append(m)
+
+        def msgs(self, t0, t1):
+            return self.m
+    every = 1000.0 + 0.02 * np.arange(100)
+    loop_ok(Rec(every), 0.0, 1.98, 0.9)
+    gappy = np.r_[every[:40], every[60:]]             # 20 periods caught up in one tick
+    loop_ok(Rec(gappy), 0.0, 1.98, 0.1)               # the machine held the node up
+    with pytest.raises(AssertionError, match='on their own'):
+        loop_ok(Rec(gappy), 0.0, 1.98, 0.6)           # the node busy: it did not keep up
+
+
+def loop_ok(jc, t0, t1, share):
     """
     Assert the control loop kept its 50 Hz between t0 and t1 (receive times).
 
@@ -128,13 +147,18 @@ def loop_ok(jc, t0, t1):
     took the messages (the test process and DDS are held up on a loaded machine as well):
     every setpoint once and in order, the median period on time, and 90 % of the periods
     in the span ticked on their own (a stalled node's catch-up tick stands for the others).
+    Fewer only where the machine held the node up: ``share``, the controller's CPU time
+    over the span as a share of one core, is then below 35 % (it needs under 20 % here; a
+    loop that could not keep up with its own work would use a whole core, and one callback
+    per message used about half of one).
     """
     t = np.array([stamp_s(m) for m in jc.msgs(t0, t1)])
     per = np.diff(t)
     assert per.min() > 0.0, 'a setpoint stamped twice or out of order'
     assert abs(np.median(per) - 0.02) < 0.002, np.median(per)
     span = (t[-1] - t[0]) / 0.02
-    assert len(per) >= 0.9 * span, (len(per), span)
+    assert len(per) >= 0.9 * span or share < 0.35, \
+        f'{len(per)} ticks of {span:.0f} periods on their own, at {share:.0%} of a core'
     assert t[-1] - t[0] >= 0.9 * (t1 - t0), 'setpoints missing at the end of the span'
 
 
@@ -192,13 +216,13 @@ def test_a_second_conflicting_cmd_vel_publisher(ros):
     src = fault_source(ros, 'twist', '--rate', 100, '--twist', 0.25, 0, 0,
                        '--alternate', 0, 0.25, 0)         # two sources, interleaved
     wait_moving(jc)
-    t0 = jc[-1][0]
+    t0, c0 = jc[-1][0], cpu_seconds(ctrl.pid)
     pause(BURST_S)
-    t1 = jc[-1][0]
+    t1, c1 = jc[-1][0], cpu_seconds(ctrl.pid)
     msgs = jc.msgs(t0, t1)
     check_joint_commands(msgs)
     assert one_icm(msgs) < 1e-6, 'commands fight each other'
-    loop_ok(jc, t0, t1)
+    loop_ok(jc, t0, t1, (c1 - c0) / (t1 - t0))
     ros.stop(src)
     _, _, tw = odom_arrays(gt.sent(t1 - 1.0, t1))
     assert np.linalg.norm(tw.mean(axis=0) * W) < 0.3      # no runaway, whatever it settles on
@@ -220,14 +244,14 @@ def test_a_2khz_cmd_vel_burst_keeps_the_loop_and_queues_nothing(ros):
     t_last = time.time()                    # the system clock, as the controller's stamps
     msgs = jc.msgs(t0, t1)
     check_joint_commands(msgs)
-    loop_ok(jc, t0, t1)
+    share = (c1 - c0) / (t1 - t0)
+    loop_ok(jc, t0, t1, share)
     # ... and kept all along: the commanded wheels moved with it through the burst
     _, pos, vel = joint_arrays(msgs)
     tw = np.array([forward(G, p[:4], v[:4], v[4:])[0] for p, v in zip(pos, vel)])
     # (the median: a stalled plant, lost feedback for a moment, brakes the base on purpose)
     off = float(np.median(np.linalg.norm((tw - cmd) * W, axis=1)))
     assert off < 0.01, f'the commanded twist is {off:.3f} off the command of the burst'
-    share = (c1 - c0) / (t1 - t0)
     assert share < 0.9, f'the controller used {share:.0%} of a core during the burst'
     # nothing queued: the stop comes cmd_vel_timeout after the burst ends, not later
     wait_until(lambda: np.abs(jc[-1][1].velocity[4:]).max() < 0.05, 5.0, 'the stop')
@@ -242,7 +266,7 @@ def test_a_joint_states_flood_of_other_joints_beside_the_good_feedback(ros):
     # busy core) the controller's middleware threads were seen not to run for 0.11 s while
     # the plant published every 17 ms; a queue the flood overflows (the plant's message
     # pushed out by the 25 of each batch) loses the feedback for far longer than that
-    ctrl, jc, gt = start(ros, joint_state_timeout=0.3)
+    ctrl, jc, gt = start(ros, measured=False, joint_state_timeout=0.3)
     cmd = fault_source(ros, 'twist', '--rate', 50, '--twist', 0.2, 0.0, 0.0, name='cmd_vel')
     settle(gt, (0.2, 0.0, 0.0))
     since = len(ctrl.output())
@@ -257,7 +281,7 @@ def test_a_joint_states_flood_of_other_joints_beside_the_good_feedback(ros):
     ros.stop(cmd)
     msgs = jc.msgs(t0, t1)
     check_joint_commands(msgs)
-    loop_ok(jc, t0, t1)
+    loop_ok(jc, t0, t1, (c1 - c0) / (t1 - t0))
     assert (c1 - c0) / (t1 - t0) < 0.9
     assert_feedback_kept(ctrl, since)       # the base kept following the command
     _, _, tw = odom_arrays(gt.sent(t1 - 0.5, t1))
@@ -327,12 +351,12 @@ def test_malformed_joint_states_bytes_are_dropped_beside_the_good_feedback(ros):
     since = len(ctrl.output())
     pub = ros.publisher('joint_states', JointState)
     ros.wait_for_subscriber(pub, count=1)
-    t0, k = jc[-1][0], iter(range(10 ** 6))
+    t0, k, c0 = jc[-1][0], iter(range(10 ** 6)), cpu_seconds(ctrl.pid)
     ros.stream(pub, lambda: broken_joint_states(next(k)), 2.0, rate=100.0)
-    t1 = jc[-1][0]
+    t1, c1 = jc[-1][0], cpu_seconds(ctrl.pid)
     msgs = jc.msgs(t0, t1)
     check_joint_commands(msgs)
-    loop_ok(jc, t0, t1)
+    loop_ok(jc, t0, t1, (c1 - c0) / (t1 - t0))
     assert ctrl.alive()
     wait_until(lambda: 'dropping malformed joint_states: truncated' in ctrl.output(), 5.0,
                'the warning')

@@ -50,9 +50,14 @@ def array(values) -> Float64MultiArray:
     return m
 
 
-def settled_rates(rec, since, least=20):
-    """Return (t, steer, rates) of the joint_states received after ``since``."""
-    t, pos, vel = joint_arrays(rec.msgs(since))
+def settled_rates(rec, since, until=math.inf, least=20):
+    """
+    Return (t, steer, rates) of the joint_states sent in [since, until] (monotonic s).
+
+    Selected by their stamps (``Recording.sent``, which waits for what was sent until
+    ``until``): a test process the machine holds up receives them late.
+    """
+    t, pos, vel = joint_arrays(rec.sent(since, until))
     assert len(t) >= least, f'only {len(t)} joint_states'
     return t, pos[:, :4], vel
 
@@ -80,7 +85,7 @@ def test_velocity_interface_realises_rates_and_ignores_positions(ros):
     far_cmd = joint_command([3.0, 3.0, -3.0, 3.0] + [math.nan] * 4, steer_rates + drive_rates)
     ros.stream(pub, nan_cmd, 0.6)
     start = ros.stream(pub, far_cmd, 1.0)      # finite positions far off: still ignored
-    t, steer, vel = settled_rates(js, start - 0.7)
+    t, steer, vel = settled_rates(js, start - 0.7, start)
     want = np.r_[np.array(steer_rates) + BIAS, drive_rates]
     np.testing.assert_allclose(vel, np.broadcast_to(want, vel.shape), atol=1e-9)
     np.testing.assert_allclose(slope(t, steer), want[:4], atol=0.02)
@@ -97,7 +102,7 @@ def test_velocity_interface_drops_nonfinite_rates(ros):
     bad = joint_command([math.nan] * 8, [math.nan, 0.5, 0.5, 0.5, 1.0, 1.0, 1.0, 50.0])
     ros.stream(pub, good, 0.5)
     last = ros.stream(pub, bad, 0.5)
-    _, _, vel = settled_rates(js, last - 0.4)
+    _, _, vel = settled_rates(js, last - 0.4, last)
     np.testing.assert_allclose(vel, np.broadcast_to([0.5] * 4 + [1.0] * 4, vel.shape),
                                atol=1e-9)
     wait_until(lambda: 'ignoring malformed joint_command' in proc.output(), 5.0, 'warning')
@@ -116,7 +121,7 @@ def test_forward_controllers_with_steer_velocity_and_bias(ros):
     steer_rates, drive_rates = [-0.3, 0.3, 0.6, 0.0], [1.5, 1.5, -1.5, 3.0]
     steer.publish(array(steer_rates))
     last = ros.stream(drive, array(drive_rates), 1.0)   # the steer command is kept
-    t, pos, vel = settled_rates(js, last - 0.6)
+    t, pos, vel = settled_rates(js, last - 0.6, last)
     want = np.r_[np.array(steer_rates) + BIAS, drive_rates]
     np.testing.assert_allclose(vel, np.broadcast_to(want, vel.shape), atol=1e-9)
     np.testing.assert_allclose(slope(t, pos), want[:4], atol=0.02)
@@ -136,7 +141,7 @@ def test_forward_controllers_with_steer_positions(ros):
     target = [0.4, -0.4, 0.2, 1.0]
     drive.publish(array([2.0, 2.0, 2.0, 2.0]))
     last = ros.stream(steer, array(target), 1.2)       # a step: the P loop at 10/s settles
-    _, pos, vel = settled_rates(js, last - 0.15, least=8)
+    _, pos, vel = settled_rates(js, last - 0.15, last, least=8)
     np.testing.assert_allclose(pos, np.broadcast_to(target, pos.shape), atol=2e-3)
     np.testing.assert_allclose(vel[:, 4:], 2.0, atol=1e-9)
     # a ramp: the setpoints' differences are the feed-forward, the angle lags by about the
