@@ -64,7 +64,6 @@ from typing import Optional
 
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Twist, TwistStamped
-from nav_msgs.msg import Odometry as OdometryMsg
 import numpy as np
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.duration import Duration
@@ -80,6 +79,7 @@ from .controller_diagnostics import diagnostics_message
 from .controller_params import (NODE_NAME, OUTPUT_MODES, OWN_BY_NAME, OWN_PARAMS,  # noqa: F401
                                 USAGE)
 from .inbox import Inbox, receive_time_ns
+from .odom_output import OdomOutput
 from ..config import config_from_dict, CONTROLLERS, PARAM_BY_NAME, ParamError, PARAMS
 from ..model.odometry import Odometry
 from ..pipeline import gate as gt
@@ -88,11 +88,6 @@ from ..pipeline.limits import ACC_MARGIN, RATE_MARGIN
 from ..pipeline.steer_loop import (angle_error, close_steer_loop, planned_now,
                                    SteerLoopLimits)
 from ..pipeline.timeline import advance, Timeline
-
-try:
-    from tf2_msgs.msg import TFMessage
-except ImportError:         # not on PyPI: the venv may lack it; the node runs without TF
-    TFMessage = None
 
 QOS_DEPTH = 10            # the publishers
 # The input queues, emptied every period: deep enough that a flood cannot push out what
@@ -190,16 +185,7 @@ class ControllerNode(Node):
             self._command_encoder = cdr.JointStateEncoder(self.joints, 2 * self.n, 2 * self.n)
             self._nan_drive = [math.nan] * self.n
             self._nan_positions = [math.nan] * (2 * self.n)
-        self.odom_pub = self.create_publisher(OdometryMsg, 'odom', QOS_DEPTH)
-        self._odom_encoder = cdr.OdometryEncoder('', '')
-        self._pose_cov = ((), [])               # (diagonal, covariance) last encoded
-        self.tf_pub = None
-        if TFMessage is not None:
-            self.tf_pub = self.create_publisher(TFMessage, '/tf', QOS_DEPTH)
-            self._tf_encoder = cdr.TransformEncoder('', '')
-        elif self.own['publish_tf']:
-            self.get_logger().warning('tf2_msgs cannot be imported: running without TF '
-                                      '(no odom -> base_link on /tf)')
+        self.odom_out = OdomOutput(self, QOS_DEPTH, self.own['publish_tf'])
         self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', QOS_DEPTH)
         self.create_service(Empty, 'reset_odometry', self._on_reset_odometry)
         self.add_on_set_parameters_callback(self._validate)
@@ -648,31 +634,8 @@ class ControllerNode(Node):
     def _publish_odom(self) -> None:
         """Publish odom (and the odom -> base_link transform), stamped with the joint states."""
         self.odom_due = False
-        od = self.odometry
-        stamp = self.fb_stamp_msg
-        frame, child = self.own['odom_frame'], self.own['base_frame']
-        x, y, yaw = od.pose.tolist()
-        q = common.quaternion_from_yaw(yaw)
-        if self.own['publish_odom']:
-            p = self.own['pose_covariance_diagonal']
-            if self._pose_cov[0] != p:
-                self._pose_cov = list(p), common.diagonal_covariance(p)
-            t = list(self.own['twist_covariance_diagonal'])
-            r2 = od.residual * od.residual
-            t[0] += r2
-            t[1] += r2
-            t[5] += r2 / self.cfg.geometry.d_max ** 2
-            enc = self._odom_encoder
-            if (enc.frame_id, enc.child_frame_id) != (frame, child):
-                enc = self._odom_encoder = cdr.OdometryEncoder(frame, child)
-            self.odom_pub.publish(enc.encode(*stamp, x, y, q, _floats(od.twist),
-                                             self._pose_cov[1],
-                                             common.diagonal_covariance(t)))
-        if self.tf_pub is not None and self.own['publish_tf']:
-            enc = self._tf_encoder
-            if (enc.frame_id, enc.child_frame_id) != (frame, child):
-                enc = self._tf_encoder = cdr.TransformEncoder(frame, child)
-            self.tf_pub.publish(enc.encode(*stamp, x, y, q))
+        self.odom_out.publish(self.odometry, self.fb_stamp_msg, self.own,
+                              self.cfg.geometry.d_max)
 
     # ------------------------------------------------------------ diagnostics
     def _reset_stats(self) -> None:
