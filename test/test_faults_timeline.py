@@ -7,14 +7,20 @@ meanwhile are skipped. Oracles: the periods the ticks stand for add up to the gr
 that elapsed; a stall is not counted in input ages; the catch-up is exactly that many
 on-time periods; and with the core and the plant, a stall leaves no jump of the steer
 targets against their rates, and the setpoints after it are the on-time ones (without
-the catch-up the steering lags by the periods lost).
+the catch-up the steering lags by the periods lost). Beyond the catch-up bound the node
+publishes nothing until fresh joint states are in and restarts from them (``Resync``): with
+the core and the plant, the first setpoint after such a hold-up goes on from where the
+wheels are, and the wheels stop fighting within a few periods; the caught-up plan of the
+inputs the node had lags them by tenths of a radian.
 """
 
 import math
 
 from cob_mpc_base.config import default_config
+from cob_mpc_base.model.plant import Plant
 from cob_mpc_base.pipeline.controller import BaseController
-from cob_mpc_base.pipeline.timeline import advance, MAX_CATCH_UP, Tick, Timeline
+from cob_mpc_base.pipeline.timeline import (advance, MAX_CATCH_UP, RESTART, Resync, RUN, Tick,
+                                            Timeline, WAIT)
 from hypothesis import given, settings, strategies as st
 import numpy as np
 import pytest
@@ -163,3 +169,83 @@ def test_after_a_stall_the_setpoint_is_the_on_time_one(controller):
     (t0, c0), (t1, c1) = got[before], got[after]
     jump = np.abs(c1.steer - c0.steer - 0.5 * (c0.steer_rate + c1.steer_rate) * (t1 - t0))
     assert jump.max() < rate * P + 1e-3, jump
+
+
+def test_resync_waits_for_fresh_joint_states_then_restarts_once():
+    rs = Resync()
+    assert not rs.held_up(Tick(periods=7, stall=0.13))      # caught up: nothing to do
+    assert rs.step(False, True) == RUN
+    assert rs.held_up(Tick(periods=15, stall=0.45, dropped=8))
+    assert rs.stall == 0.45
+    assert rs.step(False, True) == WAIT         # no joint_states taken since: send nothing
+    assert rs.step(False, True) == WAIT
+    assert rs.step(True, True) == RESTART
+    assert rs.step(True, True) == RUN           # once
+    assert rs.held_up(Tick(periods=15, stall=0.6, dropped=15))
+    assert rs.step(False, False) == RUN         # the feedback lost: its handling takes over
+    assert rs.step(True, True) == RUN
+
+
+def held_up_run(hold, resync, controller='mpc_route'):
+    """
+    Run the core at 50 Hz and the plant at 100 Hz as the node and mock_plant do.
+
+    The controller is held up over ``hold`` (no setpoints; the plant carries the last one
+    on) while the command turns its direction of travel and rotates (the wheels steer at
+    different rates). On the tick after it, the node of old caught up the periods it may
+    with the command it had; with ``resync`` it publishes nothing and restarts from the
+    plant's state on the next tick. Returns the setpoints [(t, command, plant state when
+    taken)] and the plant's residual [(t, residual)].
+    """
+    cfg = default_config().replace(controller=controller)
+    ctrl = BaseController(cfg)
+    plant = Plant(cfg.geometry, cfg.limits, dt=cfg.period / 2)
+    tl, rs = Timeline(cfg.period), Resync()
+    sent, fight, twist = [], [], None
+    for k in range(125):
+        t = k * cfg.period
+        if not hold[0] <= t < hold[1]:
+            if t < hold[0] or t >= hold[1] + cfg.period:
+                a = 0.8 * t                         # the command the node has taken
+                twist = (0.25 * math.cos(a), 0.25 * math.sin(a), 0.4)
+            tick = tl.tick(t + 0.001)
+            st = plant.state()
+            if not (resync and rs.held_up(tick)):
+                if resync and rs.step(True, True) == RESTART:
+                    ctrl.reset(st.steer, st.steer_rate, st.drive_rate)
+                out = advance(ctrl, twist, True, tick.periods)
+                c = out.command
+                plant.command(c.steer, c.steer_rate, c.drive_rate)
+                sent.append((t, c, st))
+        for _ in range(2):
+            plant.advance()
+            fight.append((plant.t, plant.residual))
+    return sent, fight
+
+
+def test_past_the_catch_up_bound_the_controller_goes_on_from_the_wheels():
+    cfg = default_config()
+    lim, period = cfg.limits, cfg.period
+    hold = (1.0, 1.5)
+    got = {}
+    for resync in (False, True):
+        sent, fight = held_up_run(hold, resync)
+        t_first, first, wheels = next(s for s in sent if s[0] >= hold[1])
+        before = [s for s in sent if s[0] < hold[0]][-1][1]
+        assert np.abs(before.steer_rate).max() > 0.5         # the wheels were steering
+        # how far the first target is from the wheels gone on one period at their rates
+        off = np.abs(first.steer - wheels.steer - period * wheels.steer_rate).max()
+        settled = max(r for t, r in fight if t_first + 0.15 <= t <= t_first + 1.0)
+        got[resync] = off, settled, t_first, first, wheels
+    off, settled, t_first, first, wheels = got[True]
+    assert t_first == pytest.approx(hold[1] + period)     # nothing on the held-up tick
+    # from the wheels: within what one period's acceleration changes, and within the
+    # limits taken from the measured rates (the last setpoints of the restart)
+    assert off <= lim.steer_acc * period ** 2 + 1e-9, off
+    assert np.abs(first.steer_rate - wheels.steer_rate).max() <= lim.steer_acc * period * 1.01
+    assert np.abs(first.drive_rate - wheels.drive_rate).max() <= lim.drive_acc * period * 1.01
+    assert settled < 2e-3, f'the wheels still fight at {settled * 1e3:.1f} mm/s'
+    # the node of old: its plan of the command it had lags the wheels, and pulling them
+    # back makes them fight for longer
+    assert got[False][0] > 3 * off and got[False][0] > 0.1, (got[False][0], off)
+    assert got[False][1] > 3 * settled, (got[False][1], settled)

@@ -21,6 +21,16 @@ queues. ``Tick.stall`` is how long the node was held up beyond its grid point;
 ``Tick.input_age`` does not count it in an input's age, so a stall is not taken for lost
 feedback or a timed-out command. The next tick, with the messages received meanwhile,
 judges the real ages.
+
+A node held up beyond ``max_catch_up`` cannot make its setpoints stand for the time they are
+sent at: the periods beyond the bound are dropped (``Tick.dropped``), and the controller's
+plan lags the clock by them. Nor does its plan say where the wheels are: the drivers did
+whatever they do with no new setpoint for that long (carried the last one on at its rates,
+held it, or stopped on a watchdog). ``Resync`` says what to do then: publish nothing on
+that tick, and restart the controller from the measured wheel state (angles and rates) as
+soon as joint states received after it are in; until then publish nothing (the drivers
+have had no setpoint for longer already). If the feedback is lost meanwhile, the node's
+feedback-loss handling takes over.
 """
 
 from dataclasses import dataclass
@@ -28,6 +38,7 @@ import math
 from typing import Optional, Sequence
 
 MAX_CATCH_UP = 0.3          # [s]: a tick stands for at most this much time (then resync)
+RUN, WAIT, RESTART = 'run', 'wait', 'restart'     # what ``Resync.step`` says
 
 
 @dataclass(frozen=True)
@@ -85,6 +96,46 @@ class Timeline:
         periods = min(due, self.max_periods)
         return Tick(periods=periods, stall=lateness if skipped else 0.0,
                     dropped=due - periods)
+
+
+class Resync:
+    """After a tick beyond the catch-up bound: wait for fresh joint states, then restart."""
+
+    def __init__(self):
+        self.pending = False
+        self.stall = 0.0        # [s] the hold-up that made it pending
+
+    def held_up(self, tick: Tick) -> bool:
+        """
+        Tell whether ``tick`` came beyond the catch-up bound (then publish nothing on it).
+
+        The restart is then pending (``step``); a later such tick keeps it pending.
+        """
+        if tick.dropped <= 0:
+            return False
+        self.pending, self.stall = True, tick.stall
+        return True
+
+    def step(self, fresh: bool, feedback_ok: bool) -> str:
+        """
+        Return what a period that may run the controller does: RUN, WAIT or RESTART.
+
+        ``fresh``: good joint states were taken in this period (all received after the
+        tick that was held up, whose own take came after it); ``feedback_ok``: the
+        feedback is not stale. RESTART: restart the controller from those joint states,
+        then run it; WAIT: publish nothing this period. Lost feedback ends the wait (RUN:
+        the feedback-loss handling brings the base to rest, then restarts from the
+        measured angles).
+        """
+        if not self.pending:
+            return RUN
+        if not feedback_ok:
+            self.pending = False
+            return RUN
+        if not fresh:
+            return WAIT
+        self.pending = False
+        return RESTART
 
 
 def advance(ctrl, twist: Optional[Sequence[float]], feedback_ok: bool, periods: int):

@@ -43,6 +43,9 @@ Behaviour at the edges (each one tested in test/test_nodes_*.py):
   ignored, without a warning.
   When good feedback returns with the base at rest, the controller restarts from the
   measured angles.
+- The process held up: a late tick catches up the periods that passed (``pipeline.timeline``);
+  beyond its bound (0.3 s) nothing is sent until joint_states received after it are in,
+  and the controller restarts from them (the measured angles and rates; a warning).
 - ``cmd_vel`` with NaN/Inf, or bytes that are no Twist, is ignored (throttled warning); the
   last good command ages out.
   A command the drives cannot follow is scaled down by the core keeping its direction
@@ -87,7 +90,7 @@ from ..pipeline.factory import check_controller, make_pipeline, reconfigure, sam
 from ..pipeline.limits import ACC_MARGIN, RATE_MARGIN
 from ..pipeline.steer_loop import (angle_error, close_steer_loop, planned_now,
                                    SteerLoopLimits)
-from ..pipeline.timeline import advance, Timeline
+from ..pipeline.timeline import advance, MAX_CATCH_UP, RESTART, Resync, Timeline, WAIT
 
 QOS_DEPTH = 10            # the publishers
 # The input queues, emptied every period: deep enough that a flood cannot push out what
@@ -128,6 +131,7 @@ class ControllerNode(Node):
                                       f'{e}') from None
         self._warm_up()
         self.timeline = Timeline(self.cfg.period)
+        self.resync = Resync()     # after a hold-up beyond the catch-up bound
         g = self.cfg.geometry
         self.n, self.joints = g.n, g.joint_names
         self.mode = self.own['output_mode']
@@ -140,6 +144,7 @@ class ControllerNode(Node):
         self.fb_rates = np.zeros(self.n), np.zeros(self.n)   # measured steer, drive rates
         self.fb_stamp: Optional[float] = None    # header stamp [s] of the last joint_states
         self.fb_stamp_msg = None                 # the same stamp as (sec, nanosec), exact
+        self.fb_fresh = False                    # good joint_states since the last period
         self.odom_due = False                    # joint_states integrated, odom not yet sent
         # joint_states taken, not yet settled: [bytes, received_ns, judgement]
         self._js_pending: list = []
@@ -414,6 +419,7 @@ class ControllerNode(Node):
         """Take a good joint_states message as the feedback (the newest good one)."""
         n = self.n
         self.gate.feedback(received_ns * 1e-9)
+        self.fb_fresh = True
         self.fb_steer = np.array(js.position[:n])
         vel = np.array(js.velocity)
         self.fb_rates = vel[:n], vel[n:]
@@ -490,7 +496,15 @@ class ControllerNode(Node):
         now_ns = self.get_clock().now().nanoseconds
         now = now_ns * 1e-9
         tick = self.timeline.tick(now)
-        if not tick.late:
+        held = self.resync.held_up(tick)
+        if held:
+            # beyond the catch-up bound the plan would lag the clock, and the drivers did
+            # whatever they do without setpoints: nothing is sent until the controller
+            # restarts from joint_states received after this tick
+            self.get_logger().warning(
+                f'held up {tick.stall:.3f} s, beyond the catch-up bound ({MAX_CATCH_UP} s): '
+                f'restarting from the measured wheel state with the next joint_states')
+        elif not tick.late:
             try:
                 self._take_inputs(now_ns)
                 self._control(now, tick)
@@ -504,9 +518,11 @@ class ControllerNode(Node):
         # are taken after this tick, for the next one (the gate does not count the stall
         # in the inputs' ages).
         try:
-            self._control(now, tick)
+            if not held:
+                self._control(now, tick)
         finally:
             self._take_inputs(self.get_clock().now().nanoseconds)
+            self.fb_fresh = self.fb_fresh and not held
             self._settle_inputs()
             self.collector.after_tick()
 
@@ -542,32 +558,50 @@ class ControllerNode(Node):
             self._send(steer, d.steer_rate, d.drive_rate)
         else:
             self.hold_steer = None
-            if d.reset:
-                # a fresh node (nothing sent yet, e.g. restarted while the base still rolls
-                # on the last setpoints) starts from the measured motion; later restarts
-                # follow a stop or a hold this node sent, and go on from its zero rates
-                rates = self.fb_rates if self.last_steer is None else (None, None)
-                self.ctrl.reset(self.fb_steer, *rates)
-                self.plan_steer = None
-            if tick.periods > 1:        # a late tick: catch up the periods that elapsed;
-                # the angles planned for now are those of the period before the last
-                prev = advance(self.ctrl, d.twist, d.feedback_ok, tick.periods - 1)
-                self.plan_steer = np.array(prev.command.steer, dtype=float)
-            out = self.ctrl.update(d.twist, d.feedback_ok)
-            if out.limited:
-                self.stats['limited'] += 1
-                self.get_logger().warning(
-                    f'cmd_vel {tuple(round(x, 3) for x in self.gate.cmd)} is beyond the '
-                    f'limits: scaled down, direction kept', throttle_duration_sec=WARN_PERIOD)
-            self._publish_command(out.command)
-            self.last_out = out
-            self.stats['solve_ms'].append(out.solve_ms)
-            self.stats['min_clearance'] = min(self.stats['min_clearance'], out.clearance)
-            self.stats['min_scale'] = min(self.stats['min_scale'], out.scale)
+            if self._resynced(d.feedback_ok):
+                self._run(d, tick)
+            else:                       # waiting for fresh joint_states: nothing sent
+                self.grid_time = None
         # the command is out: now what it did not wait for (odometry, odom and /tf)
         self._settle_inputs()
         if d.feedback_ok and self.odom_due:
             self._publish_odom()
+
+    def _resynced(self, feedback_ok: bool) -> bool:
+        """Restart from the wheels after a long hold-up; False: wait for joint_states."""
+        fresh, self.fb_fresh = self.fb_fresh, False
+        step = self.resync.step(fresh, feedback_ok)
+        if step == RESTART:             # the plan lags the clock: go on from the wheels
+            self.ctrl.reset(self.fb_steer, *self.fb_rates)
+            self.plan_steer = None
+            self.get_logger().info('restarted from the measured wheel state after a '
+                                   f'hold-up of {self.resync.stall:.3f} s')
+        return step != WAIT
+
+    def _run(self, d: gt.Decision, tick) -> None:
+        """Run the controller for the periods ``tick`` stands for, and publish."""
+        if d.reset:
+            # a fresh node (nothing sent yet, e.g. restarted while the base still rolls
+            # on the last setpoints) starts from the measured motion; later restarts
+            # follow a stop or a hold this node sent, and go on from its zero rates
+            rates = self.fb_rates if self.last_steer is None else (None, None)
+            self.ctrl.reset(self.fb_steer, *rates)
+            self.plan_steer = None
+        if tick.periods > 1:            # a late tick: catch up the periods that elapsed;
+            # the angles planned for now are those of the period before the last
+            prev = advance(self.ctrl, d.twist, d.feedback_ok, tick.periods - 1)
+            self.plan_steer = np.array(prev.command.steer, dtype=float)
+        out = self.ctrl.update(d.twist, d.feedback_ok)
+        if out.limited:
+            self.stats['limited'] += 1
+            self.get_logger().warning(
+                f'cmd_vel {tuple(round(x, 3) for x in self.gate.cmd)} is beyond the '
+                f'limits: scaled down, direction kept', throttle_duration_sec=WARN_PERIOD)
+        self._publish_command(out.command)
+        self.last_out = out
+        self.stats['solve_ms'].append(out.solve_ms)
+        self.stats['min_clearance'] = min(self.stats['min_clearance'], out.clearance)
+        self.stats['min_scale'] = min(self.stats['min_scale'], out.scale)
 
     def _track(self, planned: np.ndarray) -> None:
         """Note the steer tracking error: the measured angles against the planned ones."""
