@@ -25,8 +25,9 @@ from nav_msgs.msg import Odometry
 import numpy as np
 import pytest
 from ros_helpers import (check_joint_commands, fault_source, joint_arrays, JOINTS,
-                         odom_arrays, pause, PERIOD, RosTest, StallPlan, stamp_s,
-                         STEER_JUMP_TOL, steer_jumps, TEST_CONTROLLER, twist, wait_until)
+                         odom_arrays, on_time, pause, PERIOD, RosTest, StallPlan, stamp_s,
+                         STEER_ACC, STEER_JUMP_TOL, steer_jumps, TEST_CONTROLLER, twist,
+                         wait_until)
 from sensor_msgs.msg import JointState
 
 SPEED, TURN = 0.25, 0.8        # m/s; rad/s the direction of travel turns (steering moves)
@@ -100,6 +101,89 @@ def test_a_stalled_controller_keeps_its_setpoints_on_the_clock(ros):
         (send_gap, out[-2000:])
     drive = np.abs(vel[:, 4:]).max(axis=1)
     assert drive.min() > 0.9 * drive.max(), (drive.min(), drive.max())
+
+
+HELD_UP = 0.5                  # s: beyond the catch-up bound (MAX_CATCH_UP)
+SPIN = 0.4                     # rad/s the base turns meanwhile (the wheels steer unequally)
+FIGHT_TOL = 0.005              # m/s: rigid-fit residual of the measured wheels
+
+
+def _fighting(pos, vel) -> np.ndarray:
+    """Return the rigid-fit residual [m/s] of each row of steer angles and joint rates."""
+    g = default_config().geometry
+    return np.array([forward(g, p[:4], v[:4], v[4:])[1] for p, v in zip(pos, vel)])
+
+
+@pytest.mark.timeout(60)
+def test_a_controller_held_past_the_catch_up_bound_goes_on_from_the_wheels(ros):
+    """
+    The controller held up 0.5 s while the base turns and the wheels steer.
+
+    The mock driver carries the last setpoint on meanwhile, each wheel at its own rate, so
+    the wheels leave the common ICM (they fight, the machine's doing) and go on beyond
+    where the controller's plan is. The first target after the hold-up must be where the
+    wheels are, one period on at their rates, within what one period's acceleration
+    changes (the plan of the inputs the node had lagged them by about 0.5 rad: a pull back);
+    the commands are on one ICM again and the measured wheels no longer fight 0.15 s
+    later. Judged on the stamps of joint_command and of the plant's joint_states.
+    """
+    jc = ros.record('joint_command', JointState)
+    ros.plant()
+    # (the timeouts are not the subject: a loaded machine holding the plant or this test
+    # up for a moment must not stop the base)
+    ctrl = ros.controller(controller=TEST_CONTROLLER, joint_state_timeout=0.6,
+                          cmd_vel_timeout=0.6)
+    pub = ros.publisher('cmd_vel', Twist)
+    ros.wait_for_subscriber(pub)
+    ros.wait_for_messages(jc, 5, what='joint_command')
+    k = [0]
+
+    def sweep():                          # the direction of travel turns, the base turns
+        k[0] += 1
+        a = TURN * k[0] / 50.0
+        return twist(SPEED * math.cos(a), SPEED * math.sin(a), SPIN)
+    ros.stream(pub, sweep, 2.0)           # up to speed, steering under way
+    plan = StallPlan(ctrl, starts=[0.3], duration=HELD_UP)
+    try:
+        ros.stream(pub, sweep, 2.0, on_tick=plan)
+    finally:
+        plan.resume()
+    restarted = 'restarted from the measured wheel state'
+    wait_until(lambda: restarted in ctrl.output(), 5.0, 'the restart in the log')
+    assert len(plan.stalls) == 1 and plan.stalls[0][1] - plan.stalls[0][0] >= 0.9 * HELD_UP
+    out = ctrl.output()
+    assert 'beyond the catch-up bound' in out, out[-2000:]
+    out = out[out.index('beyond the catch-up bound'):]
+    assert 'joint_states lost' not in out and 'cmd_vel timed out' not in out, out[-2000:]
+    msgs = [m for _, m in list(jc)]
+    t, steer, rates = check_joint_commands(msgs)
+    gaps = np.diff(t)
+    held = int(np.argmax(gaps))
+    assert gaps[held] > MAX_CATCH_UP + PERIOD, f'the hold-up does not show: {gaps[held]:.3f} s'
+    first = held + 1
+    assert first + 20 < len(t), 'too few commands after the hold-up'
+    assert np.abs(rates[held, :4]).max() > 0.5 * TURN       # the wheels were steering
+    # where the wheels are at the first command's stamp: the newest joint_states before
+    # it, gone on at its rates (the driver carried a setpoint on: constant rates)
+    m_t, m_pos, m_vel = joint_arrays([m for _, m in list(ros.measured)])
+    i = np.flatnonzero(m_t <= t[first])[-1]
+    wheels = m_pos[i, :4] + (t[first] - m_t[i]) * m_vel[i, :4]
+    off = np.abs(steer[first, :4] - wheels - PERIOD * m_vel[i, :4]).max()
+    assert off < STEER_ACC * PERIOD ** 2 + 0.05, \
+        (f'the first target after the hold-up is {off:.3f} rad from the wheels: '
+         f'{steer[first, :4]} against {wheels}')
+    late = t >= t[first] + 0.15
+    cmd_fight = _fighting(steer[late], rates[late]).max()
+    assert cmd_fight < 1e-6, f'commands fight each other at {cmd_fight * 1e3:.2f} mm/s'
+    # the measured wheels: no fighting from 0.15 s after the restart on (samples after a
+    # hold-up of the plant, or a late setpoint, the machine's, left out)
+    ok = on_time(m_t, t, settle=0.15) & (m_t >= t[first] + 0.15) & (m_t <= t[first] + 1.0)
+    assert ok.sum() >= 10, f'only {ok.sum()} joint_states on time after the restart'
+    fight = _fighting(m_pos[ok], m_vel[ok])
+    assert fight.max() < FIGHT_TOL, f'the wheels fight at {fight.max() * 1e3:.1f} mm/s'
+    # the test holds what it is about: during the hold-up the wheels went on, off one ICM
+    during = (m_t > t[held]) & (m_t < t[first])
+    assert _fighting(m_pos[during], m_vel[during]).max() > 2 * FIGHT_TOL
 
 
 DRIVE_RATE = 4.0               # rad/s of every drive wheel (0.3 m/s ahead)
