@@ -558,7 +558,7 @@ class ControllerNode(Node):
             self._send(steer, d.steer_rate, d.drive_rate)
         else:
             self.hold_steer = None
-            if self._resynced(d.feedback_ok):
+            if self._resynced(d):
                 self._run(d, tick)
             else:                       # waiting for fresh joint_states: nothing sent
                 self.grid_time = None
@@ -567,13 +567,13 @@ class ControllerNode(Node):
         if d.feedback_ok and self.odom_due:
             self._publish_odom()
 
-    def _resynced(self, feedback_ok: bool) -> bool:
+    def _resynced(self, d: gt.Decision) -> bool:
         """Restart from the wheels after a long hold-up; False: wait for joint_states."""
         fresh, self.fb_fresh = self.fb_fresh, False
-        step = self.resync.step(fresh, feedback_ok)
+        step = self.resync.step(fresh, d.feedback_ok)
         if step == RESTART:             # the plan lags the clock: go on from the wheels
             self.ctrl.reset(self.fb_steer, *self.fb_rates)
-            self.plan_steer = None
+            self.plan_steer, d.reset = None, False      # (restarted: from the motion)
             self.get_logger().info('restarted from the measured wheel state after a '
                                    f'hold-up of {self.resync.stall:.3f} s')
         return step != WAIT
