@@ -14,6 +14,7 @@ driver carried the last setpoint on meanwhile: they are not where the last targe
 
 import math
 import os
+import re
 import signal
 import time
 
@@ -268,7 +269,10 @@ def test_a_plant_held_past_the_feedback_timeout_restarts_from_the_wheels(ros):
     wait_until(lambda: len(gt) > 60 and moving_with_cmd(), 15.0, 'the base to move with cmd')
     pause(0.2)
     assert held >= 0.9 * HELD
-    assert ctrl.output().count('joint_states lost') == 1
+    # one warning for the hold-up (a loaded machine may hold the plant up at other times)
+    lost = [float(x) for x in re.findall(r'\[WARN\] \[([0-9.]+)\] \[[^]]*\]: joint_states lost',
+                                         ctrl.output())]
+    assert sum(t0 <= x <= t0 + held for x in lost) == 1, (t0, held, lost)
     msgs = [m for _, m in list(jc) if stamp_s(m) >= t0 - 1.0]
     check_joint_commands(msgs)           # a jump only to the measured wheel state
     t = np.array([stamp_s(m) for m in msgs])
