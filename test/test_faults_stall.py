@@ -125,8 +125,9 @@ def test_a_controller_held_past_the_catch_up_bound_goes_on_from_the_wheels(ros):
     where the controller's plan is. The first target after the hold-up must be where the
     wheels are, one period on at their rates, within what one period's acceleration
     changes (the plan of the inputs the node had lagged them by about 0.5 rad: a pull back);
-    the commands are on one ICM again and the measured wheels no longer fight 0.15 s
-    later. Judged on the stamps of joint_command and of the plant's joint_states.
+    the commands bring the wheels back onto one ICM (fighting less, on the way, than the
+    wheels did when it went on), and 0.15 s later they are on one ICM and the measured
+    wheels no longer fight. Judged on the stamps of joint_command and of joint_states.
     """
     jc = ros.record('joint_command', JointState)
     ros.plant()
@@ -173,6 +174,11 @@ def test_a_controller_held_past_the_catch_up_bound_goes_on_from_the_wheels(ros):
     assert off < STEER_ACC * PERIOD ** 2 + 0.05, \
         (f'the first target after the hold-up is {off:.3f} rad from the wheels: '
          f'{steer[first, :4]} against {wheels}')
+    # the commands take the wheels from where they are (off one ICM) back onto one: on the
+    # way they fight less than the wheels did when the controller went on, then not at all
+    found = _fighting(m_pos[i:i + 1], m_vel[i:i + 1])[0]
+    bridge = _fighting(steer[first:], rates[first:]).max()
+    assert bridge <= found + 0.005, (bridge, found)
     late = t >= t[first] + 0.15
     cmd_fight = _fighting(steer[late], rates[late]).max()
     assert cmd_fight < 1e-6, f'commands fight each other at {cmd_fight * 1e3:.2f} mm/s'
