@@ -25,6 +25,7 @@ import math
 import os
 from pathlib import Path
 import random
+import re
 import shutil
 import signal
 import subprocess
@@ -32,7 +33,9 @@ import sys
 import threading
 import time
 
+from cob_mpc_base.config import default_config
 from cob_mpc_base.interface.conventions import yaw_from_quaternion
+from cob_mpc_base.model.kinematics import forward
 from geometry_msgs.msg import Twist
 import numpy as np
 from rcl_interfaces.srv import DescribeParameters, GetParameters, SetParameters
@@ -558,6 +561,36 @@ def _to_measured(at, stamp, target, rates_before, rates_after) -> bool:
         d = np.angle(np.exp(1j * (steer[near] - goal[None, :])))
         best = min(best, float(np.abs(d).max(axis=1).min()))
     return best < STEER_JUMP_TOL
+
+
+RESTART_SETTLE = 0.15       # [s] the commands take to bring the wheels back on one ICM
+
+
+def restart_times(output: str) -> list:
+    """Return the log stamps [s] of the controller's restarts after a hold-up (its log)."""
+    return [float(m.group(1)) for m in re.finditer(
+        r'\[(\d+\.\d+)\] \[[\w.]+\]: restarted from the measured wheel state', output)]
+
+
+def commanded_fighting(msgs, output: str = '', settle: float = RESTART_SETTLE) -> float:
+    """
+    Return the largest rigid-fit residual [m/s] of the commanded wheels in ``msgs``.
+
+    Leaves out the commands stamped in the ``settle`` s after a restart the controller
+    logged in ``output``: held up past its catch-up bound by the machine, it restarts from
+    wheels the driver took off one ICM meanwhile, and brings them back in a few periods
+    (the stall tests judge that on its own).
+    """
+    g = default_config().geometry
+    starts = restart_times(output)
+    _, pos, vel = joint_arrays(msgs)
+    worst = 0.0
+    for m, p, v in zip(msgs, pos, vel):
+        t = stamp_s(m)
+        if any(0.0 <= t - s <= settle for s in starts):
+            continue
+        worst = max(worst, forward(g, p[:4], v[:4], v[4:])[1])
+    return worst
 
 
 # ====================================================================== faults

@@ -21,9 +21,9 @@ from nav_msgs.msg import Odometry
 import numpy as np
 import pytest
 from rclpy.serialization import serialize_message
-from ros_helpers import (check_joint_commands, cpu_seconds, D_MAX, fault_source, joint_arrays,
-                         JOINTS, odom_arrays, pause, RosTest, stamp_s, TEST_CONTROLLER,
-                         wait_until)
+from ros_helpers import (check_joint_commands, commanded_fighting, cpu_seconds, D_MAX,
+                         fault_source, joint_arrays, JOINTS, odom_arrays, pause, RosTest,
+                         stamp_s, TEST_CONTROLLER, wait_until)
 from sensor_msgs.msg import JointState
 
 G = default_config().geometry
@@ -50,12 +50,6 @@ def start(ros, measured=True, **ctrl):
     proc = ros.controller(**{'controller': TEST_CONTROLLER, **ctrl})
     ros.wait_flowing(jc, gt)
     return proc, jc, gt
-
-
-def one_icm(msgs):
-    """Return the largest rigid-fit residual of the commanded wheels [m/s]."""
-    _, pos, vel = joint_arrays(msgs)
-    return max(forward(G, p[:4], v[:4], v[4:])[1] for p, v in zip(pos, vel))
 
 
 MAX_LOSS_S = 0.5        # [s] a loss of the good feedback the machine may cause: back within
@@ -221,7 +215,7 @@ def test_a_second_conflicting_cmd_vel_publisher(ros):
     t1, c1 = jc[-1][0], cpu_seconds(ctrl.pid)
     msgs = jc.msgs(t0, t1)
     check_joint_commands(msgs)
-    assert one_icm(msgs) < 1e-6, 'commands fight each other'
+    assert commanded_fighting(msgs, ctrl.output()) < 1e-6, 'commands fight each other'
     loop_ok(jc, t0, t1, (c1 - c0) / (t1 - t0))
     ros.stop(src)
     _, _, tw = odom_arrays(gt.sent(t1 - 1.0, t1))

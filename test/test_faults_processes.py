@@ -14,17 +14,15 @@ import signal
 import time
 
 from cob_mpc_base.config import default_config
-from cob_mpc_base.model.kinematics import forward
 from nav_msgs.msg import Odometry
 import numpy as np
 import pytest
-from ros_helpers import (check_joint_commands, D_MAX, DRIVE_ACC, fault_source, joint_arrays,
-                         odom_arrays, pause, RosTest, stamp_s, TEST_CONTROLLER,
-                         wait_until)
+from ros_helpers import (check_joint_commands, commanded_fighting, D_MAX, DRIVE_ACC,
+                         fault_source, joint_arrays, odom_arrays, pause, RosTest, stamp_s,
+                         TEST_CONTROLLER, wait_until)
 from sensor_msgs.msg import JointState
 
 CFG = default_config()
-G = CFG.geometry
 W = np.array([1.0, 1.0, D_MAX])
 CMD = (0.15, 0.1, 0.2)                 # every wheel steered away from 0
 JS_TIMEOUT, CMD_TIMEOUT = 0.1, CFG.cmd_vel_timeout
@@ -57,12 +55,6 @@ def settle(gt, cmd=CMD, timeout=15.0, tol=0.03):
 def drive(msgs):
     """Largest commanded |drive rate| per joint_command."""
     return np.array([np.abs(m.velocity[4:]).max() for m in msgs])
-
-
-def residual(msgs):
-    """Largest rigid-fit residual of the commanded wheels [m/s]."""
-    _, pos, vel = joint_arrays(msgs)
-    return max(forward(G, p[:4], v[:4], v[4:])[1] for p, v in zip(pos, vel))
 
 
 def kill(ros, proc):
@@ -112,7 +104,8 @@ def test_mock_plant_killed_and_restarted_mid_motion(ros):
     check_joint_commands(jc.msgs(t_last - 1.0))      # no jump across the outage either
     _, steer, _ = joint_arrays(msgs[:3])
     assert np.abs(steer[:, :4] - measured).max() < 0.05
-    assert residual(jc.msgs(t_last - 1.0)) < 1e-6, 'commands fight each other'
+    assert commanded_fighting(jc.msgs(t_last - 1.0), ctrl.output()) < 1e-6, \
+        'commands fight each other'
     wait_until(lambda: 'joint_states are back' in ctrl.output(), 5.0, 'the log line')
 
 
@@ -162,7 +155,8 @@ def test_controller_killed_and_restarted_while_the_plant_runs(ros):
     kill(ros, ctrl)
     pause(0.3)
     t_kill = jc.times()[-1]                 # (the recording has caught up meanwhile)
-    ros.start('mpc_controller', {'controller': TEST_CONTROLLER}, name='mpc_controller_2')
+    ctrl2 = ros.start('mpc_controller', {'controller': TEST_CONTROLLER},
+                      name='mpc_controller_2')
     wait_until(lambda: jc.times()[-1] > t_kill, 20.0, 'the new controller')
     first = jc.msgs(t_kill + 1e-6)[0]
     # what the new controller measured before its first command: the newest joint_states
@@ -175,7 +169,7 @@ def test_controller_killed_and_restarted_while_the_plant_runs(ros):
     settle(gt)
     new = jc.msgs(t_kill + 1e-6)
     check_joint_commands(new)
-    assert residual(new) < 1e-6
+    assert commanded_fighting(new, ctrl2.output()) < 1e-6
     # ... and from the measured wheel speeds: the base rolls on while the controller is
     # away (the drivers hold the last rates), and the new controller takes it over from
     # there instead of commanding a stop first

@@ -25,10 +25,10 @@ from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
 import numpy as np
 import pytest
-from ros_helpers import (check_joint_commands, fault_source, joint_arrays, JOINTS,
-                         odom_arrays, on_time, pause, PERIOD, RosTest, StallPlan, stamp_s,
-                         STEER_ACC, STEER_JUMP_TOL, steer_jumps, TEST_CONTROLLER, twist,
-                         wait_until)
+from ros_helpers import (check_joint_commands, commanded_fighting, fault_source, joint_arrays,
+                         JOINTS, odom_arrays, on_time, pause, PERIOD, restart_times,
+                         RosTest, StallPlan, stamp_s, STEER_ACC, STEER_JUMP_TOL, steer_jumps,
+                         TEST_CONTROLLER, twist, wait_until)
 from sensor_msgs.msg import JointState
 
 SPEED, TURN = 0.25, 0.8        # m/s; rad/s the direction of travel turns (steering moves)
@@ -324,3 +324,17 @@ def test_the_jump_check_takes_only_a_move_to_the_measured_wheels():
             check_joint_commands(_commands(steer, rates), measured=wheels)
     with pytest.raises(AssertionError, match='jumped'):              # no wheels measured
         check_joint_commands(_commands([a, a, b], [still] * 3), measured=[])
+
+
+def test_the_fighting_check_leaves_out_only_the_periods_after_a_logged_restart():
+    """Commands off one ICM count, but in the 0.15 s after a restart the controller logged."""
+    rigid, off = [0.0] * 4, [0.0, 0.0, 0.0, 0.5]        # one wheel steered alone
+    msgs = _commands([[0.0] * 4] * 3, [rigid, off, rigid], t0=100.0)
+    for m, v in zip(msgs, ([0.0] * 4, [1.0] * 4, [0.0] * 4)):
+        m.velocity = list(m.velocity[:4]) + v             # the drives roll straight ahead
+    log = ('[INFO] [100.010000000] [mpc_controller]: restarted from the measured wheel '
+           'state after a hold-up of 0.500 s\n')
+    assert restart_times(log) == [100.01]
+    assert commanded_fighting(msgs) > 1e-3
+    assert commanded_fighting(msgs, log) < 1e-9
+    assert commanded_fighting(msgs, log.replace('100.010', '99.800')) > 1e-3
