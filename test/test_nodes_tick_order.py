@@ -79,9 +79,9 @@ def test_every_valid_joint_states_is_integrated_and_the_newest_is_the_feedback(r
 def test_the_command_is_published_before_the_odometry_integrates(rig):
     node, pub = rig
     events = []
-    update, publish = node.odometry.update, node.cmd_pub.publish
+    update, publish = node.odometry.update, node.output.cmd_pub.publish
     node.odometry.update = lambda *a: events.append('odometry') or update(*a)
-    node.cmd_pub.publish = lambda m: events.append('joint_command') or publish(m)
+    node.output.cmd_pub.publish = lambda m: events.append('joint_command') or publish(m)
     t0 = 200_000_000_000
     sent = 0
 

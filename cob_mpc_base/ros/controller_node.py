@@ -73,7 +73,7 @@ from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Bool, Float64MultiArray
+from std_msgs.msg import Bool
 from std_srvs.srv import Empty
 
 from . import cdr, common
@@ -82,7 +82,9 @@ from .controller_diagnostics import diagnostics_message
 from .controller_params import (NODE_NAME, OUTPUT_MODES, OWN_BY_NAME, OWN_PARAMS,  # noqa: F401
                                 USAGE)
 from .inbox import Inbox, receive_time_ns
+from .joint_states_check import JointStatesCheck
 from .odom_output import OdomOutput
+from .setpoint_output import SetpointOutput
 from ..config import config_from_dict, CONTROLLERS, PARAM_BY_NAME, ParamError, PARAMS
 from ..model.odometry import Odometry
 from ..pipeline import gate as gt
@@ -173,23 +175,12 @@ class ControllerNode(Node):
                        durability=DurabilityPolicy.TRANSIENT_LOCAL))
         # a message that holds one of these joints holds its name's bytes (CDR strings)
         self.joint_bytes = tuple(j.encode() for j in self.joints)
-        self.js_reader = cdr.JointStateReader(self.joints, common.JointStateError)
-        self._steer_bounds = (None, ())     # (geometry, per wheel (lowest, highest) angle)
-        # the outputs are published serialized (ros/cdr.py): what does not change from one
-        # period to the next is encoded once
-        if self.mode == 'forward_controllers':
-            self.steer_pub = self.create_publisher(
-                Float64MultiArray, self.own['steer_command_topic'], QOS_DEPTH)
-            self.drive_pub = self.create_publisher(
-                Float64MultiArray, self.own['drive_command_topic'], QOS_DEPTH)
-            self.command_pubs = (self.steer_pub, self.drive_pub)
-            self._array_encoder = cdr.Float64ArrayEncoder(self.n)
-        else:
-            self.cmd_pub = self.create_publisher(JointState, 'joint_command', QOS_DEPTH)
-            self.command_pubs = (self.cmd_pub,)
-            self._command_encoder = cdr.JointStateEncoder(self.joints, 2 * self.n, 2 * self.n)
-            self._nan_drive = [math.nan] * self.n
-            self._nan_positions = [math.nan] * (2 * self.n)
+        self.js_check = JointStatesCheck(self.joints, self.n)
+        # the outputs are published serialized (ros/cdr.py)
+        self.output = SetpointOutput(self, self.mode, self.joints, self.n, QOS_DEPTH,
+                                     self.own['steer_command_topic'],
+                                     self.own['drive_command_topic'],
+                                     self.own['steer_interface'] == 'velocity')
         self.odom_out = OdomOutput(self, QOS_DEPTH, self.own['publish_tf'])
         self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', QOS_DEPTH)
         self.create_service(Empty, 'reset_odometry', self._on_reset_odometry)
@@ -318,7 +309,7 @@ class ControllerNode(Node):
         for item in reversed(pending):
             if item[2] is not None:     # judged in an earlier take, not settled yet
                 break
-            if self._judge_joint_states(item):
+            if self.js_check.judge(item, self.cfg.geometry):
                 self._feedback(item[2], item[1])
                 break
         stamped = self.stamped
@@ -346,7 +337,7 @@ class ControllerNode(Node):
         pending, self._js_pending = self._js_pending, []
         for item in pending:
             if item[2] is None:
-                self._judge_joint_states(item)
+                self.js_check.judge(item, self.cfg.geometry)
             if isinstance(item[2], Exception):
                 self._drop_joint_states(item[2])
             elif isinstance(item[2], cdr.JointSample):
@@ -375,45 +366,6 @@ class ControllerNode(Node):
         self.stats['malformed_js'] += 1
         self.get_logger().warning(f'dropping malformed joint_states: {e}',
                                   throttle_duration_sec=WARN_PERIOD)
-
-    def _steer_out_of_range(self, steer) -> Optional[str]:
-        """Say what is wrong if a steer angle is outside its range (``check_steer_range``)."""
-        g = self.cfg.geometry
-        if self._steer_bounds[0] is not g:
-            m = common.STEER_RANGE_MARGIN
-            self._steer_bounds = g, tuple(zip((g.steer_lower - m).tolist(),
-                                              (g.steer_upper + m).tolist()))
-        for i, (s, (lo, hi)) in enumerate(zip(steer, self._steer_bounds[1])):
-            if not (lo <= s <= hi):
-                return (f'steer angle {s:.6g} rad of wheel {i} outside its joint range '
-                        f'[{float(g.steer_lower[i]):.6g}, {float(g.steer_upper[i]):.6g}]')
-        return None
-
-    def _judge_joint_states(self, item: list) -> bool:
-        """
-        Read and check one taken joint_states [bytes, received_ns, None] in place.
-
-        Its third entry becomes the ``JointSample`` (good), the error (dropped: malformed
-        bytes, non-finite values, a steer angle out of range) or False (none of the base's
-        joints); return whether it is good.
-        """
-        try:
-            js = self.js_reader.read(item[0])   # None: none of the base's joints (ros/cdr.py)
-        except (common.JointStateError, cdr.CdrError) as e:
-            item[2] = e
-            return False
-        if js is None:
-            item[2] = False
-            return False
-        if not (cdr.all_finite(js.position) and cdr.all_finite(js.velocity)):
-            item[2] = common.JointStateError('non-finite values')
-            return False
-        problem = self._steer_out_of_range(js.position[:self.n])
-        if problem:
-            item[2] = common.JointStateError(problem)
-            return False
-        item[2] = js
-        return True
 
     def _feedback(self, js: cdr.JointSample, received_ns: int) -> None:
         """Take a good joint_states message as the feedback (the newest good one)."""
@@ -483,7 +435,7 @@ class ControllerNode(Node):
         self._send(self.fb_steer.copy(), np.zeros(self.n), np.zeros(self.n))
         self.get_logger().info('final hold published: drive rates 0, steering at the '
                                'measured angles')
-        for pub in self.command_pubs:
+        for pub in self.output.pubs:
             try:
                 pub.wait_for_all_acked(Duration(seconds=0.5))
             except Exception:           # best effort: the hold was published
@@ -645,18 +597,7 @@ class ControllerNode(Node):
         """Publish setpoints in the output mode (velocity modes send no positions)."""
         stamp = self._stamp()
         self.last_steer, self.last_sr, self.last_dr = steer, sr, dr
-        if self.mode == 'forward_controllers':
-            values = sr if self.own['steer_interface'] == 'velocity' else steer
-            self.steer_pub.publish(self._array_encoder.encode(_floats(values)))
-            self.drive_pub.publish(self._array_encoder.encode(_floats(dr)))
-            return
-        # serialized: names and frame encoded once, stamp and numbers here every period
-        if self.mode == 'joint_state_velocity':
-            position = self._nan_positions
-        else:
-            position = _floats(steer) + self._nan_drive
-        self.cmd_pub.publish(self._command_encoder.encode(*stamp, position,
-                                                          _floats(sr) + _floats(dr)))
+        self.output.send(stamp, steer, sr, dr)
 
     def _stamp(self):
         """Return the stamp (sec, nanosec) of this period's setpoints: the tick's grid time."""
@@ -682,13 +623,6 @@ class ControllerNode(Node):
     def _diagnostics(self) -> None:
         self.diag_pub.publish(diagnostics_message(self))
         self._reset_stats()
-
-
-def _floats(values) -> list:
-    """Return the values as a list of Python floats (a numpy array or any sequence)."""
-    if isinstance(values, np.ndarray):
-        return values.astype(float, copy=False).tolist()
-    return [float(x) for x in values]
 
 
 def main(argv=None) -> None:
