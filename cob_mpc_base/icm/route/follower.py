@@ -180,10 +180,8 @@ class RouteMpc(Mpc):
             route = self._fresh_route(x, target)
             self._held = False
             if hold and self.route is not None:
-                rest = self._rest(x, target)
-                if follows(x, rest.points) and \
-                        other_side(route.points, rest.points, self._singular_points) and \
-                        keeps_old(route.cost, rest.cost):
+                rest = self._old_rest(x, target, route)
+                if rest is not None:
                     route = rest
                     self.kept += 1
                     self._held = True
@@ -249,6 +247,32 @@ class RouteMpc(Mpc):
             ahead = ahead[1:]
         return ahead
 
+    def _old_rest(self, x: np.ndarray, target: np.ndarray, new: Route) -> Optional[Route]:
+        """
+        Return the old route's rest where it stays instead of the new route, else None.
+
+        It stays where the ICM moves along it (``replan.follows``), it passes a singular
+        point on the other side (``replan.other_side``) and the new route is not cheaper by
+        the margin (``replan.keeps_old``). ``_old_rest_formula`` is the same with the rest
+        costed first; this costs it only where the cost decides (the same answer, and the
+        same projection of the state).
+        """
+        pts = self._rest_points(x, target)
+        if not (follows(x, pts) and other_side(new.points, pts, self._singular_points)):
+            return None
+        rest = self._costed(pts)
+        return rest if keeps_old(new.cost, rest.cost) else None
+
+    def _old_rest_formula(self, x: np.ndarray, target: np.ndarray,
+                          new: Route) -> Optional[Route]:
+        """Return ``_old_rest``, the rest costed first (the readable formula)."""
+        rest = self._rest(x, target)
+        if follows(x, rest.points) and \
+                other_side(new.points, rest.points, self._singular_points) and \
+                keeps_old(new.cost, rest.cost):
+            return rest
+        return None
+
     def _rest(self, x: np.ndarray, target: np.ndarray) -> Route:
         """
         Return the old route's rest from the state to the moved target, costed afresh.
@@ -257,10 +281,17 @@ class RouteMpc(Mpc):
         nearest the old end): costed by the same metric and from the same state as a new
         route, so the two compare fairly.
         """
+        return self._costed(self._rest_points(x, target))
+
+    def _rest_points(self, x: np.ndarray, target: np.ndarray) -> np.ndarray:
+        """Return the points of ``_rest`` (the state projected onto the route, as there)."""
         self._project(x)
         ahead = self._ahead(x)
-        pts = np.concatenate([x[None, :2], ahead,
-                              [nearest_rep(target, self.route.points[-1])]])
+        return np.concatenate([x[None, :2], ahead,
+                               [nearest_rep(target, self.route.points[-1])]])
+
+    def _costed(self, pts: np.ndarray) -> Route:
+        """Return the old route's rest through pts, costed by the active metric."""
         c, s = self._active.metric.segments(pts[:-1], pts[1:])
         return Route(points=pts, cost=float(c.sum()), steer=float(s.sum()),
                      length=path_length(pts), straight_cost=self.route.straight_cost)
