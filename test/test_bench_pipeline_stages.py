@@ -1,4 +1,4 @@
-"""bench/pipeline_stages.py and bench/ab_trees.py: the figures add up; timing changes nothing."""
+"""bench/pipeline_stages.py, ab_trees.py, ab_cycles.py: figures add up, timing changes nothing."""
 
 import importlib.util
 import json
@@ -54,3 +54,18 @@ def test_ab_trees_compares_a_tree_with_itself(tmp_path):
     for k in ('this', 'other'):
         assert 0.0 < f['us_per_cycle_min'][k] <= f['us_per_cycle_median'][k]
         assert abs(f['cpu_rtf_at_min'][k] - 0.02e6 / f['us_per_cycle_min'][k]) < 0.2
+
+
+def test_ab_cycles_compares_a_tree_with_itself(tmp_path):
+    """bench/ab_cycles.py against this very tree: the same setpoints, ordered figures."""
+    out = tmp_path / 'ab.json'
+    done = subprocess.run([sys.executable, str(ROOT / 'bench' / 'ab_cycles.py'), str(ROOT),
+                           '--rounds', '2', '--runs', 'turn:2', '--json', str(out)],
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    f = json.loads(out.read_text())['kinds']['turn']
+    assert f['same_setpoints'] is True
+    assert f['cycles_per_round'] == 100                     # 2 s at 50 Hz
+    for k in ('this', 'other'):
+        assert 0.0 < f[k]['median'] <= f[k]['p99'] <= f[k]['max']
+    assert 0.2 < f['ratio_median_of_rounds']['median'] < 5.0
