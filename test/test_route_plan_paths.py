@@ -2,18 +2,24 @@
 The route MPC's planning cycles give exactly what their readable formulas give.
 
 Oracles: the readable formulas kept beside the fast paths (``RouteMpc._old_rest_formula``,
-the old route's rest costed before it is compared). Each is checked inside closed-loop runs
-of moving commands (sweeps, teleop), where the planning cycles happen, and with the rules
-that decide forced either way, so every branch is reached; equality is exact.
+the old route's rest costed before it is compared; ``metric.sample_index_formula``, a
+batch's sample index computed afresh) and the metric's batch as first written
+(``test_route_batch.ref_segments``). The route's paths are checked inside closed-loop runs
+of moving commands (sweeps), where the planning cycles happen, and with the rules that
+decide forced either way, so every branch is reached; equality is exact (NaN and inf too).
 """
 
 from cob_mpc_base.config import default_config
 from cob_mpc_base.evaluation import commands as cm
 from cob_mpc_base.icm.route import follower as rt
 from cob_mpc_base.icm.route.follower import RouteMpc
+from cob_mpc_base.icm.route.metric import INDEX_CACHE, sample_index, sample_index_formula
+from cob_mpc_base.icm.route.planner import RoutePlanner
+from cob_mpc_base.icm.route.regions import Regions
 from cob_mpc_base.sim import closed_loop
 import numpy as np
 import pytest
+from test_route_batch import ref_segments
 
 CFG = default_config()
 
@@ -76,3 +82,59 @@ def test_old_rest_costs_only_where_the_cost_decides(monkeypatch):
     m._plan(x, np.array([1.0, 0.2]), True, None)
     assert m._old_rest(x, np.array([1.2, 0.3]), new) is None
     assert costed == []
+
+
+def test_sample_index_is_the_formula():
+    """Kept or fresh, the index is the formula's, and a kept one cannot be changed."""
+    rng = np.random.default_rng(3)
+    counts = [rng.integers(1, 12, size=int(rng.integers(1, 50))) for _ in range(40)]
+    for _ in range(3):                           # fresh, then kept (the same counts again)
+        for n in counts:
+            got, want = sample_index(n), sample_index_formula(n)
+            for a, b in zip(got, want):
+                assert np.array_equal(a, b) and np.asarray(a).dtype == np.asarray(b).dtype
+    with pytest.raises(ValueError):
+        sample_index(counts[0])[2][0] = 0.5
+    for k in range(INDEX_CACHE + 5):              # a full cache is emptied, not grown
+        sample_index(np.array([k + 1]))
+    assert all(np.array_equal(a, b) for a, b in
+               zip(sample_index(counts[1]), sample_index_formula(counts[1])))
+
+
+def _ref_with_toll(m, p0, p1):
+    """Return ``ref_segments`` with the regions' toll of each step added (the oracle)."""
+    d = p1 - p0
+    length = np.sqrt((d * d).sum(axis=1))
+    n = np.maximum(1, np.ceil(length / m.step - 1e-9).astype(int))
+    first = np.cumsum(n + 1) - (n + 1)
+    seg = np.repeat(np.arange(len(n)), n + 1)
+    t = (np.arange(len(seg)) - first[seg]) / n[seg]
+    phi = p0[seg, 0] + t * d[seg, 0]
+    theta = p0[seg, 1] + t * d[seg, 1]
+    z = m.headings(phi, theta)
+    steer = np.abs(np.angle(z[1:] * np.conj(z[:-1]))).max(axis=-1)
+    step_len = (length / n)[seg[:-1]]
+    cost = np.maximum(steer, m.kappa * step_len) + m._toll(phi, theta, step_len)
+    steer[first[1:] - 1] = 0.0
+    cost[first[1:] - 1] = 0.0
+    return np.add.reduceat(cost, first), np.add.reduceat(steer, first)
+
+
+@pytest.mark.filterwarnings('ignore::RuntimeWarning')
+@pytest.mark.parametrize('regions', [None, Regions.of(CFG.mpc)])
+def test_segments_with_a_kept_index_are_the_original_formula(regions):
+    """Batches of repeated counts (a kept index), far-out points; inf and NaN without toll."""
+    m = RoutePlanner(CFG, 2.0, 3.0, regions=regions).metric
+    ref = ref_segments if regions is None else _ref_with_toll
+    rng = np.random.default_rng(4)
+    base = rng.normal(size=(16, 2)) * 0.3
+    for i in range(300):
+        shift = rng.normal(size=2) * rng.choice([0.01, 1.0, 40.0])
+        p0 = np.repeat(shift[None], 16, axis=0)
+        p1 = p0 + base                           # the same counts every time: index kept
+        if i % 50 == 7 and regions is None:
+            p1[3] = (np.inf, 0.0) if i % 100 == 7 else (np.nan, 0.2)
+        for a, b in zip(m.segments(p0, p1), ref(m, p0, p1)):
+            assert np.array_equal(a, b, equal_nan=True)
+    for a, b in zip(m.segments(p0[:1], p1[:1]), m.segment(p0[0], p1[0])):
+        assert a[0] == b
