@@ -138,3 +138,26 @@ def test_segments_with_a_kept_index_are_the_original_formula(regions):
             assert np.array_equal(a, b, equal_nan=True)
     for a, b in zip(m.segments(p0[:1], p1[:1]), m.segment(p0[0], p1[0])):
         assert a[0] == b
+
+
+@pytest.mark.parametrize('regions', [None, Regions.of(CFG.mpc)])
+def test_plan_with_extra_segments_is_plan_and_segments_alone(regions):
+    """A plan with extra segments: the plan's route, and each segment's ``segment`` cost."""
+    a = RoutePlanner(CFG, 2.0, 3.0, regions=regions)
+    b = RoutePlanner(CFG, 2.0, 3.0, regions=regions)        # the same questions, the formula
+    rng = np.random.default_rng(8)
+    prev = np.zeros(2)
+    for i in range(60):
+        start = rng.uniform(-3.0, 3.0, 2)
+        goal = start + rng.normal(size=2) * rng.choice([0.05, 0.5, 2.0])
+        if i % 3 == 2:                            # a start asked before: its attachment kept
+            start = prev
+        extra = [(rng.normal(size=2), rng.normal(size=2) * rng.choice([0.1, 1.0]))
+                 for _ in range(int(rng.integers(0, 3)))]
+        got, (c, s) = a.plan_with(start, goal, extra)
+        want = b.plan(start, goal)
+        assert _same_route(got, want)
+        assert len(c) == len(s) == len(extra)
+        for k, (p0, p1) in enumerate(extra):
+            assert (c[k], s[k]) == b.metric.segment(p0, p1)
+        prev = start

@@ -227,9 +227,9 @@ class RouteMpc(Mpc):
         p1 = lead(x, self.accel)
         if p1 is None:
             return route
-        rest = self._active.plan(p1, target)
+        # the lead's own segment in the batch of the plan from its end (as if costed alone)
+        rest, (c, s) = self._active.plan_with(p1, target, [(x[:2], p1)])
         pts = np.concatenate([x[None, :2], rest.points])
-        c, s = self._active.metric.segments(pts[:1], pts[1:2])
         return Route(points=pts, cost=float(c[0]) + rest.cost, steer=float(s[0]) + rest.steer,
                      length=path_length(pts), straight_cost=route.straight_cost)
 

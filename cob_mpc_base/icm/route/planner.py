@@ -275,15 +275,26 @@ class RoutePlanner:
     # ------------------------------------------------------------ routes
     def plan(self, start, goal) -> Route:
         """Plan the least-cost route from start (its own representation) to goal (any rep)."""
+        return self.plan_with(start, goal)[0]
+
+    def plan_with(self, start, goal, extra: Sequence = ()):
+        """
+        Return ``plan(start, goal)`` and (cost, steering) of ``extra`` segments (two arrays).
+
+        The extra segments (p0, p1) are costed each as if alone (``Metric.segments``'
+        ``alone``: bit for bit ``segment``'s), in the plan's first batch of the metric, so
+        a caller that needs a segment beside a plan saves a batch of its own.
+        """
         start = np.asarray(start, dtype=float)
         g_near = np.array(nearest_rep(goal, start))
         key = (float(start[0]), float(start[1]), float(g_near[0]), float(g_near[1]))
         known = self._straight.get(key)
-        # (what is missing in one batch: the attachments and the straight segment)
-        (a_s, a_g), (c, s) = self._attach((start, g_near),
-                                          [(start, g_near)] if known is None else ())
+        # (what is missing in one batch: the attachments, the straight segment, the extra)
+        first = [(start, g_near)] if known is None else []
+        (a_s, a_g), (c, s) = self._attach((start, g_near), first + list(extra))
         if known is None:
             known = _put(self._straight, key, (float(c[0]), float(s[0])), COST_CACHE)
+        out = (c[len(first):], s[len(first):])
         straight, straight_steer = known
         through = self._through_table(a_s, a_g)
         best = np.array([start, g_near])
@@ -295,7 +306,7 @@ class RoutePlanner:
             if c < best_cost:
                 best, best_cost, best_steer = pts, c, s
         return Route(points=best, cost=best_cost, steer=best_steer, length=path_length(best),
-                     straight_cost=straight)
+                     straight_cost=straight), out
 
     def _node_path(self, a: int, b: int) -> list:
         path = [b]
