@@ -279,10 +279,8 @@ class Metric:
         length = np.sqrt((d * d).sum(axis=1))             # d_phi^2 + d_theta^2
         n = np.maximum(1, np.ceil(length / self.step - 1e-9).astype(int))
         first, seg, t, last, fl = sample_index(n)
-        # phi and theta of every sample as one (2, S) array: p0[seg] + t d[seg], per row
-        q = p0.T[:, seg]
-        q += t * d.T[:, seg]
-        phi, theta = q[0], q[1]
+        phi = p0[seg, 0] + t * d[seg, 0]
+        theta = p0[seg, 1] + t * d[seg, 1]
         z = self.headings(phi, theta)
         w = z[1:] * np.conj(z[:-1])
         steer = wheel_max(np.abs(np.arctan2(w.imag, w.real)))     # np.angle: more overhead
