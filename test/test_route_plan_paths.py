@@ -2,18 +2,18 @@
 The route MPC's planning cycles give exactly what their readable formulas give.
 
 Oracles: the readable formulas kept beside the fast paths (``RouteMpc._old_rest_formula``,
-the old route's rest costed before it is compared; ``metric.sample_index_formula``, a
-batch's sample index computed afresh) and the metric's batch as first written
-(``test_route_batch.ref_segments``). The route's paths are checked inside closed-loop runs
-of moving commands (sweeps), where the planning cycles happen, and with the rules that
-decide forced either way, so every branch is reached; equality is exact (NaN and inf too).
+the old route's rest costed before it is compared; ``RoutePlanner.plan`` and
+``Metric.segment`` for a plan with extra segments) and the metric's batch as first written
+(``test_route_batch.ref_segments``, with the regions' toll). The route's paths are checked
+inside closed-loop runs of moving commands (sweeps), where the planning cycles happen, and
+with the rules that decide forced either way, so every branch is reached; equality is exact
+(NaN and inf too).
 """
 
 from cob_mpc_base.config import default_config
 from cob_mpc_base.evaluation import commands as cm
 from cob_mpc_base.icm.route import follower as rt
 from cob_mpc_base.icm.route.follower import RouteMpc
-from cob_mpc_base.icm.route.metric import INDEX_CACHE, sample_index, sample_index_formula
 from cob_mpc_base.icm.route.planner import RoutePlanner
 from cob_mpc_base.icm.route.regions import Regions
 from cob_mpc_base.sim import closed_loop
@@ -84,23 +84,6 @@ def test_old_rest_costs_only_where_the_cost_decides(monkeypatch):
     assert costed == []
 
 
-def test_sample_index_is_the_formula():
-    """Kept or fresh, the index is the formula's, and a kept one cannot be changed."""
-    rng = np.random.default_rng(3)
-    counts = [rng.integers(1, 12, size=int(rng.integers(1, 50))) for _ in range(40)]
-    for _ in range(3):                           # fresh, then kept (the same counts again)
-        for n in counts:
-            got, want = sample_index(n), sample_index_formula(n)
-            for a, b in zip(got, want):
-                assert np.array_equal(a, b) and np.asarray(a).dtype == np.asarray(b).dtype
-    with pytest.raises(ValueError):
-        sample_index(counts[0])[2][0] = 0.5
-    for k in range(INDEX_CACHE + 5):              # a full cache is emptied, not grown
-        sample_index(np.array([k + 1]))
-    assert all(np.array_equal(a, b) for a, b in
-               zip(sample_index(counts[1]), sample_index_formula(counts[1])))
-
-
 def _ref_with_toll(m, p0, p1):
     """Return ``ref_segments`` with the regions' toll of each step added (the oracle)."""
     d = p1 - p0
@@ -122,8 +105,8 @@ def _ref_with_toll(m, p0, p1):
 
 @pytest.mark.filterwarnings('ignore::RuntimeWarning')
 @pytest.mark.parametrize('regions', [None, Regions.of(CFG.mpc)])
-def test_segments_with_a_kept_index_are_the_original_formula(regions):
-    """Batches of repeated counts (a kept index), far-out points; inf and NaN without toll."""
+def test_segments_of_repeated_counts_are_the_original_formula(regions):
+    """Batches of repeated sample counts, far-out points; inf and NaN without the toll."""
     m = RoutePlanner(CFG, 2.0, 3.0, regions=regions).metric
     ref = ref_segments if regions is None else _ref_with_toll
     rng = np.random.default_rng(4)
@@ -131,7 +114,7 @@ def test_segments_with_a_kept_index_are_the_original_formula(regions):
     for i in range(300):
         shift = rng.normal(size=2) * rng.choice([0.01, 1.0, 40.0])
         p0 = np.repeat(shift[None], 16, axis=0)
-        p1 = p0 + base                           # the same counts every time: index kept
+        p1 = p0 + base                           # the same sample counts every time
         if i % 50 == 7 and regions is None:
             p1[3] = (np.inf, 0.0) if i % 100 == 7 else (np.nan, 0.2)
         for a, b in zip(m.segments(p0, p1), ref(m, p0, p1)):

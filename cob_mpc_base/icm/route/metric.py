@@ -44,7 +44,6 @@ from ...model.twist_space import singular_points, TWO_PI
 
 SAMPLE_STEP = 0.05       # rad: segment costs are summed over steps at most this long
 POINT_CACHE = 64         # windows whose singular points a metric with regions keeps
-INDEX_CACHE = 256        # sample counts of a batch whose sample index ``sample_index`` keeps
 _ZERO = np.zeros(1, dtype=np.intp)
 
 
@@ -142,39 +141,6 @@ def path_length(pts: np.ndarray) -> float:
     """
     d = pts[1:] - pts[:-1]
     return float(np.sqrt((d * d).sum(axis=1)).sum())
-
-
-_INDEX = {}              # sample counts (bytes) -> ``sample_index`` (read-only arrays)
-
-
-def sample_index(n: np.ndarray):
-    """
-    Return the sample index of a batch of segments cut into n (B,) steps each (kept).
-
-    (first, seg, t, last, first as a list): each segment's first sample, each sample's
-    segment, its place t = k / n along it, and the steps from one segment to the next.
-    ``sample_index_formula`` computes it afresh; the batches of a route repeat their
-    counts (the attachments to a grid cell), so it is kept for the last INDEX_CACHE ones.
-    """
-    key = n.tobytes()
-    hit = _INDEX.get(key)
-    if hit is None:
-        hit = sample_index_formula(n)
-        for a in hit[:4]:
-            a.flags.writeable = False
-        if len(_INDEX) >= INDEX_CACHE:
-            _INDEX.clear()
-        _INDEX[key] = hit
-    return hit
-
-
-def sample_index_formula(n: np.ndarray):
-    """Return ``sample_index`` of n (B,), computed afresh (the readable formula)."""
-    n1 = n + 1
-    first = np.cumsum(n1) - n1                         # index of each segment's p0
-    seg = np.repeat(np.arange(len(n)), n1)
-    t = (np.arange(len(seg)) - first[seg]) / n[seg]
-    return first, seg, t, first[1:] - 1, first.tolist()
 
 
 def wheel_max(a: np.ndarray) -> np.ndarray:
@@ -278,7 +244,10 @@ class Metric:
         d = p1 - p0
         length = np.sqrt((d * d).sum(axis=1))             # d_phi^2 + d_theta^2
         n = np.maximum(1, np.ceil(length / self.step - 1e-9).astype(int))
-        first, seg, t, last, fl = sample_index(n)
+        n1 = n + 1
+        first = np.cumsum(n1) - n1                         # index of each segment's p0
+        seg = np.repeat(np.arange(len(n)), n1)
+        t = (np.arange(len(seg)) - first[seg]) / n[seg]
         phi = p0[seg, 0] + t * d[seg, 0]
         theta = p0[seg, 1] + t * d[seg, 1]
         z = self.headings(phi, theta)
@@ -288,11 +257,12 @@ class Metric:
         cost = np.maximum(steer, self.kappa * step_len)
         if self.regions is not None:
             cost = cost + self._toll(phi, theta, step_len)
-        steer[last] = 0.0                                  # step from one segment to the next
+        last = first[1:] - 1                               # step from one segment to the next
+        steer[last] = 0.0
         cost[last] = 0.0
         cs, ss = np.add.reduceat(cost, first), np.add.reduceat(steer, first)
         if len(alone):
-            nl, end = n.tolist(), len(n) - 1
+            nl, fl, end = n.tolist(), first.tolist(), len(n) - 1
             for k in alone:
                 if nl[k] >= 8 and k != end:
                     f, e = fl[k], fl[k] + nl[k]
