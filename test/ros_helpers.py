@@ -59,6 +59,7 @@ JOINTS = STEER + DRIVE
 STEER_RATE, DRIVE_RATE, STEER_ACC, DRIVE_ACC = 24.4, 12.267, 120.0, 25.0
 PERIOD, D_MAX = 0.02, 0.299
 STEER_JUMP_TOL = 0.03        # [rad] per period: steer target change beyond rate x time
+RESTART_TOL = 0.1            # [rad] a restart's first target from the measured wheels
 # The ICM controller the node tests run (what they check is the node, not the controller).
 TEST_CONTROLLER = 'mpc_route'
 
@@ -272,6 +273,11 @@ class RosTest:
             raise AssertionError('; '.join(problems) + '\n' + logs)
         return False
 
+    def restarts(self) -> list:
+        """Return the log stamps [s] of every controller's restarts after a hold-up."""
+        return [t for p in self.procs if p.name.startswith('mpc_controller')
+                for t in restart_times(p.output())]
+
     # ------------------------------------------------------------ processes
     def start(self, exe, params=None, remaps=(), params_file=True, name=None) -> Proc:
         """Start a console script with --ros-args (the package's cob3.yaml by default)."""
@@ -470,7 +476,8 @@ def on_time(t_samples, t_setpoints, period: float = PERIOD, settle: float = 0.25
 
 
 def check_joint_commands(msgs, steer_rate=STEER_RATE, drive_rate=DRIVE_RATE,
-                         steer_acc=STEER_ACC, drive_acc=DRIVE_ACC, measured=None):
+                         steer_acc=STEER_ACC, drive_acc=DRIVE_ACC, measured=None,
+                         restarts=None):
     """
     Assert the joint_command convention and the limits; return (t, steer, rates).
 
@@ -478,8 +485,10 @@ def check_joint_commands(msgs, steer_rate=STEER_RATE, drive_rate=DRIVE_RATE,
     empty; rates within the limits, rate changes between consecutive messages within
     acceleration x elapsed periods (header stamps), and steer targets that move as their
     rates say, but where they go to the measured wheel state from or to zero rates (a
-    restart after lost feedback, a hold): ``measured`` holds the joint_states to judge
-    that by (default: those the running ``RosTest`` recorded, see ``RosTest.measured``).
+    restart after lost feedback, a hold) or at a restart the controller logged after a
+    hold-up (``restarts``, log stamps; default: from the running ``RosTest``'s
+    controllers): ``measured`` holds the joint_states to judge that by (default: those
+    the running ``RosTest`` recorded, see ``RosTest.measured``).
     """
     assert msgs, 'no joint_command received'
     for m in msgs:
@@ -513,12 +522,13 @@ def check_joint_commands(msgs, steer_rate=STEER_RATE, drive_rate=DRIVE_RATE,
         # feedback was away); judged on the joint_states the test recorded
         left = excess - unseen
         jumps = np.flatnonzero(left >= STEER_JUMP_TOL)
-        if len(jumps) and measured is None and RosTest.current is not None:
-            measured = RosTest.current.measured
+        if len(jumps) and RosTest.current is not None:
+            measured = RosTest.current.measured if measured is None else measured
+            restarts = RosTest.current.restarts() if restarts is None else restarts
         if len(jumps) and measured is not None:
             at = _measured_steer(measured)
-            jumps = [k for k in jumps if not _to_measured(at, t[k + 1], steer[k + 1],
-                                                          rates[k], rates[k + 1])]
+            jumps = [k for k in jumps if not _to_measured(
+                at, t[k + 1], steer[k + 1], rates[k], rates[k + 1], restarts or ())]
         if len(jumps):
             k = int(jumps[int(np.argmax(left[jumps]))])
             raise AssertionError(
@@ -539,16 +549,21 @@ def _measured_steer(measured):
     return np.array([stamp_s(m) for m in msgs]), pos[:, :len(STEER)]
 
 
-def _to_measured(at, stamp, target, rates_before, rates_after) -> bool:
+def _to_measured(at, stamp, target, rates_before, rates_after, restarts=()) -> bool:
     """
     Tell whether a steer target that jumped went to the measured wheel state.
 
-    That is: from zero rates (a restart at rest) or to zero rates (a hold), and within
+    That is: from zero rates (a restart at rest) or to zero rates (a hold), within
     ``STEER_JUMP_TOL`` of the angles in one of the joint_states stamped in the 0.15 s
     before the command (what the controller can have taken), or of them moved on one
-    period at the new rates.
+    period at the new rates; or, at any rates, within ``RESTART_TOL`` of them where the
+    controller logged a restart after a hold-up (``restarts``: log stamps [s], within
+    0.1 s of the command's): the wheels it restarts from moved on meanwhile.
     """
-    if not (np.all(rates_before == 0.0) or np.all(rates_after == 0.0)):
+    tol = STEER_JUMP_TOL
+    if any(abs(stamp - r) <= 0.1 for r in restarts):
+        tol = RESTART_TOL
+    elif not (np.all(rates_before == 0.0) or np.all(rates_after == 0.0)):
         return False
     t, steer = at
     near = (t >= stamp - 0.15) & (t <= stamp + 0.005)
@@ -560,7 +575,7 @@ def _to_measured(at, stamp, target, rates_before, rates_after) -> bool:
     for goal in (np.asarray(target), np.asarray(target) - PERIOD * rates_after[:len(STEER)]):
         d = np.angle(np.exp(1j * (steer[near] - goal[None, :])))
         best = min(best, float(np.abs(d).max(axis=1).min()))
-    return best < STEER_JUMP_TOL
+    return best < tol
 
 
 RESTART_SETTLE = 0.15       # [s] the commands take to bring the wheels back on one ICM

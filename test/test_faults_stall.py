@@ -324,6 +324,15 @@ def test_the_jump_check_takes_only_a_move_to_the_measured_wheels():
             check_joint_commands(_commands(steer, rates), measured=wheels)
     with pytest.raises(AssertionError, match='jumped'):              # no wheels measured
         check_joint_commands(_commands([a, a, b], [still] * 3), measured=[])
+    # a restart after a hold-up the controller logged: to the wheels, at any rates
+    near = [0.75] * 4                                   # the wheels at b, 0.05 rad on
+    check_joint_commands(_commands([a, a, near], [moving] * 3), measured=wheels,
+                         restarts=[100.04])
+    for steer, restarts in (([a, a, near], [99.5]),             # no restart logged near it
+                            ([a, a, [0.85] * 4], [100.04])):    # not where the wheels are
+        with pytest.raises(AssertionError, match='jumped'):
+            check_joint_commands(_commands(steer, [moving] * 3), measured=wheels,
+                                 restarts=restarts)
 
 
 def test_the_fighting_check_leaves_out_only_the_periods_after_a_logged_restart():
