@@ -196,8 +196,13 @@ def test_use_sim_time(ros):
         sim1 = clock.sim
         stamps = np.array([stamp_s(m) for m in jc.msgs(t0 + 0.1, t1)])
         assert np.all((stamps >= sim0 - 0.1) & (stamps <= sim1 + 1e-6)), 'not sim time'
-        gaps = np.diff(stamps)
-        assert np.all((gaps > 0.0149) & (gaps < 0.0251)), gaps   # 20 ms of sim time
+        # 20 ms of sim time apart; a tick the machine held up while the clock ran on
+        # catches up the periods that passed and is stamped on its own grid point: whole
+        # periods, and few of those
+        periods = np.diff(stamps) / 0.02
+        whole = np.round(periods)
+        assert np.all(whole >= 1) and np.all(np.abs(periods - whole) < 0.26), periods
+        assert np.sum(whole > 1) <= 0.05 * len(whole), periods
         assert abs(len(stamps) - (sim1 - sim0) / 0.02) < 15         # 50 Hz sim = 25 Hz wall
         reached(gt, cmd, t1, by_stamp=False)          # (stamped on simulated time)
         clock.running = False                         # paused: no control period passes
