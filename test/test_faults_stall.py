@@ -303,9 +303,7 @@ def test_a_plant_held_past_the_feedback_timeout_restarts_from_the_wheels(ros):
     moved = np.abs(m_pos[took, :4] - steer[rest[-1], :4]).max()
     if moved > 2 * STEER_JUMP_TOL:
         assert errs.min() < 0.5 * moved, (errs.min(), moved)
-    g = default_config().geometry
-    assert max(forward(g, p[:4], v[:4], v[4:])[1] for p, v in
-               zip(steer, rates)) < 1e-6, 'commands fight each other'
+    assert _fighting(steer, rates).max() < 1e-6, 'commands fight each other'
 
 
 def _commands(steer, rates, t0=100.0):
